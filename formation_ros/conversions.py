@@ -1,0 +1,141 @@
+"""Message <-> core conversions: the only place that reads or fills message fields."""
+
+from dataclasses import dataclass
+import math
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, Header
+
+from formation_ros.core.geometry import quaternion_from_yaw, RobotState, yaw_from_quaternion
+from formation_ros.core.model import Command, RobotModel, TorqueCommand, VelocityCommand
+from formation_ros.core.timing import NS_PER_S
+
+
+@dataclass(frozen=True)
+class Frames:
+    """Frame ids a robot's messages carry (SPEC: world and <robot>/base_link)."""
+
+    world: str
+    base: str
+
+
+@dataclass(frozen=True)
+class WheelJoints:
+    """Joint names of the two wheels, left first as in the wheel_torques message."""
+
+    left: str = 'left_wheel_joint'
+    right: str = 'right_wheel_joint'
+
+    @property
+    def names(self) -> list[str]:
+        return [self.left, self.right]
+
+
+def time_from_ns(stamp_ns: int) -> Time:
+    """builtin_interfaces/Time of an integer nanosecond stamp."""
+    sec, nanosec = divmod(stamp_ns, NS_PER_S)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def ns_from_time(stamp: Time) -> int:
+    """Integer nanoseconds of a builtin_interfaces/Time."""
+    return stamp.sec * NS_PER_S + stamp.nanosec
+
+
+def odometry_message(state: RobotState, stamp_ns: int, frames: Frames) -> Odometry:
+    """nav_msgs/Odometry of base_link: pose in the world frame, twist in the child frame."""
+    msg = Odometry()
+    msg.header.stamp = time_from_ns(stamp_ns)
+    msg.header.frame_id = frames.world
+    msg.child_frame_id = frames.base
+    msg.pose.pose.position.x = state.x
+    msg.pose.pose.position.y = state.y
+    q = msg.pose.pose.orientation
+    q.x, q.y, q.z, q.w = quaternion_from_yaw(state.yaw)
+    msg.twist.twist.linear.x = state.v
+    msg.twist.twist.angular.z = state.w
+    return msg
+
+
+def robot_state(msg: Odometry) -> RobotState:
+    """The planar state an Odometry message reports (may be non-finite: check is_finite)."""
+    pose = msg.pose.pose
+    q = pose.orientation
+    return RobotState(pose.position.x, pose.position.y, yaw_from_quaternion(q.x, q.y, q.z, q.w),
+                      msg.twist.twist.linear.x, msg.twist.twist.angular.z)
+
+
+def joint_state_message(stamp_ns: int, joints: WheelJoints, angles: tuple[float, float],
+                        rates: tuple[float, float], efforts: tuple[float, float]) -> JointState:
+    """sensor_msgs/JointState of the wheels, left first."""
+    return JointState(header=_header(stamp_ns), name=joints.names, position=list(angles),
+                      velocity=list(rates), effort=list(efforts))
+
+
+def command_message(command: Command, stamp_ns: int, joints: WheelJoints,
+                    model: RobotModel) -> JointState:
+    """wheel_torques: effort [τ_left, τ_right]; a velocity command fills `velocity` instead."""
+    if isinstance(command, TorqueCommand):
+        return JointState(header=_header(stamp_ns), name=joints.names,
+                          effort=[command.left, command.right])
+    return JointState(header=_header(stamp_ns), name=joints.names,
+                      velocity=list(model.wheel_rates(command.v, command.w)))
+
+
+def effort_array_message(command: TorqueCommand) -> Float64MultiArray:
+    """std_msgs/Float64MultiArray [τ_left, τ_right] for a ros2_control JointGroupEffortController."""
+    return Float64MultiArray(data=[command.left, command.right])
+
+
+class CommandError(ValueError):
+    """A wheel_torques message that cannot be applied."""
+
+
+def command_from_message(msg: JointState, joints: WheelJoints, model: RobotModel) -> Command:
+    """The command a wheel_torques message carries, matched to the wheels by joint name.
+
+    Raises CommandError when a wheel is missing or a value is not finite.
+    """
+    try:
+        order = [list(msg.name).index(joints.left), list(msg.name).index(joints.right)]
+    except ValueError:
+        raise CommandError(f'names {list(msg.name)} lack {joints.names}') from None
+    if len(msg.effort) == len(msg.name):
+        left, right = (float(msg.effort[i]) for i in order)
+        _require_finite('effort', left, right)
+        return TorqueCommand(left, right)
+    if len(msg.velocity) == len(msg.name):
+        left, right = (float(msg.velocity[i]) for i in order)
+        _require_finite('velocity', left, right)
+        return VelocityCommand(*model.body_rates(left, right))
+    raise CommandError('neither effort nor velocity has one value per joint')
+
+
+def torque_from_message(msg: JointState, joints: WheelJoints,
+                        model: RobotModel) -> TorqueCommand | None:
+    """The leader's torque τ_i (Assumption 5); None when it commands velocities."""
+    command = command_from_message(msg, joints, model)
+    return command if isinstance(command, TorqueCommand) else None
+
+
+def target_message(target: tuple[float, float, float], stamp_ns: int, frame: str) -> PoseStamped:
+    """formation/target: q_jr of eq 17 as a pose in the world frame."""
+    msg = PoseStamped()
+    msg.header = _header(stamp_ns, frame)
+    msg.pose.position.x = target[0]
+    msg.pose.position.y = target[1]
+    q = msg.pose.orientation
+    q.x, q.y, q.z, q.w = quaternion_from_yaw(target[2])
+    return msg
+
+
+def _header(stamp_ns: int, frame: str = '') -> Header:
+    return Header(stamp=time_from_ns(stamp_ns), frame_id=frame)
+
+
+def _require_finite(field: str, *values: float) -> None:
+    if not all(math.isfinite(value) for value in values):
+        raise CommandError(f'{field} {list(values)} is not finite')

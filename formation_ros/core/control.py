@@ -1,0 +1,60 @@
+"""Torque laws that turn a velocity command v_c and its derivative into a plant command.
+
+Paper 1 §III-C backsteps a kinematic velocity law into the dynamics: with the auxiliary input
+u = v̇_c + K4 e_c (eq 41), e_c = v_c - v (eq 35), the torque is τ = B̄⁻¹(M̄ u + V̄m v + F̄(v)) (eq 11,
+eq 42 for followers, eq 52 for the leader; V̄m ≡ 0). The kinematic law is the thesis'
+perfect-velocity-tracking case: the plant is told to follow v_c exactly.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Protocol
+
+from formation_ros.core.model import Command, RobotModel, TorqueCommand, VelocityCommand
+
+CONTROL_MODES = ('computed_torque', 'kinematic')
+
+
+class TorqueLaw(Protocol):
+    """Maps (v_c, v̇_c) and the measured velocities to the command of one sampling instant."""
+
+    def command(self, v_c: float, w_c: float, v_c_dot: float, w_c_dot: float, v: float,
+                w: float) -> Command:
+        """The command to hold until the next sampling instant."""
+
+
+@dataclass(frozen=True)
+class ComputedTorque:
+    """Computed torque with known dynamics (eqs 41-42, 52), limited to max_wheel_torque."""
+
+    model: RobotModel
+    k4: float  # [1/s] velocity-error gain, K4 = k4 I (eq 43)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.k4) and self.k4 > 0.0):
+            raise ValueError(f'k4: must be > 0, got {self.k4}')
+
+    def command(self, v_c: float, w_c: float, v_c_dot: float, w_c_dot: float, v: float,
+                w: float) -> TorqueCommand:
+        u_v = v_c_dot + self.k4 * (v_c - v)  # eq 41
+        u_w = w_c_dot + self.k4 * (w_c - w)
+        left, right = self.model.limit_torques(*self.model.computed_torque(u_v, u_w, v, w))
+        return TorqueCommand(left, right)
+
+
+@dataclass(frozen=True)
+class PerfectVelocityTracking:
+    """Kinematic-only baseline (Assumption 9): v = v_c exactly."""
+
+    def command(self, v_c: float, w_c: float, v_c_dot: float, w_c_dot: float, v: float,
+                w: float) -> VelocityCommand:
+        return VelocityCommand(v_c, w_c)
+
+
+def torque_law(mode: str, model: RobotModel, k4: float) -> TorqueLaw:
+    """The torque law of a controller mode (one of CONTROL_MODES)."""
+    if mode == 'computed_torque':
+        return ComputedTorque(model, k4)
+    if mode == 'kinematic':
+        return PerfectVelocityTracking()
+    raise ValueError(f'mode: unknown controller mode {mode!r}; expected one of {CONTROL_MODES}')

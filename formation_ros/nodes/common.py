@@ -1,0 +1,102 @@
+"""What every formation_ros node shares: QoS, the start-up barrier and the main() shape."""
+
+from pathlib import Path
+import sys
+from typing import Callable, Sequence
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+
+from formation_ros.conversions import Frames, WheelJoints
+from formation_ros.params import (declare_bool, declare_string, ParameterError,
+                                  reject_unknown_overrides)
+
+# SPEC QoS: reliable, keep-last; deep enough that lockstep and the recorder never drop a sample.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+# The start-up barrier: each node announces its name once its inputs are matched.
+READY_TOPIC = '/formation/ready'
+READY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Whoever listens to the barrier must keep every node's announcement, even when they come at once.
+READY_LISTENER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                                reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+_READY_POLL = 0.02  # [s] steady time between checks of the subscriptions' matches
+
+
+def robot_name(node: Node) -> str:
+    """The robot a node belongs to: its namespace without slashes ('' in the root namespace)."""
+    return node.get_namespace().strip('/').replace('/', '_')
+
+
+def declare_common(node: Node) -> tuple[bool, Frames, WheelJoints]:
+    """Parameters every node has: lockstep, frames and wheel joint names."""
+    lockstep = declare_bool(node, 'lockstep', False,
+                            'Lockstep simulation: join inputs by stamp, step on /clock '
+                            '(requires use_sim_time).')
+    if lockstep and not node.get_parameter('use_sim_time').value:
+        raise ParameterError('lockstep: requires use_sim_time:=true')
+    robot = robot_name(node)
+    world = declare_string(node, 'world_frame', 'world', 'Frame of poses (odom header).')
+    base = declare_string(node, 'base_frame', f'{robot}/base_link' if robot else 'base_link',
+                          'Child frame of odometry: the rear-axle midpoint.')
+    joints = WheelJoints(
+        declare_string(node, 'left_joint', 'left_wheel_joint', 'Left wheel joint name.'),
+        declare_string(node, 'right_joint', 'right_wheel_joint', 'Right wheel joint name.'))
+    return lockstep, Frames(world, base), joints
+
+
+def finish_setup(node: Node) -> None:
+    """End of a node's constructor: refuse unknown parameters, then join the start-up barrier."""
+    reject_unknown_overrides(node)
+    ReadyAnnouncer(node)
+    topics = ', '.join(sub.topic_name for sub in node.subscriptions if sub.topic_name != '/clock')
+    node.get_logger().info(f'waiting for {topics}')
+
+
+class ReadyAnnouncer:
+    """Publishes the node's name on /formation/ready once every subscription has a publisher.
+
+    The orchestrator starts the lockstep clock only when every node it started has announced.
+    """
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self._publisher = node.create_publisher(String, READY_TOPIC, READY_QOS)
+        self._timer = node.create_timer(_READY_POLL, self._check,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _check(self) -> None:
+        subscriptions = [sub for sub in self._node.subscriptions if sub.topic_name != '/clock'
+                         or self._node.get_parameter('lockstep').value]
+        if all(sub.get_publisher_count() > 0 for sub in subscriptions):
+            self._publisher.publish(String(data=self._node.get_fully_qualified_name()))
+            self._timer.cancel()
+            self._node.destroy_timer(self._timer)
+
+
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+    """Initialise rclpy, spin one node, clean up; 2 when a parameter is refused."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (ParameterError, ParameterException) as error:
+        print(f'{Path(sys.argv[0]).name}: parameter refused: {error}', file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,116 @@
+"""What the leader and follower nodes share: outputs, safety and the lockstep bookkeeping.
+
+Each sampling instant a controller publishes, in this order, wheel_torques, formation/state (the
+odometry it measured and used, Assumption 5) and its extras, all stamped with the instant. In
+lockstep it keeps the last instant's messages and re-publishes them when its odometry of that
+instant arrives again (the orchestrator's idempotent re-send). In realtime a watchdog brakes (zero
+command) with a throttled warning when odometry goes stale.
+"""
+
+from typing import Sequence
+
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from formation_ros.conversions import command_message, effort_array_message, ns_from_time
+from formation_ros.core.control import CONTROL_MODES, torque_law, TorqueLaw
+from formation_ros.core.model import Command, TorqueCommand, VelocityCommand, ZERO_TORQUE
+from formation_ros.nodes.common import declare_common, STATE_QOS
+from formation_ros.params import declare_bool, declare_float, declare_model, declare_string
+
+WARN_PERIOD = 2.0  # [s] between repeats of one warning
+
+
+class ControllerNode(Node):
+    """Base of the leader and follower nodes."""
+
+    def __init__(self, name: str, **node_options: object) -> None:
+        super().__init__(name, **node_options)
+        self.lockstep, self.frames, self.joints = declare_common(self)
+        self.mode = declare_string(self, 'mode', 'computed_torque',
+                                   'Controller mode: computed torque with known dynamics '
+                                   '(Paper 1) or perfect velocity tracking (kinematic).',
+                                   CONTROL_MODES)
+        self.model = declare_model(self)
+        self.odom_timeout = declare_float(self, 'odom_timeout', 0.5,
+                                          'realtime: brake once odometry is older than this [s].',
+                                          1e-3, 1e3)
+        self.torque_pub = self.create_publisher(JointState, 'wheel_torques', STATE_QOS)
+        self.state_pub = self.create_publisher(Odometry, 'formation/state', STATE_QOS)
+        self.effort_pub: Publisher | None = None
+        if declare_bool(self, 'publish_effort_array', False,
+                        'Also publish [tau_left, tau_right] as std_msgs/Float64MultiArray on '
+                        'effort_commands (remap to a JointGroupEffortController\'s ~/commands).'):
+            self.effort_pub = self.create_publisher(Float64MultiArray, 'effort_commands',
+                                                    STATE_QOS)
+        self.sent_stamp: int | None = None
+        self.sent: list[tuple[Publisher, object]] = []
+        self.last_odom_time: Time | None = None  # none yet: waiting, not braking
+        self.braking = False
+        if not self.lockstep:
+            self.create_timer(self.odom_timeout / 2.0, self.watchdog)
+
+    def make_law(self, k4: float) -> TorqueLaw:
+        """The torque law of this node's mode."""
+        return torque_law(self.mode, self.model, k4)
+
+    def zero_command(self) -> Command:
+        """The braking command of this mode's actuation interface."""
+        return VelocityCommand(0.0, 0.0) if self.mode == 'kinematic' else ZERO_TORQUE
+
+    def already_handled(self, stamp_ns: int) -> bool:
+        """lockstep: True for an instant already controlled, whose outputs are then re-sent."""
+        if not self.lockstep or self.sent_stamp is None or stamp_ns > self.sent_stamp:
+            return False
+        if stamp_ns == self.sent_stamp:
+            for publisher, msg in self.sent:
+                publisher.publish(msg)
+        return True
+
+    def note_odometry(self) -> None:
+        """Record that fresh odometry arrived (for the realtime watchdog)."""
+        self.last_odom_time = self.get_clock().now()
+        if self.braking:
+            self.braking = False
+            self.get_logger().info('odometry is back: controlling again')
+
+    def publish_outputs(self, stamp_ns: int, command: Command, odom: Odometry,
+                        extras: Sequence[tuple[Publisher, object]] = ()) -> None:
+        """Publish wheel_torques, formation/state and extras for one instant, in that order."""
+        messages: list[tuple[Publisher, object]] = [
+            (self.torque_pub, command_message(command, stamp_ns, self.joints, self.model))]
+        if self.effort_pub is not None and isinstance(command, TorqueCommand):
+            messages.append((self.effort_pub, effort_array_message(command)))
+        messages.append((self.state_pub, odom))
+        messages.extend(extras)
+        for publisher, msg in messages:
+            publisher.publish(msg)
+        self.sent_stamp, self.sent = stamp_ns, messages
+
+    def brake(self, stamp_ns: int, odom: Odometry, reason: str) -> None:
+        """Publish a zero command for this instant and say why (throttled)."""
+        self.get_logger().warning(f'{reason}: braking (zero command)',
+                                  throttle_duration_sec=WARN_PERIOD)
+        self.publish_outputs(stamp_ns, self.zero_command(), odom)
+
+    def watchdog(self) -> None:
+        if self.last_odom_time is None:
+            return
+        age = (self.get_clock().now() - self.last_odom_time).nanoseconds * 1e-9
+        if age <= self.odom_timeout:
+            return
+        self.braking = True
+        self.get_logger().warning(f'no odometry for {age:.2f} s: braking (zero command)',
+                                  throttle_duration_sec=WARN_PERIOD)
+        stamp = self.get_clock().now().nanoseconds
+        self.torque_pub.publish(command_message(self.zero_command(), stamp, self.joints,
+                                                self.model))
+
+
+def stamp_of(msg: object) -> int:
+    """Integer nanoseconds of a stamped message."""
+    return ns_from_time(msg.header.stamp)

@@ -1,0 +1,132 @@
+"""follower: holds a separation and bearing behind its leader (Paper 1 eqs 21-28, 39-42).
+
+Inputs: its own odom, and its leader's formation/state and wheel_torques (Assumption 5), read from
+the leader's namespace (`leader` parameter). Outputs each sampling instant: wheel_torques,
+formation/state (so it can lead another follower) and formation/target (q_jr of eq 17).
+lockstep: computes instant t_k only once all three inputs stamped t_k are in. realtime: runs on
+each odom sample with the latest leader data, braking while that is older than leader_timeout.
+"""
+
+import math
+from typing import Sequence
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+
+from formation_ros.conversions import CommandError, robot_state, target_message
+from formation_ros.conversions import torque_from_message
+from formation_ros.core.follower import FollowerController, Slot
+from formation_ros.nodes.common import finish_setup, run_node, STATE_QOS
+from formation_ros.nodes.controller import ControllerNode, stamp_of
+from formation_ros.params import (build, declare_float, declare_follower_gains, declare_model,
+                                  declare_string, ParameterError)
+
+DEFAULT_BEARING = math.pi  # [rad] directly behind the leader: a column
+
+
+def leader_namespace(leader: str, own_namespace: str) -> str:
+    """The leader's absolute namespace; refuses an empty name and a robot leading itself."""
+    name = leader.strip().strip('/')
+    if not name:
+        raise ParameterError("leader: must name the leader robot's namespace, e.g. robot1")
+    namespace = '/' + name
+    if namespace == own_namespace.rstrip('/'):
+        raise ParameterError(f"leader: '{leader}' is this robot itself; a robot cannot lead "
+                             'itself')
+    return namespace
+
+
+class FollowerNode(ControllerNode):
+    """Follower controller node."""
+
+    def __init__(self, **node_options: object) -> None:
+        super().__init__('follower', **node_options)
+        self.leader_ns = leader_namespace(
+            declare_string(self, 'leader', '', "The leader robot's namespace (required)."),
+            self.get_namespace())
+        slot = build('', Slot, separation=declare_float(
+            self, 'separation', 2.0, 'Desired separation L_ijd from the leader\'s rear axle to '
+            'this robot\'s front point [m].', 1e-3, 1e4), bearing=declare_float(
+            self, 'bearing', DEFAULT_BEARING, 'Desired bearing psi_ijd [rad] (eq 19): pi is '
+            'directly behind, +2.094 (120 deg) rear left, -2.094 rear right.', -3.15, 3.15))
+        gains = declare_follower_gains(self)
+        leader_model = declare_model(self, 'leader_model.', self.model)
+        self.controller = FollowerController(self.model, leader_model, gains, slot,
+                                             self.make_law(gains.k4))
+        self.leader_timeout = declare_float(
+            self, 'leader_timeout', 0.5, 'realtime: brake once the leader\'s data is older than '
+            'this [s].', 1e-3, 1e3)
+        self.target_pub = self.create_publisher(PoseStamped, 'formation/target', STATE_QOS)
+        self.pending: dict[int, list] = {}  # lockstep: stamp -> [odom, leader state, torque]
+        self.latest: list = [None, None]  # realtime: leader state, torque
+        self.latest_time: list[Time | None] = [None, None]
+        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
+        self.create_subscription(Odometry, f'{self.leader_ns}/formation/state',
+                                 lambda msg: self.on_leader(msg, 1), STATE_QOS)
+        self.create_subscription(JointState, f'{self.leader_ns}/wheel_torques',
+                                 lambda msg: self.on_leader(msg, 2), STATE_QOS)
+        finish_setup(self)
+
+    def on_odom(self, msg: Odometry) -> None:
+        stamp = stamp_of(msg)
+        if self.already_handled(stamp):
+            return
+        self.note_odometry()
+        if self.lockstep:
+            self.join(stamp, 0, msg)
+            return
+        now = self.get_clock().now()
+        age = max(math.inf if t is None else (now - t).nanoseconds * 1e-9
+                  for t in self.latest_time)
+        if age > self.leader_timeout:
+            self.brake(stamp, msg, f'no data from leader {self.leader_ns} yet' if math.isinf(age)
+                       else f'leader {self.leader_ns} silent for {age:.2f} s')
+            return
+        self.control(stamp, msg, *self.latest)
+
+    def on_leader(self, msg: Odometry | JointState, slot: int) -> None:
+        if not self.lockstep:
+            self.latest[slot - 1] = msg
+            self.latest_time[slot - 1] = self.get_clock().now()
+            return
+        stamp = stamp_of(msg)
+        if self.sent_stamp is None or stamp > self.sent_stamp:
+            self.join(stamp, slot, msg)
+
+    def join(self, stamp: int, slot: int, msg: object) -> None:
+        """lockstep: collect the inputs of one instant; control once all three are in."""
+        inputs = self.pending.setdefault(stamp, [None, None, None])
+        inputs[slot] = msg
+        if all(item is not None for item in inputs):
+            for old in [key for key in self.pending if key <= stamp]:
+                del self.pending[old]
+            self.control(stamp, *inputs)
+
+    def control(self, stamp: int, odom: Odometry, leader_msg: Odometry,
+                torque_msg: JointState) -> None:
+        own, leader = robot_state(odom), robot_state(leader_msg)
+        if not own.is_finite():
+            self.brake(stamp, odom, 'odometry is not finite')
+            return
+        if not leader.is_finite():
+            self.brake(stamp, odom, f'leader {self.leader_ns} state is not finite')
+            return
+        try:
+            torque = torque_from_message(torque_msg, self.joints, self.controller.leader_model)
+        except CommandError as error:
+            self.brake(stamp, odom, f'leader {self.leader_ns} wheel_torques unusable ({error})')
+            return
+        output = self.controller.update(own, leader, torque)
+        self.publish_outputs(stamp, output.command, odom, [
+            (self.target_pub, target_message(output.target, stamp, self.frames.world))])
+
+
+def main(args: Sequence[str] | None = None) -> None:
+    """Console script entry point."""
+    raise SystemExit(run_node(FollowerNode, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,99 @@
+"""leader: the formation leader tracking a virtual reference cart (Paper 1 eqs 49-52).
+
+On each odom sample (a sampling instant) it publishes wheel_torques and formation/state. The
+reference time runs from the first odometry stamp; the cart starts at `reference.start`, or at the
+leader's front point and heading of that first sample when it is left empty.
+"""
+
+import math
+from typing import Sequence
+
+from nav_msgs.msg import Odometry
+
+from formation_ros.conversions import robot_state
+from formation_ros.core.leader import LeaderController
+from formation_ros.core.timing import seconds
+from formation_ros.core.trajectory import REFERENCE_TYPES, reference_trajectory
+from formation_ros.nodes.common import finish_setup, run_node, STATE_QOS
+from formation_ros.nodes.controller import ControllerNode, stamp_of
+from formation_ros.params import (build, declare_float, declare_floats, declare_leader_gains,
+                                  declare_string, ParameterError)
+
+
+class LeaderNode(ControllerNode):
+    """Leader controller node."""
+
+    def __init__(self, **node_options: object) -> None:
+        super().__init__('leader', **node_options)
+        self.gains = declare_leader_gains(self)
+        self.law = self.make_law(self.gains.k4)
+        self.reference = self.declare_reference()
+        start = declare_floats(self, 'reference.start', (),
+                               'Cart start [x m, y m, yaw rad] of the front point; empty: the '
+                               'front point and heading of the first odometry.', (0, 3))
+        if not all(map(math.isfinite, start)):
+            raise ParameterError(f'reference.start: must be finite, got {start}')
+        self.start = tuple(start) or None
+        build('reference.', reference_trajectory, start=self.start or (0.0, 0.0, 0.0),
+              **self.reference)  # refuse bad reference parameters now, not at the first sample
+        self.controller: LeaderController | None = None
+        self.start_stamp = 0
+        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
+        finish_setup(self)
+
+    def declare_reference(self) -> dict:
+        """reference.* parameters: the keyword arguments of core.trajectory.reference_trajectory."""
+        def number(name: str, default: float, description: str) -> float:
+            return declare_float(self, f'reference.{name}', default, description, -1e6, 1e6)
+
+        points = declare_floats(self, 'reference.waypoints', (),
+                                'waypoints: flat list x0, y0, x1, y1, ... [m].')
+        if len(points) % 2:
+            raise ParameterError(f'reference.waypoints: needs x, y pairs, got {len(points)} values')
+        return {
+            'kind': declare_string(self, 'reference.type', 'line', 'Reference trajectory.',
+                                   REFERENCE_TYPES),
+            'speed': number('speed', 1.0, 'Cart speed v_r [m/s] (> 0, Assumption 12).'),
+            'yaw_rate': number('yaw_rate', 0.2, 'turn: cart yaw rate [rad/s].'),
+            'turn_start': number('turn_start', 2.0, 'accel_turn: time the turn starts [s].'),
+            'turn_angle': number('turn_angle', math.pi / 2,
+                                 'accel_turn: heading change of the turn [rad].'),
+            'angular_acceleration': number('angular_acceleration', 0.1,
+                                           'accel_turn: steering command [rad/s^2].'),
+            'max_yaw_rate': number('max_yaw_rate', 0.2, 'accel_turn: peak yaw rate [rad/s].'),
+            'waypoints': list(zip(points[0::2], points[1::2])),
+            'turn_rate': number('turn_rate', 0.5, 'waypoints: yaw rate on corner arcs [rad/s].'),
+        }
+
+    def controller_for(self, stamp_ns: int, odom: Odometry) -> LeaderController:
+        """The controller, built at the first sample when the cart starts there."""
+        if self.controller is None:
+            state = robot_state(odom)
+            front = state.front_point(self.model.front_offset)
+            start = self.start or (front[0], front[1], state.yaw)
+            self.controller = LeaderController(self.model, self.gains, reference_trajectory(
+                start=start, **self.reference), self.law)
+            self.start_stamp = stamp_ns
+        return self.controller
+
+    def on_odom(self, msg: Odometry) -> None:
+        stamp = stamp_of(msg)
+        if self.already_handled(stamp):
+            return
+        self.note_odometry()
+        state = robot_state(msg)
+        if not state.is_finite():
+            self.brake(stamp, msg, 'odometry is not finite')
+            return
+        controller = self.controller_for(stamp, msg)
+        output = controller.update(seconds(stamp - self.start_stamp), state)
+        self.publish_outputs(stamp, output.command, msg)
+
+
+def main(args: Sequence[str] | None = None) -> None:
+    """Console script entry point."""
+    raise SystemExit(run_node(LeaderNode, args))
+
+
+if __name__ == '__main__':
+    main()

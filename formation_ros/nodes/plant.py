@@ -1,0 +1,149 @@
+"""plant: simulates one robot (Paper 1 eq 8 + eq 10), publishing odom and joint_states.
+
+realtime: integrates on a wall-clock timer with the latest wheel_torques (zero torque once the
+command is older than command_timeout). lockstep: on /clock t_k it publishes the state of t_k,
+reached by integrating over [t_k-1, t_k) exactly the command stamped t_k-1 (zero-order hold); a
+re-sent /clock t_k re-publishes the cached state.
+"""
+
+import math
+from typing import Sequence
+
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+
+from formation_ros.conversions import command_from_message, CommandError, joint_state_message
+from formation_ros.conversions import ns_from_time, odometry_message
+from formation_ros.core.geometry import RobotState
+from formation_ros.core.model import (Command, Disturbance, Plant, PlantState, TorqueCommand,
+                                      ZERO_TORQUE)
+from formation_ros.core.timing import period_ns, seconds
+from formation_ros.nodes.common import declare_common, finish_setup, run_node, STATE_QOS
+from formation_ros.params import (build, declare_float, declare_floats, declare_int, declare_model,
+                                  ParameterError)
+
+_WARN_PERIOD = 2.0  # [s] between repeats of one warning
+
+
+class PlantNode(Node):
+    """One simulated robot."""
+
+    def __init__(self, **node_options: object) -> None:
+        super().__init__('plant', **node_options)
+        self.lockstep, self.frames, self.joints = declare_common(self)
+        dt = declare_float(self, 'dt', 0.01, 'Control period = integration period [s].',
+                           1e-4, 1.0)
+        self.dt_ns = period_ns(dt)
+        model = declare_model(self)
+        disturbance = build('disturbance_', Disturbance, amplitude=tuple(declare_floats(
+            self, 'disturbance_amplitude', (0.0, 0.0),
+            'Amplitudes of the disturbance [a_v sin(2 pi f t), a_w cos(2 pi f t)] [N, N m].',
+            (2,))), frequency=declare_float(self, 'disturbance_frequency', 0.5,
+                                            'Disturbance frequency f [Hz].', 0.0, 1e3))
+        self.plant = build('', Plant, model=model, disturbance=disturbance, substeps=declare_int(
+            self, 'physics_substeps', 10, 'RK4 substeps per control period.', 1, 10000))
+        x, y, yaw = declare_floats(self, 'initial_pose', (0.0, 0.0, 0.0),
+                                   'Initial base_link pose [x m, y m, yaw rad].', (3,))
+        self.command_timeout = declare_float(
+            self, 'command_timeout', 0.5, 'realtime: apply zero torque once the latest '
+            'wheel_torques is older than this [s].', 1e-3, 1e3)
+        if not all(map(math.isfinite, (x, y, yaw))):
+            raise ParameterError(f'initial_pose: must be finite, got {[x, y, yaw]}')
+        self.state = PlantState(RobotState(x, y, yaw))
+        self.applied = ZERO_TORQUE
+        self.odom_pub = self.create_publisher(Odometry, 'odom', STATE_QOS)
+        self.joint_pub = self.create_publisher(JointState, 'joint_states', STATE_QOS)
+        self.create_subscription(JointState, 'wheel_torques', self.on_command, STATE_QOS)
+        if self.lockstep:
+            self.stamp_ns: int | None = None  # stamp of the state last published
+            self.next_state: PlantState | None = None  # state of stamp_ns + dt, once integrated
+            self.pending_clock: int | None = None
+            self.create_subscription(ClockMsg, '/clock', self.on_clock, STATE_QOS)
+        else:
+            self.command: Command = ZERO_TORQUE
+            self.command_time = self.get_clock().now()
+            self.last_tick = self.get_clock().now()
+            self.create_timer(dt, self.on_tick)
+        finish_setup(self)
+
+    def decode(self, msg: JointState) -> Command:
+        """The received command, or zero torque (with a warning) when it is unusable."""
+        try:
+            return command_from_message(msg, self.joints, self.plant.model)
+        except CommandError as error:
+            self.get_logger().warning(f'wheel_torques refused ({error}): applying zero torque',
+                                      throttle_duration_sec=_WARN_PERIOD)
+            return ZERO_TORQUE
+
+    def on_command(self, msg: JointState) -> None:
+        command = self.decode(msg)
+        if not self.lockstep:
+            self.command = command
+            self.command_time = self.get_clock().now()
+            return
+        stamp = ns_from_time(msg.header.stamp)
+        if stamp != self.stamp_ns or self.next_state is not None:
+            return  # a re-sent command, or one for an instant this plant is not at
+        self.next_state = self.plant.step(self.state, command, seconds(stamp),
+                                          seconds(self.dt_ns))
+        self.applied = command
+        if self.pending_clock is not None:
+            self.advance()
+
+    def on_clock(self, msg: ClockMsg) -> None:
+        stamp = ns_from_time(msg.clock)
+        if self.stamp_ns is None:
+            self.stamp_ns = stamp
+            self.publish(stamp)
+        elif stamp == self.stamp_ns:
+            self.publish(stamp)  # idempotent re-send
+        elif stamp == self.stamp_ns + self.dt_ns:
+            self.pending_clock = stamp
+            if self.next_state is not None:
+                self.advance()
+        elif stamp != self.pending_clock:
+            self.get_logger().error(f'/clock jumped to {seconds(stamp):.6f} s while the plant is '
+                                    f'at {seconds(self.stamp_ns):.6f} s (dt mismatch?)')
+
+    def advance(self) -> None:
+        """Move to the integrated state and publish it for the pending clock instant."""
+        self.state, self.next_state = self.next_state, None
+        self.stamp_ns, self.pending_clock = self.pending_clock, None
+        self.publish(self.stamp_ns)
+
+    def on_tick(self) -> None:
+        now = self.get_clock().now()
+        elapsed = min(max((now - self.last_tick).nanoseconds, 0), 5 * self.dt_ns)
+        self.last_tick = now
+        command = self.command
+        if (now - self.command_time).nanoseconds > self.command_timeout * 1e9:
+            if command != ZERO_TORQUE:
+                self.get_logger().warning(
+                    f'no wheel_torques for {self.command_timeout} s: applying zero torque',
+                    throttle_duration_sec=_WARN_PERIOD)
+            command = ZERO_TORQUE
+        self.state = self.plant.step(self.state, command, seconds(now.nanoseconds),
+                                     seconds(elapsed))
+        self.applied = command
+        self.publish(now.nanoseconds)
+
+    def publish(self, stamp_ns: int) -> None:
+        robot = self.state.robot
+        self.odom_pub.publish(odometry_message(robot, stamp_ns, self.frames))
+        efforts = ((self.applied.left, self.applied.right)
+                   if isinstance(self.applied, TorqueCommand) else (0.0, 0.0))
+        applied = self.plant.applied(TorqueCommand(*efforts))
+        self.joint_pub.publish(joint_state_message(
+            stamp_ns, self.joints, (self.state.left_angle, self.state.right_angle),
+            self.plant.model.wheel_rates(robot.v, robot.w), (applied.left, applied.right)))
+
+
+def main(args: Sequence[str] | None = None) -> None:
+    """Console script entry point."""
+    raise SystemExit(run_node(PlantNode, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,108 @@
+"""`formation`: run a scenario through the node graph, or benchmark it.
+
+Exit codes: 0 the run completed; 1 it failed (a node died or stopped answering); 2 bad usage or
+scenario; 130 interrupted.
+"""
+
+import argparse
+from pathlib import Path
+import sys
+from typing import Sequence
+
+from formation_ros.orchestrator.driver import RunFailure, Timeouts
+from formation_ros.orchestrator.run import RunInterrupted, RunOptions, run_scenario
+from formation_ros.orchestrator.scenario import load_scenario, ScenarioError
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not (value > 0.0 and value != float('inf')):
+        raise argparse.ArgumentTypeError(f'must be a finite number > 0, got {text}')
+    return value
+
+
+def domain_id(text: str) -> int:
+    """argparse type: a ROS domain id."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
+    if not 0 <= value <= 232:
+        raise argparse.ArgumentTypeError(f'must be in 0..232, got {value}')
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='formation', description=__doc__.splitlines()[0])
+    verbs = parser.add_subparsers(dest='verb', required=True)
+    run = verbs.add_parser('run', help='run a scenario file through the node graph')
+    run.add_argument('scenario', type=Path, help='scenario YAML (see config/)')
+    run.add_argument('--clock', choices=('lockstep', 'realtime'),
+                     help='override the scenario clock mode')
+    run.add_argument('--composed', action='store_true',
+                     help='all nodes in this process on one executor (same topics)')
+    run.add_argument('--duration', type=positive_float, help='override the duration [s]')
+    run.add_argument('--run-dir', type=Path,
+                     help='where params, logs and summary.json go (default runs/<time>_<name>)')
+    run.add_argument('--domain-id', type=domain_id,
+                     help='ROS_DOMAIN_ID of the run (default: $ROS_DOMAIN_ID, else derived '
+                          'from the process id)')
+    run.add_argument('--network-discovery', action='store_true',
+                     help='discover nodes on the network (default: this machine only)')
+    run.add_argument('--step-timeout', type=positive_float, default=Timeouts.step,
+                     help='lockstep: fail when an instant is unanswered this long [s]')
+    run.add_argument('--startup-timeout', type=positive_float, default=Timeouts.startup,
+                     help='fail when the nodes are not all ready after this long [s]')
+    run.add_argument('--quiet', action='store_true', help='no progress line')
+    bench = verbs.add_parser('bench', help='benchmark the lockstep wedge')
+    bench.add_argument('scenario', type=Path, nargs='?', default=None,
+                       help='scenario YAML (default: the installed config/wedge.yaml)')
+    bench.add_argument('--repeats', type=int, default=3, help='runs per layout (median taken)')
+    bench.add_argument('--duration', type=positive_float, default=10.0,
+                       help='simulated seconds per run')
+    bench.add_argument('--json', type=Path, help='also write the figures as JSON here')
+    return parser
+
+
+def run_command(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario).with_overrides(duration=args.duration,
+                                                           clock=args.clock)
+    timeouts = Timeouts(startup=args.startup_timeout, step=args.step_timeout,
+                        resend_after=min(Timeouts.resend_after, args.step_timeout / 2))
+    options = RunOptions(composed=args.composed, run_dir=args.run_dir,
+                         domain_id=args.domain_id, network_discovery=args.network_discovery,
+                         timeouts=timeouts, progress=not args.quiet)
+    result = run_scenario(scenario, options)
+    layout = 'composed' if args.composed else 'one process per node'
+    print(f'{scenario.name}: {result.steps} steps of {scenario.dt:g} s, {scenario.clock}, '
+          f'{layout}, real-time factor {result.real_time_factor:.2f}x')
+    print(result.metrics.table())
+    print(f'run directory: {result.run_dir}')
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console script entry point."""
+    args = build_parser().parse_args(argv)
+    try:
+        if args.verb == 'run':
+            return run_command(args)
+        from formation_ros.orchestrator.bench import bench_command
+        return bench_command(args)
+    except ScenarioError as error:
+        print(f'formation: scenario error: {error}', file=sys.stderr)
+        return 2
+    except RunFailure as error:
+        print(f'formation: run failed: {error}', file=sys.stderr)
+        return 1
+    except RunInterrupted as error:
+        print(f'formation: {error}; every node was stopped', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,146 @@
+"""The orchestrator's own node: start-up barrier, the lockstep clock, and what the robots report.
+
+lockstep (SPEC): /clock steps by dt; instant t_k+1 is published only once every controller's
+formation/state of t_k is in (each controller publishes it after its wheel_torques). When nothing
+answers for `resend_after` seconds the instant is re-sent (nodes re-publish what they cached);
+after `step_timeout` the run fails naming the robots that did not answer.
+realtime: no clock; the run lasts `duration` seconds of wall time after the barrier.
+"""
+
+from dataclasses import dataclass
+from functools import partial
+import time
+from typing import Callable
+
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+
+from formation_ros.conversions import ns_from_time, robot_state, time_from_ns
+from formation_ros.core.geometry import RobotState
+from formation_ros.nodes.common import READY_LISTENER_QOS, READY_TOPIC, STATE_QOS
+
+
+class RunFailure(RuntimeError):
+    """The run cannot go on; the message says which node or robot and why."""
+
+
+@dataclass(frozen=True)
+class Timeouts:
+    """Wall-clock limits of the barrier and of each lockstep instant [s]."""
+
+    startup: float = 30.0
+    resend_after: float = 1.0
+    step: float = 10.0
+
+
+# (stamp, every robot's latest state, the robots that reported at this stamp)
+Reports = Callable[[int, dict[str, RobotState], list[str]], None]
+
+
+class Driver(Node):
+    """Watches the barrier and the controllers' formation/state; drives /clock in lockstep."""
+
+    def __init__(self, expected_nodes: list[str], controllers: list[str], plants: int,
+                 dt_ns: int, steps: int, lockstep: bool, on_instant: Reports,
+                 timeouts: Timeouts = Timeouts(), **node_options: object) -> None:
+        super().__init__('orchestrator', namespace='/formation', **node_options)
+        self.expected = set(expected_nodes)
+        self.controllers = controllers
+        self.plants = plants
+        self.dt_ns = dt_ns
+        self.steps = steps
+        self.lockstep = lockstep
+        self.on_instant = on_instant
+        self.timeouts = timeouts
+        self.ready: set[str] = set()
+        self.created = time.monotonic()
+        self.started: float | None = None
+        self.index = 0  # lockstep: the instant being answered
+        self.answers: dict[str, RobotState] = {}
+        self.latest: dict[str, RobotState] = {}  # realtime
+        self.last_progress = time.monotonic()
+        self.resent = False
+        self.clock_pub = self.create_publisher(Clock, '/clock', STATE_QOS)
+        self.create_subscription(String, READY_TOPIC, self.on_ready, READY_LISTENER_QOS)
+        for robot in controllers:
+            self.create_subscription(Odometry, f'/{robot}/formation/state',
+                                     partial(self.on_state, robot), STATE_QOS)
+
+    @property
+    def done(self) -> bool:
+        if self.started is None:
+            return False
+        if self.lockstep:
+            return self.index >= self.steps
+        return time.monotonic() - self.started >= self.steps * self.dt_ns * 1e-9
+
+    @property
+    def sim_time(self) -> float:
+        """Seconds of the run done so far (sim time in lockstep, wall time in realtime)."""
+        if self.started is None:
+            return 0.0
+        if self.lockstep:
+            return self.index * self.dt_ns * 1e-9
+        return time.monotonic() - self.started
+
+    def on_ready(self, msg: String) -> None:
+        self.ready.add(msg.data)
+
+    def on_state(self, robot: str, msg: Odometry) -> None:
+        stamp = ns_from_time(msg.header.stamp)
+        if not self.lockstep:
+            if self.started is not None:
+                self.latest[robot] = robot_state(msg)
+                self.on_instant(stamp, self.latest, [robot])
+            return
+        if self.started is None or stamp != self.index * self.dt_ns:
+            return
+        self.answers[robot] = robot_state(msg)
+        if len(self.answers) == len(self.controllers):
+            self.on_instant(stamp, self.answers, self.controllers)
+            self.answers = {}
+            self.index += 1
+            self.last_progress = time.monotonic()
+            self.resent = False
+            if self.index < self.steps:
+                self.publish_clock()
+
+    def publish_clock(self) -> None:
+        self.clock_pub.publish(Clock(clock=time_from_ns(self.index * self.dt_ns)))
+
+    def poll(self) -> None:
+        """Start once the barrier is complete; enforce the timeouts. Raises RunFailure."""
+        now = time.monotonic()
+        if self.started is None:
+            if self.barrier_complete():
+                self.started = now
+                self.last_progress = now
+                if self.lockstep:
+                    self.publish_clock()
+            elif now - self.created > self.timeouts.startup:
+                missing = sorted(self.expected - self.ready)
+                raise RunFailure(f'start-up: {", ".join(missing) or "the clock subscribers"} not '
+                                 f'ready after {self.timeouts.startup:g} s (inputs unmatched)')
+            return
+        if not self.lockstep:
+            return
+        waited = now - self.last_progress
+        if waited > self.timeouts.step:
+            silent = [robot for robot in self.controllers if robot not in self.answers]
+            raise RunFailure(f'lockstep: no formation/state from {", ".join(silent)} for '
+                             f't = {self.sim_time:.3f} s within {self.timeouts.step:g} s')
+        if waited > self.timeouts.resend_after and not self.resent:
+            self.resent = True
+            self.get_logger().warning(f'instant {self.sim_time:.3f} s unanswered after '
+                                      f'{waited:.1f} s: re-sending it')
+            self.publish_clock()
+
+    def barrier_complete(self) -> bool:
+        """Every node announced, and the clock reaches every plant (lockstep)."""
+        if not self.expected <= self.ready:
+            return False
+        subscribers_known = all(sub.get_publisher_count() > 0 for sub in self.subscriptions)
+        return subscribers_known and (
+            not self.lockstep or self.clock_pub.get_subscription_count() >= self.plants)

@@ -1,0 +1,105 @@
+"""The node graph of a scenario: which nodes run, with which parameters, in which namespace."""
+
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import yaml
+
+from formation_ros.core.model import RobotModel
+from formation_ros.orchestrator.scenario import ReferenceSpec, RobotSpec, Scenario
+
+MODEL_FIELDS = tuple(f.name for f in fields(RobotModel))
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node to start: executable, namespace and its ROS parameters."""
+
+    robot: str
+    executable: str  # plant | leader | follower
+    parameters: dict
+
+    @property
+    def namespace(self) -> str:
+        return '/' + self.robot
+
+    @property
+    def fqn(self) -> str:
+        """Fully qualified node name (the node name equals the executable name)."""
+        return f'{self.namespace}/{self.executable}'
+
+    @property
+    def module(self) -> str:
+        return f'formation_ros.nodes.{self.executable}'
+
+
+def model_parameters(model: RobotModel, prefix: str = '') -> dict:
+    """RobotModel as node parameters (see params.declare_model)."""
+    values = {name: float(getattr(model, name)) for name in MODEL_FIELDS if name != 'friction'}
+    values['friction'] = [float(mu) for mu in model.friction]
+    return {prefix + name: value for name, value in values.items()}
+
+
+def reference_parameters(reference: ReferenceSpec, start: tuple[float, float, float]) -> dict:
+    """reference.* parameters of the leader node (see nodes.leader)."""
+    values: dict = {'type': reference.type, 'start': [float(c) for c in start]}
+    for key, value in reference.params.items():
+        if key == 'points':
+            values['waypoints'] = [float(c) for point in value for c in point]
+        else:
+            values[key] = float(value)
+    return {f'reference.{key}': value for key, value in values.items()}
+
+
+def clock_parameters(scenario: Scenario) -> dict:
+    """use_sim_time and lockstep, from the scenario's clock mode."""
+    lockstep = scenario.clock == 'lockstep'
+    return {'use_sim_time': lockstep, 'lockstep': lockstep}
+
+
+def controller_node(scenario: Scenario, robot: RobotSpec) -> NodeSpec:
+    """The leader or follower node of a robot."""
+    parameters = {**clock_parameters(scenario), 'mode': robot.mode,
+                  **model_parameters(robot.model)}
+    if robot.role == 'leader':
+        gains = robot.leader_gains
+        parameters.update({name: float(getattr(gains, name)) for name in ('k1', 'k2', 'k3', 'k4')})
+        parameters.update(reference_parameters(robot.reference, scenario.reference_start(robot)))
+        return NodeSpec(robot.name, 'leader', parameters)
+    gains = robot.follower_gains
+    parameters.update({name: getattr(gains, name) for name in ('k1', 'k2', 'k3', 'k4', 'kv')})
+    parameters.update({'leader': robot.leader, 'separation': robot.slot.separation,
+                       'bearing': robot.slot.bearing,
+                       **model_parameters(scenario.robot(robot.leader).model, 'leader_model.')})
+    return NodeSpec(robot.name, 'follower', parameters)
+
+
+def plant_node(scenario: Scenario, robot: RobotSpec) -> NodeSpec:
+    """The simulated plant of a robot."""
+    pose = robot.pose
+    return NodeSpec(robot.name, 'plant', {
+        **clock_parameters(scenario), 'dt': float(scenario.dt),
+        'physics_substeps': int(scenario.physics_substeps),
+        'initial_pose': [float(pose.x), float(pose.y), float(pose.yaw)],
+        'disturbance_amplitude': [float(a) for a in robot.disturbance.amplitude],
+        'disturbance_frequency': float(robot.disturbance.frequency),
+        **model_parameters(robot.plant_model)})
+
+
+def graph_nodes(scenario: Scenario) -> list[NodeSpec]:
+    """Every node of the scenario: plants (unless external) first, then controllers."""
+    plants = [plant_node(scenario, robot) for robot in scenario.robots if robot.plant == 'sim']
+    return plants + [controller_node(scenario, robot) for robot in scenario.robots]
+
+
+def write_params_file(node: NodeSpec, directory: Path) -> Path:
+    """Write a ROS 2 parameters file for one node; returns its path."""
+    path = directory / f'{node.robot}_{node.executable}.yaml'
+    path.write_text(yaml.safe_dump({node.fqn: {'ros__parameters': node.parameters}},
+                                   sort_keys=True))
+    return path
+
+
+def node_arguments(node: NodeSpec, params_file: Path) -> list[str]:
+    """The --ros-args of one node."""
+    return ['--ros-args', '-r', f'__ns:={node.namespace}', '--params-file', str(params_file)]

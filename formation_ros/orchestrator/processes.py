@@ -1,0 +1,136 @@
+"""Child processes of a run: isolated environment, logs, and shutdown that leaves nothing behind."""
+
+from dataclasses import dataclass
+import os
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from typing import IO, Sequence
+
+# Escalation on shutdown: SIGINT, then SIGTERM, then SIGKILL, within 5 s in all.
+_GRACE = (('SIGINT', 3.0), ('SIGTERM', 1.5))
+
+
+# LOCALHOST discovery makes Fast DDS probe 127.0.0.1 on the ports of participant ids below
+# maxInitialPeersRange (default 4): with more processes than that, some pairs never meet. This
+# default profile raises the range; SHM stays the transport between processes of one machine.
+FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>formation_shm</transport_id>
+        <type>SHM</type>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>formation_udp</transport_id>
+        <type>UDPv4</type>
+        <maxInitialPeersRange>120</maxInitialPeersRange>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="formation_ros" is_default_profile="true">
+      <rtps>
+        <userTransports>
+          <transport_id>formation_shm</transport_id>
+          <transport_id>formation_udp</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
+"""
+
+
+def isolated_environment(domain_id: int | None, network: bool,
+                         run_dir: Path) -> dict[str, str]:
+    """The environment of a run's processes.
+
+    Its own ROS_DOMAIN_ID (the caller's, else one derived from this process id), and discovery
+    limited to this machine unless `network` is set: default discovery multicasts on the LAN,
+    where real robots may listen. A user's own Fast DDS profile file is kept.
+    """
+    env = dict(os.environ)
+    if not (env.get('FASTDDS_DEFAULT_PROFILES_FILE') or env.get('FASTRTPS_DEFAULT_PROFILES_FILE')):
+        profile = run_dir / 'fastdds_profile.xml'
+        profile.write_text(FASTDDS_PROFILE)
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile.resolve())  # Fast DDS 2.x name
+    if domain_id is None:
+        domain_id = int(env['ROS_DOMAIN_ID']) if env.get('ROS_DOMAIN_ID') else (
+            os.getpid() % 100 + 1)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    if not network:
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def executable_command(executable: str, module: str) -> list[str]:
+    """How to start a node: its console script beside this interpreter, else `python -m`."""
+    script = Path(sys.executable).parent / executable
+    if script.exists():
+        return [str(script)]
+    found = shutil.which(executable)
+    return [found] if found else [sys.executable, '-m', module]
+
+
+@dataclass
+class Child:
+    """A started node process and its log."""
+
+    name: str
+    process: subprocess.Popen
+    log_path: Path
+    log: IO[bytes]
+
+    def exit_code(self) -> int | None:
+        return self.process.poll()
+
+    def log_tail(self, lines: int = 15) -> str:
+        """The last lines the process printed."""
+        self.log.flush()
+        text = self.log_path.read_text(errors='replace').splitlines()
+        return '\n'.join(text[-lines:])
+
+
+def start_child(name: str, command: Sequence[str], env: dict[str, str], log_dir: Path) -> Child:
+    """Start a process in its own session (so a terminal's Ctrl-C reaches only the orchestrator)."""
+    log_path = log_dir / f'{name.strip("/").replace("/", "_")}.log'
+    log = open(log_path, 'wb')
+    process = subprocess.Popen(list(command), env=env, stdin=subprocess.DEVNULL, stdout=log,
+                               stderr=subprocess.STDOUT, start_new_session=True)
+    return Child(name, process, log_path, log)
+
+
+def stop_children(children: Sequence[Child]) -> list[str]:
+    """Stop every child by PID with escalating signals; returns the names that needed SIGKILL."""
+    for signame, grace in _GRACE:
+        alive = [child for child in children if child.exit_code() is None]
+        if not alive:
+            break
+        for child in alive:
+            _signal_group(child, getattr(signal, signame))
+        deadline = time.monotonic() + grace
+        for child in alive:
+            try:
+                child.process.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+    killed = [child.name for child in children if child.exit_code() is None]
+    for child in children:
+        if child.exit_code() is None:
+            _signal_group(child, signal.SIGKILL)
+        child.process.wait()
+        child.log.close()
+    return killed
+
+
+def _signal_group(child: Child, signum: int) -> None:
+    try:
+        os.killpg(child.process.pid, signum)
+    except ProcessLookupError:
+        pass

@@ -1,0 +1,236 @@
+"""Run a scenario through the node graph: one process per node, or all composed in this one."""
+
+from dataclasses import dataclass, field
+import datetime
+import json
+import os
+from pathlib import Path
+import signal
+import sys
+import time
+from typing import Callable
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from formation_ros.core.geometry import RobotState
+from formation_ros.core.metrics import FormationMetrics, leader_tracking_error, slot_errors
+from formation_ros.core.timing import seconds
+from formation_ros.nodes.follower import FollowerNode
+from formation_ros.nodes.leader import LeaderNode
+from formation_ros.nodes.plant import PlantNode
+from formation_ros.orchestrator.driver import Driver, RunFailure, Timeouts
+from formation_ros.orchestrator.graph import graph_nodes, node_arguments, NodeSpec
+from formation_ros.orchestrator.graph import write_params_file
+from formation_ros.orchestrator.processes import (Child, executable_command,
+                                                  isolated_environment, start_child,
+                                                  stop_children)
+from formation_ros.orchestrator.scenario import Scenario
+
+NODE_CLASSES: dict[str, Callable[..., Node]] = {
+    'plant': PlantNode, 'leader': LeaderNode, 'follower': FollowerNode}
+_CHECK_PERIOD = 0.05  # [s] wall time between checks of timeouts and children
+_PROGRESS_PERIOD = 0.5  # [s] on a terminal; 10x that otherwise
+
+
+class RunInterrupted(RuntimeError):
+    """Ctrl-C or SIGTERM ended the run early."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How to run a scenario."""
+
+    composed: bool = False
+    run_dir: Path | None = None  # default: runs/<timestamp>_<name>
+    domain_id: int | None = None
+    network_discovery: bool = False
+    timeouts: Timeouts = Timeouts()
+    progress: bool = True
+
+
+@dataclass
+class ScenarioMetrics:
+    """Feeds the end-of-run table from the states the controllers report."""
+
+    scenario: Scenario
+    metrics: FormationMetrics = field(init=False)
+    history: list[tuple[int, dict[str, RobotState]]] = field(default_factory=list)
+    start_stamp: int | None = None
+
+    def __post_init__(self) -> None:
+        self.metrics = FormationMetrics(self.scenario.transient)
+        self.trajectories = {robot.name: robot.reference.build(
+            self.scenario.reference_start(robot)) for robot in self.scenario.leaders()}
+
+    def __call__(self, stamp: int, states: dict[str, RobotState], reported: list[str]) -> None:
+        if self.start_stamp is None:
+            self.start_stamp = stamp
+        t = seconds(stamp - self.start_stamp)
+        if self.scenario.clock == 'lockstep':
+            self.history.append((stamp, dict(states)))
+        for name in reported:
+            robot = self.scenario.robot(name)
+            d = robot.model.front_offset
+            if robot.role == 'leader':
+                self.metrics.add_leader(name, t, leader_tracking_error(
+                    self.trajectories[name], t, states[name], d))
+            elif robot.leader in states:
+                self.metrics.add_follower(name, t, slot_errors(states[robot.leader],
+                                                               states[name], robot.slot, d))
+
+
+@dataclass
+class RunResult:
+    """What a completed run measured."""
+
+    scenario: Scenario
+    metrics: FormationMetrics
+    history: list[tuple[int, dict[str, RobotState]]]
+    final_states: dict[str, RobotState]
+    steps: int
+    wall_time: float  # [s] from the clock's start to the last instant
+    run_dir: Path
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.steps * self.scenario.dt / self.wall_time if self.wall_time > 0 else 0.0
+
+    def summary(self) -> dict:
+        """JSON-ready summary: final poses (exact floats), metrics, timing."""
+        return {'scenario': self.scenario.name, 'clock': self.scenario.clock,
+                'steps': self.steps, 'wall_time_s': self.wall_time,
+                'real_time_factor': self.real_time_factor,
+                'final_states': {name: [s.x, s.y, s.yaw, s.v, s.w]
+                                 for name, s in self.final_states.items()},
+                'metrics': self.metrics.as_dict()}
+
+
+class _StopFlag:
+    """Turns SIGINT/SIGTERM into a flag the run loop checks."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.previous = {sig: signal.signal(sig, self.handle)
+                         for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def handle(self, signum: int, _frame: object) -> None:
+        self.signum = signum
+
+    def restore(self) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+
+def default_run_dir(scenario: Scenario) -> Path:
+    """runs/<UTC timestamp>_<scenario name> under the working directory."""
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%S.%fZ')
+    return Path('runs') / f'{stamp}_{scenario.name}'
+
+
+def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunResult:
+    """Run the scenario's node graph to its end. Raises RunFailure or RunInterrupted."""
+    run_dir = Path(options.run_dir or default_run_dir(scenario))
+    (run_dir / 'params').mkdir(parents=True, exist_ok=True)
+    (run_dir / 'logs').mkdir(exist_ok=True)
+    nodes = graph_nodes(scenario)
+    params = {node.fqn: write_params_file(node, run_dir / 'params') for node in nodes}
+    env = isolated_environment(options.domain_id, options.network_discovery, run_dir)
+    os.environ.update(env)  # this process hosts the driver (and, composed, every node)
+    collector = ScenarioMetrics(scenario)
+    stop = _StopFlag()
+    children: list[Child] = []
+    hosted: list[Node] = []
+    context = rclpy.context.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        driver = Driver([node.fqn for node in nodes],
+                        [robot.name for robot in scenario.robots],
+                        sum(node.executable == 'plant' for node in nodes), scenario.dt_ns,
+                        scenario.steps, scenario.clock == 'lockstep', collector,
+                        options.timeouts, context=context)
+        executor.add_node(driver)
+        if options.composed:
+            hosted = _compose(nodes, params, context)
+            for node in hosted:
+                executor.add_node(node)
+        else:
+            children = [start_child(node.fqn, executable_command(node.executable, node.module)
+                                    + node_arguments(node, params[node.fqn]), env,
+                                    run_dir / 'logs') for node in nodes]
+        wall_time = _loop(driver, executor, children, stop, options.progress, scenario)
+    finally:
+        stopped = stop_children(children)
+        for node in hosted:
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+        stop.restore()
+    if stopped:
+        print(f'warning: {", ".join(stopped)} needed SIGKILL to stop', file=sys.stderr)
+    final = collector.history[-1][1] if collector.history else dict(driver.latest)
+    steps = driver.index if driver.lockstep else round(wall_time / scenario.dt)
+    result = RunResult(scenario, collector.metrics, collector.history, final, steps, wall_time,
+                       run_dir)
+    (run_dir / 'summary.json').write_text(json.dumps(result.summary(), indent=2))
+    return result
+
+
+def _compose(nodes: list[NodeSpec], params: dict[str, Path], context: object) -> list[Node]:
+    """Create every node in this process; on a constructor failure destroy those made."""
+    hosted: list[Node] = []
+    try:
+        for node in nodes:
+            hosted.append(NODE_CLASSES[node.executable](
+                cli_args=node_arguments(node, params[node.fqn]), context=context))
+    except Exception as error:
+        for made in hosted:
+            made.destroy_node()
+        raise RunFailure(f'{node.fqn}: {error}') from error
+    return hosted
+
+
+def _loop(driver: Driver, executor: SingleThreadedExecutor, children: list[Child],
+          stop: _StopFlag, progress: bool, scenario: Scenario) -> float:
+    """Spin until the run is done; returns the wall time from the clock's start."""
+    last_check = last_progress = 0.0
+    period = _PROGRESS_PERIOD if sys.stderr.isatty() else 10 * _PROGRESS_PERIOD
+    while not driver.done:
+        if stop.signum is not None:
+            raise RunInterrupted(f'stopped by {signal.Signals(stop.signum).name}')
+        executor.spin_once(timeout_sec=_CHECK_PERIOD)
+        now = time.monotonic()
+        if now - last_check < _CHECK_PERIOD:
+            continue
+        last_check = now
+        driver.poll()
+        _check_children(children)
+        if progress and now - last_progress >= period:
+            last_progress = now
+            _show_progress(driver, scenario)
+    if progress:
+        _show_progress(driver, scenario)
+        print(file=sys.stderr)
+    return time.monotonic() - driver.started
+
+
+def _check_children(children: list[Child]) -> None:
+    for child in children:
+        code = child.exit_code()
+        if code is not None:
+            raise RunFailure(f'{child.name} exited with code {code}; its log '
+                             f'({child.log_path}) ends with:\n{child.log_tail()}')
+
+
+def _show_progress(driver: Driver, scenario: Scenario) -> None:
+    elapsed = time.monotonic() - driver.started if driver.started else 0.0
+    rtf = driver.sim_time / elapsed if elapsed > 0 else 0.0
+    state = 'running' if driver.started else 'waiting for nodes'
+    end = '\r' if sys.stderr.isatty() else '\n'
+    print(f'[{scenario.name}] {state}: t = {driver.sim_time:7.2f} / {scenario.duration:.2f} s '
+          f'({100 * driver.sim_time / scenario.duration:3.0f} %), RTF {rtf:5.2f}x',
+          end=end, file=sys.stderr, flush=True)

@@ -1,0 +1,566 @@
+"""Scenario files: a team of robots with their controllers, plants and references, read from YAML.
+
+    name: wedge               # optional, default: the file's stem
+    dt: 0.01                  # control period [s], in (0, 0.1]
+    duration: 30.0            # [s], >= dt
+    clock: lockstep           # lockstep | realtime (default lockstep)
+    physics_substeps: 10      # RK4 substeps per period, integer >= 1 (default 10)
+    transient: 10.0           # [s] metrics ignore t < transient, < duration (default duration / 3)
+    defaults:                 # optional, under every robot's own keys (mappings merge key by key)
+      mode: computed_torque   # computed_torque | kinematic (default computed_torque)
+      plant: sim              # sim | external: driven by a real robot or another simulator
+      model: {mass: 5.0}      # any RobotModel fields; friction is a list of 4 (μ1..μ4)
+      plant_model: {}         # RobotModel fields the simulated plant has differently (mismatch)
+      leader_gains: {}        # any LeaderGains fields (k1..k4)
+      follower_gains: {}      # any FollowerGains fields (k1..k4, kv)
+      disturbance: {amplitude: [0.0, 0.0], frequency: 0.5}
+    robots:                   # at least one leader
+      - name: robot1          # unique ROS name token [A-Za-z][A-Za-z0-9_]*
+        role: leader          # leader | follower
+        pose: {x: 0.0, y: 0.0, yaw_deg: 0.0}   # base_link (rear axle), each default 0
+        reference: {type: line, speed: 1.0}    # leaders only, required
+      - name: robot2
+        role: follower
+        leader: robot1        # followers only, required: another robot, no cycles
+        separation: 2.0       # L_ijd [m] > 0
+        bearing_deg: 120.0    # ψ_ijd [deg] in [-180, 180]
+
+A robot may set any key of `defaults` (gains of its own role only). Reference types and their
+(required) parameters, speed [m/s] > 0 in all:
+
+    line        speed
+    turn        speed, yaw_rate [rad/s]
+    accel_turn  speed, turn_start [s], turn_angle_deg, angular_acceleration [rad/s²] > 0,
+                max_yaw_rate [rad/s] > 0
+    waypoints   speed, points [[x, y], ...], turn_rate [rad/s] > 0
+
+line, turn and accel_turn take an optional `start: {x, y, yaw_deg}` for the cart, by default the
+leader's initial front point and heading; a waypoint path starts at points[0] heading to points[1].
+
+Every error is a ScenarioError whose message starts with the path of the field at fault, e.g.
+`robots[2].leader: unknown robot 'robot9' (known: robot1, robot2)`. Write exponents with a dot
+(`1.0e-3`): YAML 1.1 reads `1e-3` as a string.
+"""
+
+from copy import deepcopy
+from dataclasses import dataclass, field, fields, replace
+import math
+from pathlib import Path
+import re
+import reprlib
+from typing import Callable, Mapping, NoReturn, Sequence, TypeVar
+
+import yaml
+
+from formation_ros.core.control import CONTROL_MODES, torque_law
+from formation_ros.core.follower import FollowerController, FollowerGains, Slot
+from formation_ros.core.geometry import RobotState
+from formation_ros.core.leader import LeaderController, LeaderGains
+from formation_ros.core.model import Disturbance, Plant, PlantState, RobotModel
+from formation_ros.core.team import Controller, TeamMember
+from formation_ros.core.timing import period_ns
+from formation_ros.core.trajectory import (reference_trajectory, REFERENCE_TYPES,
+                                           ReferenceTrajectory)
+
+T = TypeVar('T')
+Pose = tuple[float, float, float]  # x [m], y [m], yaw [rad]
+
+ROLES = ('leader', 'follower')
+CLOCKS = ('lockstep', 'realtime')
+PLANTS = ('sim', 'external')
+
+_TOP_KEYS = ('name', 'dt', 'duration', 'clock', 'physics_substeps', 'transient', 'defaults',
+             'robots')
+_CHOICES = {'mode': CONTROL_MODES, 'plant': PLANTS}
+_SECTIONS = {'model': RobotModel, 'plant_model': RobotModel, 'leader_gains': LeaderGains,
+             'follower_gains': FollowerGains, 'disturbance': Disturbance}
+_BUILTIN = {'mode': 'computed_torque', 'plant': 'sim'}
+_ROLE_KEYS = {'leader': ('reference', 'leader_gains'),
+              'follower': ('leader', 'separation', 'bearing_deg', 'follower_gains')}
+_REQUIRED = {'leader': ('reference',), 'follower': ('leader', 'separation', 'bearing_deg')}
+_ROBOT_KEYS = ('name', 'role', 'pose', 'mode', 'plant', 'model', 'plant_model', 'disturbance',
+               *_ROLE_KEYS['leader'], *_ROLE_KEYS['follower'])
+_REFERENCE_PARAMS = {
+    'line': ('speed',),
+    'turn': ('speed', 'yaw_rate'),
+    'accel_turn': ('speed', 'turn_start', 'turn_angle_deg', 'angular_acceleration',
+                   'max_yaw_rate'),
+    'waypoints': ('speed', 'points', 'turn_rate'),
+}
+_NAME = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
+_BARE_EXPONENT = re.compile(r'[-+]?\d+(\.\d*)?[eE][-+]?\d+')
+_CORE_PREFIXES = {'gains.': '', 'disturbance_': '', 'waypoints': 'points'}  # core name -> key
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be read; the message starts with the field path."""
+
+
+def _fail(path: str, message: str) -> NoReturn:
+    raise ScenarioError(f'{path}: {message}')
+
+
+def _join(path: str, key: str) -> str:
+    return f'{path}.{key}' if path else key
+
+
+@dataclass(frozen=True)
+class _Range:
+    """The numbers a field accepts."""
+
+    low: float = -math.inf
+    high: float = math.inf
+    open_low: bool = False
+
+    def check(self, value: float, path: str) -> float:
+        """Return value, or fail when it is outside the range."""
+        above = value > self.low if self.open_low else value >= self.low
+        if not (above and value <= self.high):
+            _fail(path, f'must be {self}, got {value:g}')
+        return value
+
+    def __str__(self) -> str:
+        if math.isinf(self.high):
+            return f'{">" if self.open_low else ">="} {self.low:g}'
+        return f'in {"(" if self.open_low else "["}{self.low:g}, {self.high:g}]'
+
+
+_ANY = _Range()
+_POSITIVE = _Range(0.0, open_low=True)
+_NON_NEGATIVE = _Range(0.0)
+_PARAM_RANGES = {'speed': _POSITIVE, 'yaw_rate': _ANY, 'turn_start': _NON_NEGATIVE,
+                 'turn_angle_deg': _ANY, 'angular_acceleration': _POSITIVE,
+                 'max_yaw_rate': _POSITIVE, 'turn_rate': _POSITIVE}
+
+
+def _describe(value: object) -> str:
+    if value is None:
+        return 'null'
+    text = f'{type(value).__name__} {reprlib.repr(value)}'
+    if isinstance(value, str) and _BARE_EXPONENT.fullmatch(value):
+        text += ' (YAML 1.1 reads 1e-3 as a string: write 1.0e-3)'
+    return text
+
+
+def _mapping(value: object, path: str) -> dict:
+    if not isinstance(value, dict):
+        _fail(path, f'must be a mapping, got {_describe(value)}')
+    for key in value:
+        if not isinstance(key, str):
+            _fail(path, f'keys must be strings, got {_describe(key)}')
+    return value
+
+
+def _known(data: Mapping[str, object], path: str, allowed: Sequence[str]) -> None:
+    for key in data:
+        if key not in allowed:
+            _fail(_join(path, key), f'unknown key (allowed: {", ".join(allowed)})')
+
+
+def _require(data: Mapping[str, object], path: str, required: Sequence[str]) -> None:
+    for key in required:
+        if key not in data:
+            _fail(_join(path, key), 'required key is missing')
+
+
+def _list(value: object, path: str) -> list | tuple:
+    if not isinstance(value, (list, tuple)):
+        _fail(path, f'must be a list, got {_describe(value)}')
+    return value
+
+
+def _number(value: object, path: str, bounds: _Range = _ANY) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        _fail(path, f'must be a number, got {_describe(value)}')
+    if not math.isfinite(value):
+        _fail(path, f'must be finite, got {value}')
+    return bounds.check(float(value), path)
+
+
+def _numbers(value: object, path: str, count: int) -> tuple[float, ...]:
+    items = _list(value, path)
+    if len(items) != count:
+        _fail(path, f'must be a list of {count} numbers, got {len(items)}')
+    return tuple(_number(item, f'{path}[{index}]') for index, item in enumerate(items))
+
+
+def _integer(value: object, path: str, bounds: _Range) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        _fail(path, f'must be an integer, got {_describe(value)}')
+    bounds.check(value, path)
+    return value
+
+
+def _choice(value: object, path: str, options: Sequence[str]) -> str:
+    if not isinstance(value, str) or value not in options:
+        _fail(path, f'must be one of {", ".join(options)}, got {_describe(value)}')
+    return value
+
+
+def _name(value: object, path: str) -> str:
+    if not isinstance(value, str) or not _NAME.fullmatch(value):
+        _fail(path, f'must be a name [A-Za-z][A-Za-z0-9_]* (a ROS name token), '
+                    f'got {_describe(value)}')
+    return value
+
+
+def _locate(message: str, path: str, origins: Mapping[str, str]) -> str:
+    """A core ValueError's message ('mass: must be > 0') with the path of the field it names."""
+    name, sep, text = message.partition(': ')
+    if not sep or ' ' in name:
+        return f'{path}: {message}'
+    for prefix, key in _CORE_PREFIXES.items():
+        if name.startswith(prefix):
+            name = key + name.removeprefix(prefix)
+    key = re.match(r'\w*', name).group()  # the name may carry an index: points[2]
+    return f'{_join(origins.get(key, path), name)}: {text}'
+
+
+def _built(build: Callable[[], T], path: str, origins: Mapping[str, str] | None = None) -> T:
+    """build(), with a core ValueError re-raised as a ScenarioError naming the field."""
+    try:
+        return build()
+    except ValueError as error:
+        raise ScenarioError(_locate(str(error), path, origins or {})) from None
+
+
+@dataclass(frozen=True)
+class _Values:
+    """Validated fields of a core dataclass and the path of the mapping that set each."""
+
+    values: dict[str, object]
+    origins: dict[str, str]
+
+    def over(self, top: '_Values') -> '_Values':
+        """These values with `top`'s on top."""
+        return _Values({**self.values, **top.values}, {**self.origins, **top.origins})
+
+    def build(self, cls: Callable[..., T], path: str) -> T:
+        """cls(**values); a field not set by any mapping is reported under `path`."""
+        return _built(lambda: cls(**self.values), path, self.origins)
+
+
+def _overrides(cls: type, value: object, path: str) -> _Values:
+    """A mapping of some of the fields of dataclass `cls`, typed like the fields' defaults."""
+    data = _mapping(value, path)
+    defaults = {item.name: item.default for item in fields(cls)}
+    _known(data, path, tuple(defaults))
+    values = {key: _numbers(item, _join(path, key), len(defaults[key]))
+              if isinstance(defaults[key], tuple) else _number(item, _join(path, key))
+              for key, item in data.items()}
+    return _Values(values, dict.fromkeys(values, path))
+
+
+@dataclass(frozen=True)
+class _Shared:
+    """The keys `defaults` and a robot share, validated, before merging."""
+
+    choices: dict[str, str]
+    sections: dict[str, _Values]
+
+    def over(self, top: '_Shared') -> '_Shared':
+        """These keys with `top`'s on top."""
+        return _Shared({**self.choices, **top.choices},
+                       {key: values.over(top.sections[key])
+                        for key, values in self.sections.items()})
+
+    def build(self, key: str, path: str) -> object:
+        """The core dataclass of section `key` of the robot at `path`."""
+        return self.sections[key].build(_SECTIONS[key], f'{path}.{key}')
+
+
+def _shared(data: Mapping[str, object], path: str) -> _Shared:
+    return _Shared({key: _choice(data[key], _join(path, key), options)
+                    for key, options in _CHOICES.items() if key in data},
+                   {key: _overrides(cls, data.get(key, {}), _join(path, key))
+                    for key, cls in _SECTIONS.items()})
+
+
+def _pose(value: object, path: str) -> Pose:
+    data = _mapping(value, path)
+    _known(data, path, ('x', 'y', 'yaw_deg'))
+    x, y, yaw_deg = (_number(data.get(key, 0.0), _join(path, key))
+                     for key in ('x', 'y', 'yaw_deg'))
+    return (x, y, math.radians(yaw_deg))
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """A leader's reference cart: a type of trajectory.REFERENCE_TYPES and its parameters."""
+
+    type: str  # noqa: A003  line | turn | accel_turn | waypoints
+    params: dict  # keyword arguments of trajectory.reference_trajectory (SI, rad), no start
+    start: Pose | None = None  # the cart's start when the scenario fixes it (waypoints always do)
+
+    def kwargs(self) -> dict:
+        """The keyword arguments of trajectory.reference_trajectory but `start`."""
+        return {'kind': self.type, **self.params}
+
+    def build(self, start: Pose) -> ReferenceTrajectory:
+        """The trajectory of a cart starting at `start` (a waypoint path ignores it)."""
+        return reference_trajectory(start=start, **self.kwargs())
+
+
+def _reference_param(key: str, value: object, path: str) -> tuple[str, object]:
+    """A keyword argument of reference_trajectory: points as waypoints, *_deg in radians."""
+    if key == 'points':
+        pairs = (_numbers(item, f'{path}[{index}]', 2)
+                 for index, item in enumerate(_list(value, path)))
+        return 'waypoints', tuple(pairs)
+    number = _number(value, path, _PARAM_RANGES[key])
+    if key.endswith('_deg'):
+        return key.removesuffix('_deg'), math.radians(number)
+    return key, number
+
+
+def _reference(value: object, path: str) -> ReferenceSpec:
+    data = _mapping(value, path)
+    _require(data, path, ('type',))
+    kind = _choice(data['type'], f'{path}.type', REFERENCE_TYPES)
+    names = _REFERENCE_PARAMS[kind]
+    _known(data, path, ('type', *names) if kind == 'waypoints' else ('type', *names, 'start'))
+    _require(data, path, names)
+    params = dict(_reference_param(key, data[key], _join(path, key)) for key in names)
+    start = _pose(data['start'], f'{path}.start') if 'start' in data else None
+    spec = ReferenceSpec(kind, params, start)
+    trajectory = _built(lambda: spec.build(start or (0.0, 0.0, 0.0)), path)
+    if kind != 'waypoints':
+        return spec
+    first = trajectory.sample(0.0)
+    return replace(spec, start=(first.x, first.y, first.yaw))
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """One robot of a scenario, every default applied."""
+
+    name: str
+    role: str  # leader | follower
+    leader: str | None  # the robot it follows (followers)
+    slot: Slot | None  # L_ijd, ψ_ijd (followers)
+    pose: RobotState  # initial base_link pose, at rest
+    mode: str  # one of control.CONTROL_MODES
+    model: RobotModel  # what its controller assumes
+    plant_model: RobotModel  # what its simulated plant has
+    disturbance: Disturbance
+    leader_gains: LeaderGains | None  # leaders
+    follower_gains: FollowerGains | None  # followers
+    plant: str  # sim | external
+    reference: ReferenceSpec | None  # leaders
+
+
+def _leader_fields(data: Mapping[str, object], path: str, shared: _Shared) -> dict[str, object]:
+    return {'leader': None, 'slot': None, 'leader_gains': shared.build('leader_gains', path),
+            'follower_gains': None,
+            'reference': _reference(data['reference'], f'{path}.reference')}
+
+
+def _follower_fields(data: Mapping[str, object], path: str,
+                     shared: _Shared) -> dict[str, object]:
+    separation = _number(data['separation'], f'{path}.separation')
+    bearing = _number(data['bearing_deg'], f'{path}.bearing_deg', _Range(-180.0, 180.0))
+    return {'leader': _name(data['leader'], f'{path}.leader'),
+            'slot': _built(lambda: Slot(separation, math.radians(bearing)), path),
+            'leader_gains': None, 'follower_gains': shared.build('follower_gains', path),
+            'reference': None}
+
+
+_ROLE_FIELDS = {'leader': _leader_fields, 'follower': _follower_fields}
+
+
+def _robot(value: object, path: str, inherited: _Shared) -> RobotSpec:
+    data = _mapping(value, path)
+    _known(data, path, _ROBOT_KEYS)
+    _require(data, path, ('name', 'role'))
+    name = _name(data['name'], f'{path}.name')
+    role = _choice(data['role'], f'{path}.role', ROLES)
+    (other,) = (candidate for candidate in ROLES if candidate != role)
+    for key in _ROLE_KEYS[other]:
+        if key in data:
+            _fail(_join(path, key), f'not allowed for a {role}, only for a {other}')
+    _require(data, path, _REQUIRED[role])
+    shared = inherited.over(_shared(data, path))
+    model = shared.build('model', path)
+    plant = shared.sections['plant_model']
+    return RobotSpec(
+        name=name, role=role, pose=RobotState(*_pose(data.get('pose', {}), f'{path}.pose')),
+        mode=shared.choices['mode'], model=model,
+        plant_model=_built(lambda: replace(model, **plant.values), f'{path}.plant_model',
+                           plant.origins),
+        disturbance=shared.build('disturbance', path),
+        plant=shared.choices['plant'], **_ROLE_FIELDS[role](data, path, shared))
+
+
+def _names(robots: Sequence[RobotSpec]) -> str:
+    return ', '.join(robot.name for robot in robots)
+
+
+def _check_names(robots: Sequence[RobotSpec]) -> None:
+    first: dict[str, int] = {}
+    for index, robot in enumerate(robots):
+        if robot.name in first:
+            _fail(f'robots[{index}].name', f'duplicate robot name {robot.name!r} '
+                                           f'(first at robots[{first[robot.name]}])')
+        first[robot.name] = index
+
+
+def _check_leaders(robots: Sequence[RobotSpec]) -> None:
+    if not any(robot.role == 'leader' for robot in robots):
+        _fail('robots', 'no robot has role leader')
+    known = {robot.name for robot in robots}
+    for index, robot in enumerate(robots):
+        path = f'robots[{index}].leader'
+        if robot.leader == robot.name:
+            _fail(path, f'{robot.name} cannot lead itself')
+        if robot.leader is not None and robot.leader not in known:
+            _fail(path, f'unknown robot {robot.leader!r} (known: {_names(robots)})')
+
+
+def _leader_cycle(robot: RobotSpec, by_name: Mapping[str, RobotSpec]) -> tuple[str, ...]:
+    """The names round the leader cycle through `robot` from it, () when it is on none."""
+    chain = [robot.name]
+    leader = robot.leader
+    while leader is not None and leader not in chain:
+        chain.append(leader)
+        leader = by_name[leader].leader
+    return (*chain, leader) if leader == robot.name else ()
+
+
+def _check_cycles(robots: Sequence[RobotSpec]) -> None:
+    by_name = {robot.name: robot for robot in robots}
+    for index, robot in enumerate(robots):
+        cycle = _leader_cycle(robot, by_name)
+        if cycle:
+            _fail(f'robots[{index}].leader', f'leader cycle {" -> ".join(cycle)}')
+
+
+def _team(top: Mapping[str, object]) -> tuple[RobotSpec, ...]:
+    """The robots of a scenario mapping, defaults applied, leaders checked."""
+    defaults = _mapping(top.get('defaults', {}), 'defaults')
+    _known(defaults, 'defaults', (*_CHOICES, *_SECTIONS))
+    inherited = _shared(_BUILTIN, '').over(_shared(defaults, 'defaults'))
+    items = _list(top['robots'], 'robots')
+    if not items:
+        _fail('robots', 'must list at least one robot')
+    robots = tuple(_robot(item, f'robots[{index}]', inherited) for index, item in enumerate(items))
+    for check in (_check_names, _check_leaders, _check_cycles):
+        check(robots)
+    return robots
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario."""
+
+    name: str
+    dt: float  # control period [s]
+    duration: float  # [s]
+    clock: str  # lockstep | realtime
+    physics_substeps: int
+    transient: float  # [s] metrics ignore t < transient
+    robots: tuple[RobotSpec, ...]
+    source: str  # the file (or label) it was read from
+    data: dict = field(repr=False, compare=False)  # the mapping it was parsed from
+
+    @property
+    def dt_ns(self) -> int:
+        """The control period in integer nanoseconds."""
+        return period_ns(self.dt)
+
+    @property
+    def steps(self) -> int:
+        """Sampling instants in the run."""
+        return round(self.duration / self.dt)
+
+    def robot(self, name: str) -> RobotSpec:
+        """The robot called `name`."""
+        for robot in self.robots:
+            if robot.name == name:
+                return robot
+        raise ScenarioError(f'robots: no robot named {name!r} (known: {_names(self.robots)})')
+
+    def leaders(self) -> tuple[RobotSpec, ...]:
+        """The formation leaders, in file order."""
+        return self._with_role('leader')
+
+    def followers(self) -> tuple[RobotSpec, ...]:
+        """The followers, in file order."""
+        return self._with_role('follower')
+
+    def _with_role(self, role: str) -> tuple[RobotSpec, ...]:
+        return tuple(robot for robot in self.robots if robot.role == role)
+
+    def _path(self, robot: RobotSpec) -> str:
+        return f'robots[{self.robots.index(robot)}]'
+
+    def reference_start(self, robot: RobotSpec) -> Pose:
+        """Where a leader's cart starts: its reference's start, else the leader's front point."""
+        if robot.reference is None:
+            _fail(f'{self._path(robot)}.reference', f'{robot.name} is a follower')
+        if robot.reference.start is not None:
+            return robot.reference.start
+        return (*robot.pose.front_point(robot.model.front_offset), robot.pose.yaw)
+
+    def controller(self, robot: RobotSpec) -> Controller:
+        """The core controller of a robot."""
+        gains = robot.leader_gains or robot.follower_gains
+        law = torque_law(robot.mode, robot.model, gains.k4)
+        if robot.role == 'leader':
+            return LeaderController(robot.model, gains, robot.reference.build(
+                self.reference_start(robot)), law)
+        return FollowerController(robot.model, self.robot(robot.leader).model, gains, robot.slot,
+                                  law)
+
+    def team_members(self) -> list[TeamMember]:
+        """The scenario as a core TeamSimulation team (every plant must be 'sim')."""
+        for robot in self.robots:
+            if robot.plant != 'sim':
+                _fail(f'{self._path(robot)}.plant', f'{robot.name} has an {robot.plant} plant, '
+                                                    'which cannot be simulated by the core')
+        return [TeamMember(robot.name, self.controller(robot),
+                           Plant(robot.plant_model, self.physics_substeps, robot.disturbance),
+                           PlantState(robot.pose), robot.leader)
+                for robot in self.robots]
+
+    def with_overrides(self, duration: float | None = None,
+                       clock: str | None = None) -> 'Scenario':
+        """The scenario re-read with command-line overrides (a default transient follows)."""
+        overrides = {key: value for key, value in (('duration', duration), ('clock', clock))
+                     if value is not None}
+        return parse_scenario({**self.data, **overrides}, self.source)
+
+
+def parse_scenario(data: object, source: str = '<scenario>') -> Scenario:
+    """Validate a scenario mapping (as yaml.safe_load returns it)."""
+    top = _mapping(data, source)
+    _known(top, '', _TOP_KEYS)
+    _require(top, '', ('dt', 'duration', 'robots'))
+    name = top.get('name', Path(source).stem)
+    if not isinstance(name, str) or not name:
+        _fail('name', f'must be a non-empty string, got {_describe(name)}')
+    dt = _number(top['dt'], 'dt', _Range(0.0, 0.1, open_low=True))
+    _built(lambda: period_ns(dt), '')
+    duration = _number(top['duration'], 'duration', _POSITIVE)
+    if duration < dt:
+        _fail('duration', f'must be >= dt = {dt:g}, got {duration:g}')
+    transient = _number(top.get('transient', duration / 3.0), 'transient', _NON_NEGATIVE)
+    if transient >= duration:
+        _fail('transient', f'must be < duration = {duration:g}, got {transient:g}')
+    clock = _choice(top.get('clock', 'lockstep'), 'clock', CLOCKS)
+    substeps = _integer(top.get('physics_substeps', 10), 'physics_substeps', _Range(1))
+    return Scenario(name, dt, duration, clock, substeps, transient, _team(top), source,
+                    deepcopy(top))
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding='utf-8')
+    except OSError as error:
+        raise ScenarioError(f'{path}: cannot read the scenario: {error.strerror}') from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ScenarioError(f'{path}: not valid YAML: {error}') from None
+    return parse_scenario(data, str(path))

@@ -1,0 +1,136 @@
+"""Parameter declaration shared by the nodes: every parameter has a default and a descriptor.
+
+Values outside a descriptor's range are refused by rclpy itself at declaration, with a message that
+names the parameter; cross-parameter rules are checked by the core dataclasses and re-raised here as
+ParameterError naming the parameter.
+"""
+
+from typing import Callable, Sequence, TypeVar
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from formation_ros.core.follower import FollowerGains
+from formation_ros.core.leader import LeaderGains
+from formation_ros.core.model import RobotModel
+
+T = TypeVar('T')
+
+# Parameters rclpy itself may receive for any node.
+_BUILTIN_PARAMETERS = {'use_sim_time', 'start_type_description_service'}
+
+
+class ParameterError(ValueError):
+    """A parameter value (or combination) that a node refuses at start-up."""
+
+
+def declare_float(node: Node, name: str, default: float, description: str,
+                  low: float = -1e9, high: float = 1e9) -> float:
+    """Declare a read-only double in [low, high]."""
+    descriptor = ParameterDescriptor(
+        description=description, read_only=True,
+        floating_point_range=[FloatingPointRange(from_value=low, to_value=high, step=0.0)])
+    return node.declare_parameter(name, float(default), descriptor).value
+
+
+def declare_int(node: Node, name: str, default: int, description: str, low: int,
+                high: int) -> int:
+    """Declare a read-only integer in [low, high]."""
+    descriptor = ParameterDescriptor(
+        description=description, read_only=True,
+        integer_range=[IntegerRange(from_value=low, to_value=high, step=1)])
+    return node.declare_parameter(name, default, descriptor).value
+
+
+def declare_bool(node: Node, name: str, default: bool, description: str) -> bool:
+    """Declare a read-only bool."""
+    descriptor = ParameterDescriptor(description=description, read_only=True)
+    return node.declare_parameter(name, default, descriptor).value
+
+
+def declare_string(node: Node, name: str, default: str, description: str,
+                   choices: Sequence[str] = ()) -> str:
+    """Declare a read-only string, optionally one of `choices`."""
+    if choices:
+        description = f'{description} One of: {", ".join(choices)}.'
+    descriptor = ParameterDescriptor(description=description, read_only=True)
+    value = node.declare_parameter(name, default, descriptor).value
+    if choices and value not in choices:
+        raise ParameterError(f"{name}: unknown value '{value}'; expected one of {list(choices)}")
+    return value
+
+
+def declare_floats(node: Node, name: str, default: Sequence[float], description: str,
+                   lengths: Sequence[int] | None = None) -> list[float]:
+    """Declare a read-only double array whose length is one of `lengths` (any when None)."""
+    descriptor = ParameterDescriptor(description=description, read_only=True)
+    # An empty default would be typed as a byte array: declare the type instead (value None).
+    declared = node.declare_parameter(
+        name, [float(x) for x in default] if default else Parameter.Type.DOUBLE_ARRAY,
+        descriptor).value
+    value = list(declared) if declared is not None else []
+    if lengths is not None and len(value) not in lengths:
+        raise ParameterError(f'{name}: needs {" or ".join(map(str, lengths))} values, '
+                             f'got {len(value)}')
+    return value
+
+
+def build(prefix: str, factory: Callable[..., T], **values: object) -> T:
+    """Call a core constructor, re-raising its ValueError with the parameter prefix."""
+    try:
+        return factory(**values)
+    except ValueError as error:
+        raise ParameterError(f'{prefix}{error}') from None
+
+
+def declare_model(node: Node, prefix: str = '',
+                  defaults: RobotModel = RobotModel()) -> RobotModel:
+    """Declare the robot model parameters (paper defaults, Paper 1 §V) under `prefix`."""
+    def number(name: str, description: str, low: float, high: float) -> float:
+        return declare_float(node, prefix + name, getattr(defaults, name), description, low, high)
+
+    return build(
+        prefix, RobotModel,
+        mass=number('mass', 'Robot mass m [kg].', 1e-3, 1e4),
+        inertia=number('inertia', 'Yaw inertia I about the front point (the thesis\' I) '
+                       '[kg m^2]; must exceed mass * front_offset^2.', 1e-6, 1e4),
+        wheel_radius=number('wheel_radius', 'Wheel radius r [m].', 1e-3, 10.0),
+        half_track=number('half_track', 'Half the axle track R [m].', 1e-3, 10.0),
+        front_offset=number('front_offset', 'Distance d from the rear axle (base_link) to the '
+                            'controlled front point [m].', 1e-3, 10.0),
+        friction=tuple(declare_floats(
+            node, prefix + 'friction', defaults.friction,
+            'Friction mu1..mu4: F = [mu1 sgn(v) + mu2 v, mu3 sgn(w) + mu4 w] [N, N s/m, N m, '
+            'N m s/rad].', (4,))),
+        sign_band=number('sign_band', 'Width of the smoothed sgn() in friction [m/s, rad/s].',
+                         0.0, 1.0),
+        max_wheel_torque=number('max_wheel_torque', 'Wheel torque limit [N m].', 1e-6, 1e6))
+
+
+def declare_leader_gains(node: Node) -> LeaderGains:
+    """Table I leader gains k_i1..k_i4."""
+    defaults = LeaderGains()
+    return build('', LeaderGains, **{
+        name: declare_float(node, name, getattr(defaults, name), f'Leader gain k_i{name[1]} '
+                            '(Paper 1 eq 51-52, Table I).', 1e-9, 1e6)
+        for name in ('k1', 'k2', 'k3', 'k4')})
+
+
+def declare_follower_gains(node: Node) -> FollowerGains:
+    """Table I follower gains k1..k4, kv."""
+    defaults = FollowerGains()
+    return build('', FollowerGains, **{
+        name: declare_float(node, name, getattr(defaults, name), f'Follower gain {name} '
+                            '(Paper 1 eq 26-28, 43, Table I).', 1e-9, 1e6)
+        for name in ('k1', 'k2', 'k3', 'k4', 'kv')})
+
+
+def reject_unknown_overrides(node: Node) -> None:
+    """Refuse parameters given on the command line or in a file that the node never declared."""
+    overrides = getattr(node, '_parameter_overrides', {})  # rclpy keeps no public accessor
+    unknown = sorted(name for name in overrides
+                     if name not in _BUILTIN_PARAMETERS and not node.has_parameter(name))
+    if unknown:
+        raise ParameterError(f'{", ".join(unknown)}: unknown parameter(s) of '
+                             f'{node.get_fully_qualified_name()}')

@@ -1,0 +1,436 @@
+"""Scenario files: validation messages, merging, references, the core team and the configs."""
+
+import copy
+from dataclasses import replace
+import math
+from pathlib import Path
+
+import pytest
+
+from formation_ros.core.control import ComputedTorque, PerfectVelocityTracking
+from formation_ros.core.follower import FollowerController, FollowerGains, Slot, target_point
+from formation_ros.core.geometry import rear_from_front, RobotState, wrap_angle
+from formation_ros.core.leader import LeaderController, LeaderGains
+from formation_ros.core.model import Disturbance, RobotModel
+from formation_ros.core.team import TeamSimulation
+from formation_ros.orchestrator.scenario import (load_scenario, parse_scenario, RobotSpec,
+                                                 Scenario, ScenarioError)
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
+DELETE = object()
+MINIMAL = {
+    'dt': 0.01,
+    'duration': 1.0,
+    'robots': [
+        {'name': 'robot1', 'role': 'leader', 'reference': {'type': 'line', 'speed': 1.0}},
+        {'name': 'robot2', 'role': 'follower', 'leader': 'robot1', 'separation': 2.0,
+         'bearing_deg': 120.0},
+        {'name': 'robot3', 'role': 'follower', 'leader': 'robot2', 'separation': 2.0,
+         'bearing_deg': -120.0},
+    ],
+}
+
+
+def scenario_data(*changes: tuple[tuple, object]) -> dict:
+    """A deep copy of MINIMAL with values set (or DELETEd) at key paths."""
+    data = copy.deepcopy(MINIMAL)
+    for path, value in changes:
+        parent = data
+        for key in path[:-1]:
+            parent = parent[key]
+        if value is DELETE:
+            del parent[path[-1]]
+        else:
+            parent[path[-1]] = value
+    return data
+
+
+def parse(*changes: tuple[tuple, object]) -> Scenario:
+    return parse_scenario(scenario_data(*changes))
+
+
+FOLLOWER_OF_3 = {'name': 'robot1', 'role': 'follower', 'leader': 'robot3', 'separation': 2.0,
+                 'bearing_deg': 180.0}
+REFERENCE = ('robots', 0, 'reference')
+BAD = [
+    # top level
+    (('colour',), 'red', r'^colour: unknown key \(allowed: name, dt, duration, clock, '),
+    (('dt',), DELETE, r'^dt: required key is missing'),
+    (('dt',), '0.01', r"^dt: must be a number, got str '0.01'"),
+    (('dt',), True, r'^dt: must be a number, got bool'),
+    (('dt',), math.nan, r'^dt: must be finite, got nan'),
+    (('dt',), 0.0, r'^dt: must be in \(0, 0.1\], got 0'),
+    (('dt',), 0.5, r'^dt: must be in \(0, 0.1\], got 0.5'),
+    (('dt',), 1e-7, r'^dt: must be >= 1e-6 s'),
+    (('duration',), -math.inf, r'^duration: must be finite'),
+    (('duration',), 0.005, r'^duration: must be >= dt = 0.01, got 0.005'),
+    (('clock',), 'fast', r"^clock: must be one of lockstep, realtime, got str 'fast'"),
+    (('physics_substeps',), 0, r'^physics_substeps: must be >= 1, got 0'),
+    (('physics_substeps',), 2.5, r'^physics_substeps: must be an integer, got float 2.5'),
+    (('transient',), 1.0, r'^transient: must be < duration = 1, got 1'),
+    (('transient',), -0.1, r'^transient: must be >= 0'),
+    (('name',), '', r'^name: must be a non-empty string'),
+    (('robots',), [], r'^robots: must list at least one robot'),
+    (('robots',), {'robot1': {}}, r'^robots: must be a list, got dict'),
+    # defaults
+    (('defaults',), [], r'^defaults: must be a mapping, got list'),
+    (('defaults',), {'speed': 1.0}, r'^defaults.speed: unknown key \(allowed: mode, plant, '),
+    (('defaults',), {'mode': 'magic'},
+     r"^defaults.mode: must be one of computed_torque, kinematic, got str 'magic'"),
+    (('defaults',), {'model': {'mass': -1.0}}, r'^defaults.model.mass: must be > 0, got -1.0'),
+    (('defaults',), {'model': {'weight': 1.0}},
+     r'^defaults.model.weight: unknown key \(allowed: mass, inertia, wheel_radius, '),
+    (('defaults',), {'leader_gains': {'k1': 0.0}},
+     r'^defaults.leader_gains.k1: must be > 0, got 0.0'),
+    (('defaults',), {'follower_gains': {'kv': '1'}},
+     r'^defaults.follower_gains.kv: must be a number, got str'),
+    (('defaults',), {'disturbance': {'amplitude': [1.0]}},
+     r'^defaults.disturbance.amplitude: must be a list of 2 numbers, got 1'),
+    # robots
+    (('robots', 0, 'colour'), 'red', r'^robots\[0\].colour: unknown key \(allowed: name, role, '),
+    (('robots', 1), 'robot2', r"^robots\[1\]: must be a mapping, got str 'robot2'"),
+    (('robots', 1, 'name'), DELETE, r'^robots\[1\].name: required key is missing'),
+    (('robots', 1, 'name'), 'robot-2', r"^robots\[1\].name: must be a name .*got str 'robot-2'"),
+    (('robots', 2, 'name'), 'robot1',
+     r"^robots\[2\].name: duplicate robot name 'robot1' \(first at robots\[0\]\)"),
+    (('robots', 1, 'role'), 'boss', r'^robots\[1\].role: must be one of leader, follower'),
+    (('robots', 0, 'leader'), 'robot2', r'^robots\[0\].leader: not allowed for a leader'),
+    (('robots', 0, 'follower_gains'), {}, r'^robots\[0\].follower_gains: not allowed for a lea'),
+    (('robots', 1, 'reference'), {}, r'^robots\[1\].reference: not allowed for a follower'),
+    (REFERENCE, DELETE, r'^robots\[0\].reference: required key is missing'),
+    (('robots', 1, 'leader'), DELETE, r'^robots\[1\].leader: required key is missing'),
+    (('robots', 1, 'separation'), DELETE, r'^robots\[1\].separation: required key is missing'),
+    (('robots', 1, 'bearing_deg'), DELETE, r'^robots\[1\].bearing_deg: required key is missing'),
+    (('robots', 1, 'separation'), -1.0, r'^robots\[1\].separation: must be > 0, got -1.0'),
+    (('robots', 1, 'bearing_deg'), 200.0, r'^robots\[1\].bearing_deg: must be in \[-180, 180\]'),
+    (('robots', 1, 'bearing_deg'), math.inf, r'^robots\[1\].bearing_deg: must be finite'),
+    (('robots', 2, 'leader'), 'robot9',
+     r"^robots\[2\].leader: unknown robot 'robot9' \(known: robot1, robot2, robot3\)"),
+    (('robots', 2, 'leader'), 'robot3', r'^robots\[2\].leader: robot3 cannot lead itself'),
+    (('robots', 1, 'leader'), 'robot3',
+     r'^robots\[1\].leader: leader cycle robot2 -> robot3 -> robot2'),
+    (('robots', 0), FOLLOWER_OF_3, r'^robots: no robot has role leader'),
+    (('robots', 1, 'pose'), {'x': 1.0, 'z': 0.0},
+     r'^robots\[1\].pose.z: unknown key \(allowed: x, y, yaw_deg\)'),
+    (('robots', 1, 'pose'), {'yaw_deg': math.nan}, r'^robots\[1\].pose.yaw_deg: must be finite'),
+    (('robots', 1, 'pose'), {'x': None}, r'^robots\[1\].pose.x: must be a number, got null'),
+    (('robots', 1, 'model'), {'friction': [0.5, 0.25, 0.75]},
+     r'^robots\[1\].model.friction: must be a list of 4 numbers, got 3'),
+    (('robots', 1, 'model'), {'friction': [0.5, 0.25, 0.75, 'x']},
+     r'^robots\[1\].model.friction\[3\]: must be a number'),
+    (('robots', 1, 'model'), {'friction': [0.5, 0.25, 0.75, -1.0]},
+     r'^robots\[1\].model.friction: coefficients must be finite and >= 0'),
+    (('robots', 0, 'model'), {'mass': -1.0}, r'^robots\[0\].model.mass: must be > 0, got -1.0'),
+    (('robots', 0, 'model'), {'inertia': 1.0}, r'^robots\[0\].model.inertia: must exceed'),
+    (('robots', 0, 'model'), {'sign_band': '1e-3'},
+     r"^robots\[0\].model.sign_band: must be a number, got str '1e-3' \(YAML 1.1"),
+    (('robots', 0, 'plant_model'), {'mass': 20.0},
+     r'^robots\[0\].plant_model.inertia: must exceed mass \* front_offset'),
+    (('robots', 0, 'plant_model'), {'mass': 0.0},
+     r'^robots\[0\].plant_model.mass: must be > 0, got 0.0'),
+    (('robots', 0, 'disturbance'), {'frequency': -1.0},
+     r'^robots\[0\].disturbance.frequency: must be >= 0, got -1.0'),
+    (('robots', 0, 'disturbance'), {'phase': 1.0},
+     r'^robots\[0\].disturbance.phase: unknown key \(allowed: amplitude, frequency\)'),
+    (('robots', 0, 'leader_gains'), {'k4': -1.0},
+     r'^robots\[0\].leader_gains.k4: must be > 0, got -1.0'),
+    (('robots', 1, 'follower_gains'), {'k5': 1.0},
+     r'^robots\[1\].follower_gains.k5: unknown key \(allowed: k1, k2, k3, k4, kv\)'),
+    (('robots', 0, 'mode'), 'nn', r'^robots\[0\].mode: must be one of computed_torque, kinem'),
+    (('robots', 0, 'plant'), 'gazebo', r'^robots\[0\].plant: must be one of sim, external'),
+    # references
+    (REFERENCE, {'speed': 1.0}, r'^robots\[0\].reference.type: required key is missing'),
+    (REFERENCE, {'type': 'spiral'},
+     r'^robots\[0\].reference.type: must be one of line, turn, accel_turn, waypoints'),
+    (REFERENCE, {'type': 'line', 'speed': 1.0, 'yaw_rate': 0.1},
+     r'^robots\[0\].reference.yaw_rate: unknown key \(allowed: type, speed, start\)'),
+    (REFERENCE, {'type': 'line'}, r'^robots\[0\].reference.speed: required key is missing'),
+    (REFERENCE, {'type': 'line', 'speed': 0.0}, r'^robots\[0\].reference.speed: must be > 0'),
+    (REFERENCE, {'type': 'line', 'speed': 1.0, 'start': {'x': 'a'}},
+     r'^robots\[0\].reference.start.x: must be a number'),
+    (REFERENCE, {'type': 'turn', 'speed': 1.0},
+     r'^robots\[0\].reference.yaw_rate: required key is missing'),
+    (REFERENCE, {'type': 'accel_turn', 'speed': 1.0, 'turn_start': 2.0, 'turn_angle_deg': 90.0,
+                 'angular_acceleration': 0.0, 'max_yaw_rate': 0.2},
+     r'^robots\[0\].reference.angular_acceleration: must be > 0'),
+    (REFERENCE, {'type': 'accel_turn', 'speed': 1.0, 'turn_start': -2.0, 'turn_angle_deg': 90.0,
+                 'angular_acceleration': 0.1, 'max_yaw_rate': 0.2},
+     r'^robots\[0\].reference.turn_start: must be >= 0'),
+    (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5, 'points': [[0, 0], [1, 0]],
+                 'start': {}},
+     r'^robots\[0\].reference.start: unknown key \(allowed: type, speed, points, turn_rate\)'),
+    (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5, 'points': [[0, 0]]},
+     r'^robots\[0\].reference.points: need at least two points'),
+    (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5, 'points': [[0, 0], [1]]},
+     r'^robots\[0\].reference.points\[1\]: must be a list of 2 numbers, got 1'),
+    (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5, 'points': 'a'},
+     r'^robots\[0\].reference.points: must be a list'),
+    (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5,
+                 'points': [[0, 0], [0, 0]]},
+     r'^robots\[0\].reference.points\[1\]: repeats the previous point'),
+    (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5,
+                 'points': [[0, 0], [1, 0], [1, 1]]},
+     r'^robots\[0\].reference.points\[0\]..\[1\]: the leg is 1 m but'),
+    (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.0, 'points': [[0, 0], [1, 0]]},
+     r'^robots\[0\].reference.turn_rate: must be > 0'),
+]
+
+
+@pytest.mark.parametrize(('path', 'value', 'match'), BAD)
+def test_bad_field_is_named(path: tuple, value: object, match: str) -> None:
+    with pytest.raises(ScenarioError, match=match):
+        parse((path, value))
+
+
+def test_minimal_scenario_defaults() -> None:
+    scenario = parse()
+    assert scenario.name == '<scenario>'
+    assert (scenario.clock, scenario.physics_substeps) == ('lockstep', 10)
+    assert scenario.transient == pytest.approx(1.0 / 3.0)
+    assert (scenario.dt_ns, scenario.steps) == (10_000_000, 100)
+    leader, follower, _ = scenario.robots
+    assert leader == RobotSpec(
+        name='robot1', role='leader', leader=None, slot=None, pose=RobotState(0.0, 0.0, 0.0),
+        mode='computed_torque', model=RobotModel(), plant_model=RobotModel(),
+        disturbance=Disturbance(), leader_gains=LeaderGains(), follower_gains=None, plant='sim',
+        reference=leader.reference)
+    assert (follower.leader, follower.slot) == ('robot1', Slot(2.0, math.radians(120.0)))
+    assert (follower.leader_gains, follower.follower_gains) == (None, FollowerGains())
+
+
+@pytest.mark.parametrize('data', [[], None, 'dt: 1', 3.0])
+def test_not_a_mapping_names_the_source(data: object) -> None:
+    with pytest.raises(ScenarioError, match=r'^my.yaml: must be a mapping'):
+        parse_scenario(data, 'my.yaml')
+
+
+def test_non_string_key() -> None:
+    with pytest.raises(ScenarioError, match=r'^robots\[0\].pose: keys must be strings'):
+        parse((('robots', 0, 'pose'), {1: 2.0}))
+
+
+def test_defaults_merge_key_by_key() -> None:
+    scenario = parse(
+        (('defaults',), {'mode': 'kinematic', 'model': {'mass': 6.0, 'inertia': 4.0},
+                         'plant_model': {'max_wheel_torque': 50.0},
+                         'leader_gains': {'k1': 11.0}, 'follower_gains': {'kv': 2.0},
+                         'disturbance': {'amplitude': [1.0, 2.0]}}),
+        (('robots', 0, 'leader_gains'), {'k2': 6.0}),
+        (('robots', 1, 'mode'), 'computed_torque'),
+        (('robots', 1, 'model'), {'inertia': 5.0}),
+        (('robots', 1, 'disturbance'), {'frequency': 2.0}),
+        (('robots', 2, 'plant_model'), {'mass': 7.0}))
+    robot1, robot2, robot3 = scenario.robots
+    assert [robot.mode for robot in scenario.robots] == ['kinematic', 'computed_torque',
+                                                         'kinematic']
+    assert robot1.model == robot3.model == RobotModel(mass=6.0, inertia=4.0)
+    assert robot2.model == RobotModel(mass=6.0, inertia=5.0)
+    assert robot1.plant_model == replace(robot1.model, max_wheel_torque=50.0)
+    assert robot3.plant_model == RobotModel(mass=7.0, inertia=4.0, max_wheel_torque=50.0)
+    assert robot1.leader_gains == LeaderGains(k1=11.0, k2=6.0)
+    assert robot2.follower_gains == robot3.follower_gains == FollowerGains(kv=2.0)
+    assert robot1.disturbance == Disturbance((1.0, 2.0))
+    assert robot2.disturbance == Disturbance((1.0, 2.0), 2.0)
+
+
+def test_merged_model_error_names_where_each_field_was_set() -> None:
+    with pytest.raises(ScenarioError, match=r'^robots\[0\].model.inertia: must exceed'):
+        parse((('defaults',), {'model': {'mass': 20.0}}))
+    with pytest.raises(ScenarioError, match=r'^defaults.model.inertia: must exceed'):
+        parse((('defaults',), {'model': {'inertia': 0.5}}))
+    with pytest.raises(ScenarioError, match=r'^robots\[1\].model.inertia: must exceed'):
+        parse((('defaults',), {'model': {'mass': 20.0}}),
+              (('robots', 0, 'model'), {'inertia': 5.0}))
+
+
+def test_pose_and_slot_in_radians() -> None:
+    scenario = parse((('robots', 1, 'pose'), {'x': 1.0, 'y': -2.0, 'yaw_deg': -90.0}),
+                     (('robots', 2, 'bearing_deg'), -180.0))
+    assert scenario.robot('robot2').pose == RobotState(1.0, -2.0, -math.pi / 2)
+    assert scenario.robot('robot3').slot == Slot(2.0, -math.pi)
+
+
+def test_lookups() -> None:
+    scenario = parse()
+    assert [robot.name for robot in scenario.leaders()] == ['robot1']
+    assert [robot.name for robot in scenario.followers()] == ['robot2', 'robot3']
+    assert scenario.robot('robot3') is scenario.robots[2]
+    with pytest.raises(ScenarioError, match=r"^robots: no robot named 'robot4'"):
+        scenario.robot('robot4')
+
+
+def test_with_overrides() -> None:
+    scenario = parse()
+    shorter = scenario.with_overrides(duration=0.5)
+    assert (shorter.duration, shorter.steps) == (0.5, 50)
+    assert shorter.transient == pytest.approx(0.5 / 3.0)  # a default transient follows
+    assert shorter.robots == scenario.robots
+    assert scenario.with_overrides(clock='realtime').clock == 'realtime'
+    assert scenario.with_overrides() == scenario
+    assert scenario.duration == 1.0
+
+
+@pytest.mark.parametrize(('overrides', 'match'), [
+    ({'duration': 0.0}, r'^duration: must be > 0'),
+    ({'duration': 0.001}, r'^duration: must be >= dt'),
+    ({'duration': 0.2}, r'^transient: must be < duration = 0.2, got 0.5'),
+    ({'clock': 'fast'}, r'^clock: must be one of lockstep, realtime'),
+])
+def test_with_overrides_is_validated(overrides: dict, match: str) -> None:
+    scenario = parse((('transient',), 0.5))
+    with pytest.raises(ScenarioError, match=match):
+        scenario.with_overrides(**overrides)
+
+
+def test_with_overrides_is_independent_of_the_input_mapping() -> None:
+    data = scenario_data()
+    scenario = parse_scenario(data)
+    data['dt'] = 'broken'
+    assert scenario.with_overrides(duration=2.0).dt == 0.01
+
+
+def test_reference_starts_at_the_leaders_front_point() -> None:
+    scenario = parse((('robots', 0, 'pose'), {'x': 1.0, 'y': 2.0, 'yaw_deg': 90.0}))
+    leader = scenario.robot('robot1')
+    start = scenario.reference_start(leader)
+    assert start == pytest.approx((1.0, 2.45, math.pi / 2))
+    sample = leader.reference.build(start).sample(1.0)
+    assert (sample.x, sample.y, sample.yaw) == pytest.approx((1.0, 3.45, math.pi / 2))
+
+
+def test_reference_start_given() -> None:
+    scenario = parse(((*REFERENCE, 'start'), {'x': 3.0, 'y': 4.0, 'yaw_deg': 180.0}))
+    assert scenario.reference_start(scenario.robot('robot1')) == pytest.approx((3.0, 4.0,
+                                                                                math.pi))
+
+
+def test_reference_start_of_waypoints_is_the_first_point() -> None:
+    scenario = parse((REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5,
+                                  'points': [[1.0, 1.0], [1.0, 5.0]]}))
+    assert scenario.reference_start(scenario.robot('robot1')) == pytest.approx((1.0, 1.0,
+                                                                                math.pi / 2))
+
+
+def test_follower_has_no_reference_start() -> None:
+    scenario = parse()
+    with pytest.raises(ScenarioError, match=r'^robots\[1\].reference: robot2 is a follower'):
+        scenario.reference_start(scenario.robot('robot2'))
+
+
+@pytest.mark.parametrize(('reference', 'params', 't', 'v', 'w'), [
+    ({'type': 'line', 'speed': 2.0}, {'speed': 2.0}, 1.0, 2.0, 0.0),
+    ({'type': 'turn', 'speed': 1.0, 'yaw_rate': -0.5}, {'speed': 1.0, 'yaw_rate': -0.5}, 1.0,
+     1.0, -0.5),
+    ({'type': 'accel_turn', 'speed': 1.0, 'turn_start': 1.0, 'turn_angle_deg': 90.0,
+      'angular_acceleration': 0.1, 'max_yaw_rate': 0.2},
+     {'speed': 1.0, 'turn_start': 1.0, 'turn_angle': math.pi / 2, 'angular_acceleration': 0.1,
+      'max_yaw_rate': 0.2}, 3.0, 1.0, 0.2),
+    ({'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5, 'points': [[0, 0], [10, 0], [10, 10]]},
+     {'speed': 1.0, 'turn_rate': 0.5, 'waypoints': ((0.0, 0.0), (10.0, 0.0), (10.0, 10.0))}, 9.0,
+     1.0, 0.5),
+])
+def test_reference_types(reference: dict, params: dict, t: float, v: float, w: float) -> None:
+    spec = parse((REFERENCE, reference)).robot('robot1').reference
+    assert (spec.type, spec.params) == (reference['type'], pytest.approx(params))
+    sample = spec.build((0.0, 0.0, 0.0)).sample(t)
+    assert (sample.v, sample.w) == pytest.approx((v, w))
+
+
+def test_team_members() -> None:
+    scenario = parse((('physics_substeps',), 4), (('robots', 2, 'mode'), 'kinematic'),
+                     (('robots', 1, 'plant_model'), {'mass': 6.0}))
+    members = scenario.team_members()
+    assert [(m.name, m.leader) for m in members] == [('robot1', None), ('robot2', 'robot1'),
+                                                     ('robot3', 'robot2')]
+    leader, follower, kinematic = (member.controller for member in members)
+    assert isinstance(leader, LeaderController) and isinstance(follower, FollowerController)
+    assert leader.law == ComputedTorque(RobotModel(), LeaderGains().k4)
+    assert kinematic.law == PerfectVelocityTracking()
+    assert follower.leader_model == scenario.robot('robot1').model
+    assert members[1].plant.model == RobotModel(mass=6.0)
+    assert follower.model == RobotModel()
+    assert all(member.plant.substeps == 4 for member in members)
+    assert members[2].initial.robot == scenario.robot('robot3').pose
+
+
+def test_external_plant_is_rejected_only_by_team_members() -> None:
+    scenario = parse((('robots', 1, 'plant'), 'external'))
+    assert scenario.robot('robot2').plant == 'external'
+    with pytest.raises(ScenarioError, match=r'^robots\[1\].plant: .*cannot be simulated by the '):
+        scenario.team_members()
+    with pytest.raises(ScenarioError, match=r'^robots\[0\].plant: '):
+        parse((('defaults',), {'plant': 'external'})).team_members()
+
+
+def test_load_scenario_names_the_file(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match=r'missing.yaml: cannot read the scenario'):
+        load_scenario(tmp_path / 'missing.yaml')
+    for text, match in (('dt: [1, 2', 'not valid YAML'), ('- 1\n- 2\n', 'must be a mapping'),
+                        ('', 'must be a mapping, got null')):
+        path = tmp_path / 'bad.yaml'
+        path.write_text(text)
+        with pytest.raises(ScenarioError, match=rf'^{path}: {match}'):
+            load_scenario(path)
+
+
+def test_load_scenario_names_it_after_the_file(tmp_path: Path) -> None:
+    path = tmp_path / 'my_run.yaml'
+    path.write_text('dt: 0.01\nduration: 2.0\nrobots:\n'
+                    '  - {name: robot1, role: leader, reference: {type: line, speed: .5}}\n')
+    scenario = load_scenario(path)
+    assert (scenario.name, scenario.source) == ('my_run', str(path))
+
+
+@pytest.mark.parametrize('path', sorted(CONFIG.glob('*.yaml')), ids=lambda path: path.stem)
+def test_config_loads(path: Path) -> None:
+    assert load_scenario(path).name == path.stem
+
+
+def nominal_pose(scenario: Scenario, robot: RobotSpec) -> RobotState:
+    """A robot's base_link in its slot when every robot heads along +x (leaders: their pose)."""
+    if robot.leader is None:
+        return robot.pose
+    front = target_point(nominal_pose(scenario, scenario.robot(robot.leader)), robot.slot)
+    return RobotState(*rear_from_front(*front, 0.0, robot.model.front_offset), 0.0)
+
+
+@pytest.mark.parametrize(('name', 'low', 'high'), [
+    ('wedge', 0.3, 0.6), ('wedge_fast', 0.3, 0.6), ('wedge_kinematic', 0.3, 0.6),
+    ('column', 0.3, 0.3)])
+def test_config_followers_start_off_their_slots(name: str, low: float, high: float) -> None:
+    scenario = load_scenario(CONFIG / f'{name}.yaml')
+    for robot in scenario.followers():
+        slot = nominal_pose(scenario, robot)
+        offset = math.hypot(robot.pose.x - slot.x, robot.pose.y - slot.y)
+        assert low - 1e-3 <= offset <= high + 1e-3, robot.name
+        assert 10.0 <= abs(math.degrees(robot.pose.yaw)) <= 20.0, robot.name
+
+
+def test_wedge_configs() -> None:
+    wedge = load_scenario(CONFIG / 'wedge.yaml')
+    assert {robot.name: robot.leader for robot in wedge.followers()} == {
+        'robot2': 'robot1', 'robot3': 'robot2', 'robot4': 'robot1', 'robot5': 'robot4'}
+    assert [round(math.degrees(robot.slot.bearing)) for robot in wedge.followers()] == [
+        120, 120, -120, -120]
+    assert {robot.slot.separation for robot in wedge.followers()} == {2.0}
+    assert all(robot.model == RobotModel(max_wheel_torque=30.0) for robot in wedge.robots)
+    kinematic = load_scenario(CONFIG / 'wedge_kinematic.yaml')
+    assert kinematic.robots == tuple(replace(robot, mode='kinematic') for robot in wedge.robots)
+    fast = load_scenario(CONFIG / 'wedge_fast.yaml')
+    assert fast.robot('robot1').reference.params['speed'] == 5.0
+    assert fast.robot('robot3').model.max_wheel_torque == 100.0
+
+
+@pytest.mark.parametrize(('name', 'duration', 'window'), [
+    ('wedge', None, None), ('wedge_kinematic', None, None), ('column', None, None),
+    ('wedge_fast', 5.0, 2.0)])
+def test_config_forms_its_formation(name: str, duration: float | None,
+                                    window: float | None) -> None:
+    scenario = load_scenario(CONFIG / f'{name}.yaml').with_overrides(duration=duration)
+    records = TeamSimulation(scenario.team_members(), scenario.dt_ns).run(scenario.steps)
+    tail = records[-round((window or scenario.duration / 3.0) / scenario.dt):]
+    for robot in scenario.followers():
+        outputs = [record.outputs[robot.name] for record in tail]
+        assert max(abs(out.separation - robot.slot.separation) for out in outputs) < 0.05
+        assert max(abs(wrap_angle(out.bearing - robot.slot.bearing))
+                   for out in outputs) < math.radians(2.0)
