@@ -40,9 +40,7 @@ def error_along(cart, path, t):
 
 
 def central_difference(f, t, h):
-    after, before = np.asarray(f(t + h)), np.asarray(f(t - h))
-    diff = (after - before) / (2.0 * h)
-    return diff
+    return (np.asarray(f(t + h)) - np.asarray(f(t - h))) / (2.0 * h)
 
 
 def sample_times(cart, rng, count=40):

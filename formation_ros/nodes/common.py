@@ -1,13 +1,16 @@
 """What every formation_ros node shares: QoS, the start-up barrier and the main() shape."""
 
 from pathlib import Path
+import os
 import sys
 from typing import Callable, Sequence
 
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.context import Context
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
@@ -30,6 +33,8 @@ READY_LISTENER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                                 reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _READY_POLL = 0.02  # [s] steady time between checks of the subscriptions' matches
+_SPIN_TIMEOUT = 0.1  # [s]
+EXECUTOR_ENV = 'FORMATION_EXECUTOR'
 
 
 def robot_name(node: Node) -> str:
@@ -83,19 +88,44 @@ class ReadyAnnouncer:
             self._node.destroy_timer(self._timer)
 
 
+def make_executor(context: Context | None = None) -> Executor:
+    """The executor named by $FORMATION_EXECUTOR: 'events' (default) or 'single'.
+
+    rclpy's EventsExecutor costs several times less CPU per message; in this rclpy build it must
+    be spun with a timeout (spin_forever below), and SingleThreadedExecutor remains the fallback.
+    """
+    choice = os.environ.get(EXECUTOR_ENV, 'events')
+    if choice == 'events':
+        return EventsExecutor(context=context)
+    if choice == 'single':
+        return SingleThreadedExecutor(context=context)
+    raise ParameterError(f"{EXECUTOR_ENV}: unknown executor '{choice}'; expected events or "
+                         'single')
+
+
+def spin_forever(executor: Executor, context: Context | None = None) -> None:
+    """Spin until the context shuts down (always with a timeout: see make_executor)."""
+    while rclpy.ok(context=context):
+        executor.spin_once(timeout_sec=_SPIN_TIMEOUT)
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Initialise rclpy, spin one node, clean up; 2 when a parameter is refused."""
     rclpy.init(args=args)
-    node = None
+    node = executor = None
     try:
+        executor = make_executor()
         node = factory()
-        rclpy.spin(node)
+        executor.add_node(node)
+        spin_forever(executor)
     except (ParameterError, ParameterException) as error:
-        print(f'{Path(sys.argv[0]).name}: parameter refused: {error}', file=sys.stderr)
+        print(f'{Path(sys.argv[0]).name}: refused: {error}', file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if executor is not None:
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

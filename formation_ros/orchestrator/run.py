@@ -11,13 +11,14 @@ import time
 from typing import Callable
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.metrics import FormationMetrics, leader_tracking_error, slot_errors
 from formation_ros.core.timing import seconds
+from formation_ros.nodes.common import make_executor
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.leader import LeaderNode
 from formation_ros.nodes.plant import PlantNode
@@ -145,7 +146,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     hosted: list[Node] = []
     context = rclpy.context.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context)
     try:
         driver = Driver([node.fqn for node in nodes],
                         [robot.name for robot in scenario.robots],
@@ -194,7 +195,7 @@ def _compose(nodes: list[NodeSpec], params: dict[str, Path], context: object) ->
     return hosted
 
 
-def _loop(driver: Driver, executor: SingleThreadedExecutor, children: list[Child],
+def _loop(driver: Driver, executor: Executor, children: list[Child],
           stop: _StopFlag, progress: bool, scenario: Scenario) -> float:
     """Spin until the run is done; returns the wall time from the clock's start."""
     last_check = last_progress = 0.0
