@@ -132,6 +132,13 @@ def target_message(target: tuple[float, float, float], stamp_ns: int, frame: str
     return msg
 
 
+def target_pose(msg: PoseStamped) -> tuple[float, float, float]:
+    """(x, y, yaw) of a formation/target message."""
+    pose = msg.pose
+    q = pose.orientation
+    return (pose.position.x, pose.position.y, yaw_from_quaternion(q.x, q.y, q.z, q.w))
+
+
 def _header(stamp_ns: int, frame: str = '') -> Header:
     return Header(stamp=time_from_ns(stamp_ns), frame_id=frame)
 

@@ -1,7 +1,7 @@
 """Formation metrics: separation and bearing errors (eqs 21-24) and leader tracking error (eq 49).
 
-The errors come from the same functions the controllers use (follower.separation_bearing,
-leader.tracking_error), applied to the states the robots reported.
+The follower errors come from the function the controllers use (follower.separation_bearing),
+applied to the states the robots reported; the leader's from the cart pose it reported.
 """
 
 from dataclasses import dataclass, field
@@ -9,8 +9,6 @@ import math
 
 from formation_ros.core.follower import separation_bearing, Slot
 from formation_ros.core.geometry import RobotState, wrap_angle
-from formation_ros.core.leader import tracking_error
-from formation_ros.core.trajectory import ReferenceTrajectory
 
 
 def slot_errors(leader: RobotState, follower: RobotState, slot: Slot,
@@ -20,11 +18,11 @@ def slot_errors(leader: RobotState, follower: RobotState, slot: Slot,
     return (separation - slot.separation, wrap_angle(bearing - slot.bearing))
 
 
-def leader_tracking_error(trajectory: ReferenceTrajectory, t: float, leader: RobotState,
+def leader_tracking_error(cart: tuple[float, float], leader: RobotState,
                           front_offset: float) -> float:
-    """Distance [m] from the leader's front point to its reference cart (|(e_i1, e_i2)|)."""
-    e1, e2, _ = tracking_error(trajectory.sample(t), leader.front_point(front_offset), leader.yaw)
-    return math.hypot(e1, e2)
+    """|(e_i1, e_i2)| of eq 49 [m]: the leader's front point to its reference cart."""
+    front = leader.front_point(front_offset)
+    return math.hypot(cart[0] - front[0], cart[1] - front[1])
 
 
 @dataclass

@@ -3,6 +3,7 @@
 from pathlib import Path
 import os
 import sys
+import time
 from typing import Callable, Sequence
 
 import rclpy
@@ -34,6 +35,7 @@ READY_LISTENER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _READY_POLL = 0.02  # [s] steady time between checks of the subscriptions' matches
 _SPIN_TIMEOUT = 0.1  # [s]
+_UNMATCHED_LOG_PERIOD = 2.0  # [s]
 EXECUTOR_ENV = 'FORMATION_EXECUTOR'
 
 
@@ -75,6 +77,7 @@ class ReadyAnnouncer:
 
     def __init__(self, node: Node) -> None:
         self._node = node
+        self._since = time.monotonic()
         self._publisher = node.create_publisher(String, READY_TOPIC, READY_QOS)
         self._timer = node.create_timer(_READY_POLL, self._check,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -82,7 +85,13 @@ class ReadyAnnouncer:
     def _check(self) -> None:
         subscriptions = [sub for sub in self._node.subscriptions if sub.topic_name != '/clock'
                          or self._node.get_parameter('lockstep').value]
-        if all(sub.get_publisher_count() > 0 for sub in subscriptions):
+        unmatched = sorted({sub.topic_name for sub in subscriptions
+                            if sub.get_publisher_count() == 0})
+        if unmatched:
+            if time.monotonic() - self._since > _UNMATCHED_LOG_PERIOD:
+                self._node.get_logger().info(f'no publisher yet on {", ".join(unmatched)}',
+                                             throttle_duration_sec=_UNMATCHED_LOG_PERIOD)
+        else:
             self._publisher.publish(String(data=self._node.get_fully_qualified_name()))
             self._timer.cancel()
             self._node.destroy_timer(self._timer)

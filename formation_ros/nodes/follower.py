@@ -80,9 +80,13 @@ class FollowerNode(ControllerNode):
         now = self.get_clock().now()
         age = max(math.inf if t is None else (now - t).nanoseconds * 1e-9
                   for t in self.latest_time)
+        if math.isinf(age):
+            self.get_logger().info(f'waiting for leader {self.leader_ns}: zero command until its '
+                                   'data arrives', once=True)
+            self.publish_outputs(stamp, self.zero_command(), msg)
+            return
         if age > self.leader_timeout:
-            self.brake(stamp, msg, f'no data from leader {self.leader_ns} yet' if math.isinf(age)
-                       else f'leader {self.leader_ns} silent for {age:.2f} s')
+            self.brake(stamp, msg, f'leader {self.leader_ns} silent for {age:.2f} s')
             return
         self.control(stamp, msg, *self.latest)
 

@@ -1,6 +1,7 @@
 """leader: the formation leader tracking a virtual reference cart (Paper 1 eqs 49-52).
 
-On each odom sample (a sampling instant) it publishes wheel_torques and formation/state. The
+On each odom sample (a sampling instant) it publishes wheel_torques, formation/state and
+formation/target: the reference cart's pose, where it steers its front point (eq 49). The
 reference time runs from the first odometry stamp; the cart starts at `reference.start`, or at the
 leader's front point and heading of that first sample when it is left empty.
 """
@@ -8,9 +9,10 @@ leader's front point and heading of that first sample when it is left empty.
 import math
 from typing import Sequence
 
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 
-from formation_ros.conversions import robot_state
+from formation_ros.conversions import robot_state, target_message
 from formation_ros.core.leader import LeaderController
 from formation_ros.core.timing import seconds
 from formation_ros.core.trajectory import REFERENCE_TYPES, reference_trajectory
@@ -38,6 +40,7 @@ class LeaderNode(ControllerNode):
               **self.reference)  # refuse bad reference parameters now, not at the first sample
         self.controller: LeaderController | None = None
         self.start_stamp = 0
+        self.target_pub = self.create_publisher(PoseStamped, 'formation/target', STATE_QOS)
         self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
         finish_setup(self)
 
@@ -87,7 +90,9 @@ class LeaderNode(ControllerNode):
             return
         controller = self.controller_for(stamp, msg)
         output = controller.update(seconds(stamp - self.start_stamp), state)
-        self.publish_outputs(stamp, output.command, msg)
+        ref = output.reference
+        self.publish_outputs(stamp, output.command, msg, [
+            (self.target_pub, target_message((ref.x, ref.y, ref.yaw), stamp, self.frames.world))])
 
 
 def main(args: Sequence[str] | None = None) -> None:

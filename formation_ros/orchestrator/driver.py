@@ -10,20 +10,25 @@ realtime: no clock; the run lasts `duration` seconds of wall time after the barr
 from dataclasses import dataclass
 from functools import partial
 import time
-from typing import Callable
+from typing import Protocol
 
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from formation_ros.conversions import ns_from_time, robot_state, time_from_ns
+from formation_ros.conversions import ns_from_time, robot_state, target_pose, time_from_ns
 from formation_ros.core.geometry import RobotState
 from formation_ros.nodes.common import READY_LISTENER_QOS, READY_TOPIC, STATE_QOS
 
 
 class RunFailure(RuntimeError):
     """The run cannot go on; the message says which node or robot and why."""
+
+    def __init__(self, message: str, nodes: tuple[str, ...] = ()) -> None:
+        super().__init__(message)
+        self.nodes = nodes  # fully qualified names of the nodes at fault, when known
 
 
 @dataclass(frozen=True)
@@ -35,15 +40,21 @@ class Timeouts:
     step: float = 10.0
 
 
-# (stamp, every robot's latest state, the robots that reported at this stamp)
-Reports = Callable[[int, dict[str, RobotState], list[str]], None]
+class Reports(Protocol):
+    """Where the driver sends what the robots report."""
+
+    def on_states(self, stamp: int, states: dict[str, RobotState], reported: list[str]) -> None:
+        """Every robot's latest state; `reported` are the robots that reported at `stamp`."""
+
+    def on_target(self, robot: str, stamp: int, target: tuple[float, float, float]) -> None:
+        """A leader's reference cart pose (its formation/target) at `stamp`."""
 
 
 class Driver(Node):
     """Watches the barrier and the controllers' formation/state; drives /clock in lockstep."""
 
-    def __init__(self, expected_nodes: list[str], controllers: list[str], plants: int,
-                 dt_ns: int, steps: int, lockstep: bool, on_instant: Reports,
+    def __init__(self, expected_nodes: list[str], controllers: list[str], leaders: list[str],
+                 plants: int, dt_ns: int, steps: int, lockstep: bool, reports: Reports,
                  timeouts: Timeouts = Timeouts(), **node_options: object) -> None:
         super().__init__('orchestrator', namespace='/formation', **node_options)
         self.expected = set(expected_nodes)
@@ -52,7 +63,7 @@ class Driver(Node):
         self.dt_ns = dt_ns
         self.steps = steps
         self.lockstep = lockstep
-        self.on_instant = on_instant
+        self.reports = reports
         self.timeouts = timeouts
         self.ready: set[str] = set()
         self.created = time.monotonic()
@@ -67,6 +78,9 @@ class Driver(Node):
         for robot in controllers:
             self.create_subscription(Odometry, f'/{robot}/formation/state',
                                      partial(self.on_state, robot), STATE_QOS)
+        for robot in leaders:
+            self.create_subscription(PoseStamped, f'/{robot}/formation/target',
+                                     partial(self.on_target, robot), STATE_QOS)
 
     @property
     def done(self) -> bool:
@@ -93,19 +107,23 @@ class Driver(Node):
         if not self.lockstep:
             if self.started is not None:
                 self.latest[robot] = robot_state(msg)
-                self.on_instant(stamp, self.latest, [robot])
+                self.reports.on_states(stamp, self.latest, [robot])
             return
         if self.started is None or stamp != self.index * self.dt_ns:
             return
         self.answers[robot] = robot_state(msg)
         if len(self.answers) == len(self.controllers):
-            self.on_instant(stamp, self.answers, self.controllers)
+            self.reports.on_states(stamp, self.answers, self.controllers)
             self.answers = {}
             self.index += 1
             self.last_progress = time.monotonic()
             self.resent = False
             if self.index < self.steps:
                 self.publish_clock()
+
+    def on_target(self, robot: str, msg: PoseStamped) -> None:
+        if self.started is not None:
+            self.reports.on_target(robot, ns_from_time(msg.header.stamp), target_pose(msg))
 
     def publish_clock(self) -> None:
         self.clock_pub.publish(Clock(clock=time_from_ns(self.index * self.dt_ns)))
@@ -120,9 +138,10 @@ class Driver(Node):
                 if self.lockstep:
                     self.publish_clock()
             elif now - self.created > self.timeouts.startup:
-                missing = sorted(self.expected - self.ready)
+                missing = tuple(sorted(self.expected - self.ready))
                 raise RunFailure(f'start-up: {", ".join(missing) or "the clock subscribers"} not '
-                                 f'ready after {self.timeouts.startup:g} s (inputs unmatched)')
+                                 f'ready after {self.timeouts.startup:g} s (inputs unmatched)',
+                                 missing)
             return
         if not self.lockstep:
             return

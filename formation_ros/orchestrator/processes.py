@@ -1,5 +1,6 @@
 """Child processes of a run: isolated environment, logs, and shutdown that leaves nothing behind."""
 
+import ctypes
 from dataclasses import dataclass
 import os
 from pathlib import Path
@@ -12,6 +13,7 @@ from typing import IO, Sequence
 
 # Escalation on shutdown: SIGINT, then SIGTERM, then SIGKILL, within 5 s in all.
 _GRACE = (('SIGINT', 3.0), ('SIGTERM', 1.5))
+_PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
 
 
 # LOCALHOST discovery makes Fast DDS probe 127.0.0.1 on the ports of participant ids below
@@ -97,12 +99,23 @@ class Child:
         return '\n'.join(text[-lines:])
 
 
+def _die_with_parent() -> None:
+    """In the child before exec (Linux): receive SIGTERM when the orchestrator dies."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
 def start_child(name: str, command: Sequence[str], env: dict[str, str], log_dir: Path) -> Child:
-    """Start a process in its own session (so a terminal's Ctrl-C reaches only the orchestrator)."""
+    """Start a node process.
+
+    It gets its own session, so that a terminal's Ctrl-C reaches only the orchestrator, which
+    then stops it in order; on Linux it is also sent SIGTERM if the orchestrator itself dies.
+    """
     log_path = log_dir / f'{name.strip("/").replace("/", "_")}.log'
     log = open(log_path, 'wb')
-    process = subprocess.Popen(list(command), env=env, stdin=subprocess.DEVNULL, stdout=log,
-                               stderr=subprocess.STDOUT, start_new_session=True)
+    process = subprocess.Popen(
+        list(command), env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+        start_new_session=True, preexec_fn=_die_with_parent if sys.platform == 'linux' else None)
     return Child(name, process, log_path, log)
 
 

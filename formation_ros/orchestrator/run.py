@@ -16,7 +16,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from formation_ros.core.geometry import RobotState
-from formation_ros.core.metrics import FormationMetrics, leader_tracking_error, slot_errors
+from formation_ros.core.metrics import (ErrorStats, FollowerMetrics, FormationMetrics,
+                                        leader_tracking_error, slot_errors)
 from formation_ros.core.timing import seconds
 from formation_ros.nodes.common import make_executor
 from formation_ros.nodes.follower import FollowerNode
@@ -54,7 +55,7 @@ class RunOptions:
 
 @dataclass
 class ScenarioMetrics:
-    """Feeds the end-of-run table from the states the controllers report."""
+    """Feeds the end-of-run table from what the controllers report (driver.Reports)."""
 
     scenario: Scenario
     metrics: FormationMetrics = field(init=False)
@@ -63,24 +64,44 @@ class ScenarioMetrics:
 
     def __post_init__(self) -> None:
         self.metrics = FormationMetrics(self.scenario.transient)
-        self.trajectories = {robot.name: robot.reference.build(
-            self.scenario.reference_start(robot)) for robot in self.scenario.leaders()}
+        for robot in self.scenario.robots:  # the table lists robots in scenario order
+            if robot.role == 'leader':
+                self.metrics.leaders[robot.name] = ErrorStats()
+            else:
+                self.metrics.followers[robot.name] = FollowerMetrics()
+        self.pending: dict[tuple[str, int], list] = {}  # (leader, stamp) -> [state, cart]
 
-    def __call__(self, stamp: int, states: dict[str, RobotState], reported: list[str]) -> None:
+    def on_states(self, stamp: int, states: dict[str, RobotState], reported: list[str]) -> None:
         if self.start_stamp is None:
             self.start_stamp = stamp
-        t = seconds(stamp - self.start_stamp)
         if self.scenario.clock == 'lockstep':
             self.history.append((stamp, dict(states)))
         for name in reported:
             robot = self.scenario.robot(name)
-            d = robot.model.front_offset
             if robot.role == 'leader':
-                self.metrics.add_leader(name, t, leader_tracking_error(
-                    self.trajectories[name], t, states[name], d))
+                self.join_leader(name, stamp, 0, states[name])
             elif robot.leader in states:
-                self.metrics.add_follower(name, t, slot_errors(states[robot.leader],
-                                                               states[name], robot.slot, d))
+                self.metrics.add_follower(name, self.time(stamp), slot_errors(
+                    states[robot.leader], states[name], robot.slot, robot.model.front_offset))
+
+    def on_target(self, robot: str, stamp: int, target: tuple[float, float, float]) -> None:
+        self.join_leader(robot, stamp, 1, target)
+
+    def join_leader(self, name: str, stamp: int, index: int, item: object) -> None:
+        """A leader's state and cart pose of one stamp, in either order, give its error."""
+        entry = self.pending.setdefault((name, stamp), [None, None])
+        entry[index] = item
+        if entry[0] is None or entry[1] is None or self.start_stamp is None:
+            return
+        del self.pending[(name, stamp)]
+        for key in [key for key in self.pending if key[0] == name and key[1] < stamp]:
+            del self.pending[key]
+        self.metrics.add_leader(name, self.time(stamp), leader_tracking_error(
+            entry[1], entry[0], self.scenario.robot(name).model.front_offset))
+
+    def time(self, stamp: int) -> float:
+        """Seconds since the first instant of the run."""
+        return seconds(stamp - self.start_stamp)
 
 
 @dataclass
@@ -150,6 +171,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     try:
         driver = Driver([node.fqn for node in nodes],
                         [robot.name for robot in scenario.robots],
+                        [robot.name for robot in scenario.leaders()],
                         sum(node.executable == 'plant' for node in nodes), scenario.dt_ns,
                         scenario.steps, scenario.clock == 'lockstep', collector,
                         options.timeouts, context=context)
@@ -163,6 +185,8 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                                     + node_arguments(node, params[node.fqn]), env,
                                     run_dir / 'logs') for node in nodes]
         wall_time = _loop(driver, executor, children, stop, options.progress, scenario)
+    except RunFailure as failure:
+        raise RunFailure(_with_logs(str(failure), failure.nodes, children), failure.nodes) from None
     finally:
         stopped = stop_children(children)
         for node in hosted:
@@ -217,6 +241,14 @@ def _loop(driver: Driver, executor: Executor, children: list[Child],
         _show_progress(driver, scenario)
         print(file=sys.stderr)
     return time.monotonic() - driver.started
+
+
+def _with_logs(message: str, nodes: tuple[str, ...], children: list[Child]) -> str:
+    """The failure message followed by the last lines the nodes at fault printed."""
+    for child in children:
+        if child.name in nodes:
+            message += f'\n--- {child.name} ({child.log_path}):\n{child.log_tail(3)}'
+    return message
 
 
 def _check_children(children: list[Child]) -> None:

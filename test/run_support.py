@@ -1,0 +1,145 @@
+"""Helpers for tests that start the orchestrator or node executables as processes.
+
+Each test gets its own ROS_DOMAIN_ID and localhost-only discovery; whatever it started is stopped
+and checked for at teardown, even when the test fails.
+"""
+
+from dataclasses import dataclass
+import itertools
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+from typing import Iterator, Sequence
+
+import yaml
+
+REPO = Path(__file__).resolve().parent.parent
+CONFIG = REPO / 'config'
+BIN = Path(sys.executable).parent
+_DOMAINS = itertools.count()
+
+
+def fresh_domain() -> int:
+    """A ROS domain id for one test (150..229), distinct within this test session."""
+    return 150 + (os.getpid() + next(_DOMAINS)) % 80
+
+
+def ros_environment(domain: int) -> dict[str, str]:
+    """The environment of an isolated test run."""
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1')
+    return env
+
+
+def processes_in_domain(domain: int) -> list[int]:
+    """PIDs of live processes whose environment has ROS_DOMAIN_ID=domain."""
+    marker = f'ROS_DOMAIN_ID={domain}'.encode()
+    found = []
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            if marker in (entry / 'environ').read_bytes().split(b'\0'):
+                state = (entry / 'stat').read_text().split(') ')[-1][:1]
+                if state != 'Z':
+                    found.append(int(entry.name))
+        except OSError:
+            continue
+    return found
+
+
+def kill_domain(domain: int) -> list[int]:
+    """SIGKILL every process left in the domain; returns their PIDs."""
+    left = processes_in_domain(domain)
+    for pid in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    return left
+
+
+def shm_segments() -> set[str]:
+    """Fast DDS shared-memory files in /dev/shm."""
+    return {p.name for p in Path('/dev/shm').glob('*fastrtps*')}
+
+
+@dataclass
+class Isolated:
+    """An isolated ROS environment for one test."""
+
+    domain: int
+    env: dict[str, str]
+    tmp: Path
+
+    def start(self, command: Sequence[str]) -> subprocess.Popen:
+        """Start a process in its own session with captured text output."""
+        return subprocess.Popen(list(command), env=self.env, stdin=subprocess.DEVNULL,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True)
+
+    def formation(self, *args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
+        """Run `formation ARGS` to its end (stopped with SIGINT, then SIGKILL, on timeout)."""
+        process = self.start([str(BIN / 'formation'), *args])
+        return finish(process, timeout)
+
+    def scenario(self, name: str, **changes: object) -> Path:
+        """A copy of config/NAME with top-level keys changed, written under tmp."""
+        data = yaml.safe_load((CONFIG / name).read_text())
+        data.update(changes)
+        path = self.tmp / f'{Path(name).stem}_{len(list(self.tmp.glob("*.yaml")))}.yaml'
+        path.write_text(yaml.safe_dump(data))
+        return path
+
+
+def finish(process: subprocess.Popen, timeout: float) -> subprocess.CompletedProcess:
+    """Wait for a process; on timeout stop its group and fail with what it printed."""
+    try:
+        out, err = process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        out, err = stop(process)
+        raise AssertionError(f'{process.args} did not finish in {timeout} s:\n{out}\n{err}')
+    return subprocess.CompletedProcess(process.args, process.returncode, out, err)
+
+
+def stop(process: subprocess.Popen, grace: float = 5.0) -> tuple[str, str]:
+    """SIGINT the process group, then SIGKILL after `grace` seconds; returns its output."""
+    for signum, wait in ((signal.SIGINT, grace), (signal.SIGKILL, grace)):
+        try:
+            os.killpg(process.pid, signum)
+        except ProcessLookupError:
+            pass
+        try:
+            return process.communicate(timeout=wait)
+        except subprocess.TimeoutExpired:
+            continue
+    return ('', '')
+
+
+def isolated_environment(tmp_path: Path) -> Iterator[Isolated]:
+    """Fixture body: yield an Isolated; at teardown kill and report anything left running."""
+    domain = fresh_domain()
+    yield Isolated(domain, ros_environment(domain), tmp_path)
+    left = kill_domain(domain)
+    assert not left, f'processes left running in ROS domain {domain}: {left}'
+
+
+def summary(run_dir: Path) -> dict:
+    """The summary.json a run wrote."""
+    return json.loads((run_dir / 'summary.json').read_text())
+
+
+def wait_for(predicate, timeout: float, what: str, period: float = 0.05):
+    """Check a condition about the outside world (processes, files) until a deadline."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(period)
+    raise AssertionError(f'timed out after {timeout} s waiting for {what}')

@@ -1,0 +1,172 @@
+"""Node parameters: the follower starts on the thesis' defaults, bad parameters are refused at
+start-up (exit code 2, the parameter named on stderr), every parameter is described."""
+
+import math
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.parameter import parameter_value_to_python
+from rostest_support import fresh_domain_id, isolated_graph, NodeProcess
+
+from formation_ros.nodes.follower import FollowerNode
+from formation_ros.nodes.leader import LeaderNode
+from formation_ros.nodes.plant import PlantNode
+
+pytestmark = pytest.mark.ros
+
+BIN = Path(sys.executable).parent
+ROOT = Path(__file__).resolve().parents[1]
+EXECUTABLES = ('plant', 'leader', 'follower')
+START_TIMEOUT = 20.0  # [s] generous: a loaded machine starts rclpy slowly
+EXIT_PROMPTLY = 5.0  # [s] from SIGINT to exit
+BUILTIN = {'use_sim_time', 'start_type_description_service'}
+
+# SPEC "Robot model (paper defaults)" and Table I follower gains, written out independently of
+# the code's defaults.
+THESIS_DEFAULTS = {
+    'mass': 5.0, 'inertia': 3.0, 'half_track': 0.175, 'wheel_radius': 0.08, 'front_offset': 0.45,
+    'friction': [0.5, 0.25, 0.75, 0.3],
+    'k1': 7.0, 'k2': 20.0, 'k3': 0.01, 'k4': 40.0, 'kv': 1.0,
+    'leader_model.mass': 5.0, 'leader_model.inertia': 3.0, 'leader_model.half_track': 0.175,
+    'leader_model.wheel_radius': 0.08, 'leader_model.front_offset': 0.45,
+    'leader_model.friction': [0.5, 0.25, 0.75, 0.3],
+    'mode': 'computed_torque', 'lockstep': False, 'use_sim_time': False,
+}
+
+
+def executable(name: str) -> str:
+    path = BIN / name
+    if not path.exists():
+        pytest.fail(f'{path} missing: run `.venv/bin/pip install --no-deps --force-reinstall .`')
+    return str(path)
+
+
+@pytest.fixture
+def processes():
+    """Start node processes; each is stopped (SIGINT, then SIGKILL) and checked at teardown."""
+    started: list[NodeProcess] = []
+
+    def start(argv: list[str], domain_id: int | None = None) -> NodeProcess:
+        process = NodeProcess(argv, fresh_domain_id() if domain_id is None else domain_id,
+                              cwd=str(ROOT))
+        started.append(process)
+        return process
+    yield start
+    for process in started:
+        process.stop()
+
+
+def test_follower_starts_on_thesis_defaults_and_waits(processes, monkeypatch):
+    with isolated_graph(monkeypatch) as graph:
+        follower = processes([executable('follower'), '--ros-args', '-p', 'leader:=robot1',
+                              '-r', '__ns:=/robot2'], graph.domain_id)
+        follower.wait_for_output('waiting for', START_TIMEOUT)
+
+        client = graph.tester.create_client(GetParameters, '/robot2/follower/get_parameters')
+        graph.spin_until(client.service_is_ready, START_TIMEOUT,
+                         '/robot2/follower/get_parameters')
+        future = client.call_async(GetParameters.Request(names=list(THESIS_DEFAULTS)))
+        graph.spin_until(future.done, 10.0, 'the get_parameters response')
+        values = future.result().values
+        assert all(value.type != ParameterType.PARAMETER_NOT_SET for value in values)
+        got = {name: parameter_value_to_python(value)
+               for name, value in zip(THESIS_DEFAULTS, values)}
+        got = {name: list(value) if isinstance(value, (list, tuple)) or hasattr(value, 'tolist')
+               else value for name, value in got.items()}
+        assert got == THESIS_DEFAULTS
+        graph.tester.destroy_client(client)
+
+    assert follower.process.poll() is None, follower.output
+    follower.interrupt()
+    started = time.monotonic()
+    code = follower.wait(EXIT_PROMPTLY)
+    assert time.monotonic() - started < EXIT_PROMPTLY
+    output = follower.output
+    assert code == 0, output
+    assert "waiting for /robot2/odom, /robot1/formation/state, /robot1/wheel_torques" in output
+    for bad in ('ERROR', 'FATAL', 'Traceback', 'WARN'):
+        assert bad not in output, output
+
+
+FOLLOWER = ('-r', '__ns:=/robot2', '-p', 'leader:=robot1')
+REFUSED = [
+    ('plant', ('-p', 'mass:=-1.0'), 'mass'),
+    ('follower', FOLLOWER + ('-p', 'mass:=-1.0'), 'mass'),
+    ('leader', ('-p', 'mass:=-1.0'), 'mass'),
+    ('follower', FOLLOWER + ('-p', 'inertia:=1.0'), 'inertia'),  # m d² = 1.0125
+    ('plant', ('-p', 'inertia:=1.0'), 'inertia'),
+    ('follower', FOLLOWER + ('-p', 'leader_model.inertia:=1.0'), 'leader_model.inertia'),
+    ('follower', FOLLOWER + ('-p', 'mode:=pid'), 'mode'),
+    ('leader', ('-p', 'mode:=pid'), 'mode'),
+    ('follower', ('-r', '__ns:=/robot2'), 'leader'),
+    ('follower', ('-r', '__ns:=/robot2', '-p', 'leader:=robot2'), 'leader'),
+    ('follower', ('-r', '__ns:=/robot2', '-p', 'leader:=/robot2/'), 'leader'),
+    ('follower', FOLLOWER + ('-p', 'separaton:=1.5'), 'separaton'),
+    ('leader', ('-p', 'refrence.speed:=1.0'), 'refrence.speed'),
+    ('plant', ('-p', 'initial_pos:=[1.0, 2.0, 0.0]'), 'initial_pos'),
+    ('plant', ('-p', 'dt:=0.0'), 'dt'),
+    ('plant', ('-p', 'lockstep:=true'), 'lockstep'),
+    ('leader', ('-p', 'lockstep:=true'), 'lockstep'),
+    ('follower', FOLLOWER + ('-p', 'lockstep:=true'), 'lockstep'),
+    ('plant', ('-p', 'friction:=[0.5, 0.25, 0.75]'), 'friction'),
+    ('follower', FOLLOWER + ('-p', 'leader_model.friction:=[0.5, 0.25, 0.75]'),
+     'leader_model.friction'),
+]
+
+
+@pytest.mark.parametrize('name, args, parameter', REFUSED,
+                         ids=[f'{name}-{" ".join(args[-2:])}' for name, args, _ in REFUSED])
+def test_refused_at_start_up(processes, name, args, parameter):
+    process = processes([executable(name), '--ros-args', *args])
+    code = process.wait(START_TIMEOUT)
+    stderr = ''.join(process.stderr)
+    assert code == 2, process.output
+    refusal = [line for line in stderr.splitlines() if line.startswith(f'{name}: refused:')]
+    assert len(refusal) == 1, stderr
+    assert parameter in refusal[0], stderr
+    assert 'Traceback' not in process.output
+
+
+@pytest.mark.parametrize('module, args, parameter', [
+    ('plant', ('-p', 'dt:=0.0'), 'dt'),
+    ('follower', ('-r', '__ns:=/robot2', '-p', 'leader:=robot2'), 'leader'),
+])
+def test_refused_when_run_as_module(processes, module, args, parameter):
+    process = processes([sys.executable, '-m', f'formation_ros.nodes.{module}', '--ros-args',
+                         *args])
+    assert process.wait(START_TIMEOUT) == 2, process.output
+    refusal = [line for line in ''.join(process.stderr).splitlines() if 'refused:' in line]
+    assert len(refusal) == 1 and parameter in refusal[0], process.output
+
+
+@pytest.mark.parametrize('factory, namespace, parameters', [
+    (PlantNode, '/robot1', {}),
+    (LeaderNode, '/robot1', {}),
+    (FollowerNode, '/robot2', {'leader': 'robot1'}),
+    (FollowerNode, '/robot2', {'leader': 'robot1', 'publish_effort_array': True}),
+], ids=['plant', 'leader', 'follower', 'follower-effort-array'])
+def test_every_parameter_is_described_and_read_only(monkeypatch, factory, namespace, parameters):
+    with isolated_graph(monkeypatch) as graph:
+        node = graph.start(factory, namespace, **parameters)
+        names = [name for name in node.list_parameters([], 0).names if name not in BUILTIN]
+        assert len(names) >= 10
+        undescribed = [name for name in names if not node.describe_parameter(name)
+                       .description.strip()]
+        assert not undescribed
+        writable = [name for name in names if not node.describe_parameter(name).read_only]
+        assert not writable
+        for name in names:  # every number has a range, every range contains its default
+            descriptor = node.describe_parameter(name)
+            try:
+                value = node.get_parameter(name).value
+            except ParameterUninitializedException:  # an array declared by type, empty
+                continue
+            if isinstance(value, float):
+                (bounds,) = descriptor.floating_point_range
+                assert bounds.from_value <= value <= bounds.to_value, name
+                assert math.isfinite(value), name

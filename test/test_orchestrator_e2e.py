@@ -1,0 +1,186 @@
+"""End to end: `formation run` starts real nodes that talk over real topics."""
+
+import os
+from pathlib import Path
+import signal
+
+import pytest
+import yaml
+
+from formation_ros.core.team import TeamSimulation
+from formation_ros.orchestrator.graph import node_arguments, plant_node, write_params_file
+from formation_ros.orchestrator.scenario import load_scenario
+from run_support import (BIN, finish, isolated_environment, Isolated, processes_in_domain,
+                         shm_segments, stop, summary, wait_for)
+
+pytestmark = pytest.mark.ros
+
+SEPARATION_BOUND = 0.05  # [m] the issue's convergence bound (last third of the run)
+BEARING_BOUND = 2.0  # [deg]
+REALTIME_SEPARATION_BOUND = 0.1  # [m] realtime: one period of latency and scheduling jitter
+REALTIME_BEARING_BOUND = 5.0  # [deg]
+
+
+@pytest.fixture
+def iso(tmp_path: Path):
+    yield from isolated_environment(tmp_path)
+
+
+def core_final_states(scenario_path: Path) -> dict[str, list[float]]:
+    """Final states of the same scenario stepped by the pure core (the reference)."""
+    scenario = load_scenario(scenario_path)
+    simulation = TeamSimulation(scenario.team_members(), scenario.dt_ns)
+    last = simulation.run(scenario.steps)[-1]
+    return {name: [s.x, s.y, s.yaw, s.v, s.w] for name, s in last.states.items()}
+
+
+def assert_formed(metrics: dict, separation_bound: float, bearing_bound: float) -> None:
+    for name, follower in metrics['followers'].items():
+        assert follower['separation_m']['samples'] > 0, name
+        assert follower['separation_m']['max'] < separation_bound, (name, follower)
+        assert follower['bearing_deg']['max'] < bearing_bound, (name, follower)
+
+
+def test_wedge_lockstep_converges_over_the_last_third(iso: Isolated) -> None:
+    scenario = iso.scenario('wedge.yaml', transient=20.0)
+    run_dir = iso.tmp / 'run'
+    result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet')
+    assert result.returncode == 0, result.stderr
+    data = summary(run_dir)
+    assert data['steps'] == 3000
+    assert_formed(data['metrics'], SEPARATION_BOUND, BEARING_BOUND)
+    assert 'robot5' in result.stdout and 'leader tracking error' in result.stdout
+
+
+def test_lockstep_is_bit_identical_across_runs_layouts_and_the_core(iso: Isolated) -> None:
+    scenario = iso.scenario('wedge.yaml', duration=3.0)
+    finals = []
+    for index, extra in enumerate(([], [], ['--composed'])):
+        run_dir = iso.tmp / f'run{index}'
+        result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet', *extra)
+        assert result.returncode == 0, result.stderr
+        finals.append(summary(run_dir)['final_states'])
+    assert finals[0] == finals[1], 'two multi-process lockstep runs differ'
+    assert finals[0] == finals[2], 'composed and multi-process lockstep runs differ'
+    assert finals[0] == core_final_states(scenario), 'the node graph differs from the pure core'
+
+
+def test_realtime_run_converges_to_a_looser_bound(iso: Isolated) -> None:
+    scenario = iso.scenario('wedge.yaml', duration=8.0, transient=4.0, clock='realtime')
+    run_dir = iso.tmp / 'run'
+    result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet')
+    assert result.returncode == 0, result.stderr
+    assert_formed(summary(run_dir)['metrics'], REALTIME_SEPARATION_BOUND, REALTIME_BEARING_BOUND)
+
+
+def external_plant(scenario_path: Path, robot: str, iso: Isolated) -> list[str]:
+    """The command of a plant started by hand, as another simulator or a driver would be."""
+    scenario = load_scenario(scenario_path)
+    node = plant_node(scenario, scenario.robot(robot))
+    params = write_params_file(node, iso.tmp)
+    return [str(BIN / 'plant'), *node_arguments(node, params)]
+
+
+def with_external_plant(iso: Isolated, source: Path, robot: str, **changes: object) -> Path:
+    data = yaml.safe_load(source.read_text())
+    data.update(changes)
+    for entry in data['robots']:
+        if entry['name'] == robot:
+            entry['plant'] = 'external'
+    path = iso.tmp / f'external_{robot}.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_an_external_plant_joins_the_lockstep_run(iso: Isolated) -> None:
+    reference = iso.scenario('wedge.yaml', duration=2.0)
+    scenario = with_external_plant(iso, reference, 'robot5')
+    plant = iso.start(external_plant(reference, 'robot5', iso))
+    try:
+        run_dir = iso.tmp / 'run'
+        result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet')
+        assert result.returncode == 0, result.stderr
+    finally:
+        stop(plant)
+    assert summary(run_dir)['final_states'] == core_final_states(reference)
+
+
+def test_a_missing_input_fails_the_start_up_naming_the_node(iso: Isolated) -> None:
+    scenario = with_external_plant(iso, iso.scenario('wedge.yaml', duration=2.0), 'robot3')
+    result = iso.formation('run', str(scenario), '--run-dir', str(iso.tmp / 'run'), '--quiet',
+                           '--startup-timeout', '15')
+    assert result.returncode == 1
+    first_line = result.stderr.splitlines()[0]
+    assert '/robot3/follower not ready' in first_line, result.stderr
+    assert 'no publisher yet on /robot3/odom' in result.stderr
+
+
+def node_pid(iso: Isolated, namespace: str, executable: str) -> int | None:
+    """The PID of a node process of this test's domain, found by its command line."""
+    for pid in processes_in_domain(iso.domain):
+        try:
+            args = Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        if f'__ns:={namespace}'.encode() in args and any(
+                arg.endswith(executable.encode()) for arg in args):
+            return pid
+    return None
+
+
+def test_a_node_that_dies_fails_the_run_naming_it(iso: Isolated) -> None:
+    scenario = iso.scenario('wedge.yaml', duration=120.0)
+    process = iso.start([str(BIN / 'formation'), 'run', str(scenario), '--run-dir',
+                         str(iso.tmp / 'run'), '--quiet'])
+    try:
+        pid = wait_for(lambda: node_pid(iso, '/robot3', 'follower'), 30.0, 'the follower')
+        os.kill(pid, signal.SIGKILL)
+        result = finish(process, 30.0)
+    finally:
+        stop(process)
+    assert result.returncode == 1
+    assert '/robot3/follower exited' in result.stderr
+
+
+def test_sigint_stops_every_child_and_leaves_no_shared_memory(iso: Isolated) -> None:
+    before = shm_segments()
+    scenario = iso.scenario('wedge.yaml', duration=120.0)
+    process = iso.start([str(BIN / 'formation'), 'run', str(scenario), '--run-dir',
+                         str(iso.tmp / 'run')])
+    try:
+        wait_for(lambda: len(processes_in_domain(iso.domain)) >= 11, 30.0, 'every node process')
+        wait_for(lambda: (iso.tmp / 'run' / 'logs' / 'robot5_follower.log').stat().st_size > 0,
+                 30.0, 'the last node to start')
+        process.send_signal(signal.SIGINT)
+        result = finish(process, 8.0)
+    finally:
+        stop(process)
+    assert result.returncode == 130, result.stderr
+    assert 'every node was stopped' in result.stderr
+    assert processes_in_domain(iso.domain) == []
+    assert shm_segments() - before == set()
+
+
+@pytest.mark.parametrize('content, field', [
+    ('dt: 0.01\nduration: 1.0\nrobots: []\n', 'robots'),
+    ('dt: -1\nduration: 1.0\nrobots: [{name: a, role: leader, reference: {type: line, '
+     'speed: 1.0}}]\n', 'dt'),
+])
+def test_a_bad_scenario_exits_2_naming_the_field(iso: Isolated, content: str,
+                                                 field: str) -> None:
+    path = iso.tmp / 'bad.yaml'
+    path.write_text(content)
+    result = iso.formation('run', str(path), '--quiet')
+    assert result.returncode == 2
+    assert f'scenario error: {field}:' in result.stderr
+    assert 'Traceback' not in result.stderr
+
+
+def test_a_missing_scenario_file_exits_2(iso: Isolated) -> None:
+    result = iso.formation('run', str(iso.tmp / 'nowhere.yaml'), '--quiet')
+    assert result.returncode == 2 and 'nowhere.yaml' in result.stderr
+
+
+def test_bad_command_line_values_are_refused(iso: Isolated) -> None:
+    result = iso.formation('run', str(Path('config/wedge.yaml')), '--duration', 'nan')
+    assert result.returncode == 2 and '--duration' in result.stderr
