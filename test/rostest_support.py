@@ -147,9 +147,13 @@ class RosGraph:
         self.spin_until(matched, timeout, 'publishers and subscriptions to match')
 
     def deliver(self, publisher, msg: object, probe: list, timeout: float = 5.0) -> None:
-        """Publish msg and spin until the node under test has handled it (seen by its probe)."""
+        """Publish msg and spin until the node under test has handled it (seen by its probe).
+
+        The tester must be the only publisher on the topic (compared by count: NaN != NaN).
+        """
+        count = len(probe)
         publisher.publish(msg)
-        self.spin_until(lambda: any(item == msg for item in probe), timeout,
+        self.spin_until(lambda: len(probe) > count, timeout,
                         f'{publisher.topic_name} to reach the node under test')
 
 

@@ -81,7 +81,14 @@ class Isolated:
         """Start a process in its own session with captured text output."""
         return subprocess.Popen(list(command), env=self.env, stdin=subprocess.DEVNULL,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                start_new_session=True)
+                                start_new_session=True, cwd=self.tmp)
+
+    def start_logged(self, command: Sequence[str], log: Path) -> subprocess.Popen:
+        """Start a process in its own session with its output going to a file."""
+        with open(log, 'wb') as output:
+            return subprocess.Popen(list(command), env=self.env, stdin=subprocess.DEVNULL,
+                                    stdout=output, stderr=subprocess.STDOUT,
+                                    start_new_session=True, cwd=self.tmp)
 
     def formation(self, *args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
         """Run `formation ARGS` to its end (stopped with SIGINT, then SIGKILL, on timeout)."""

@@ -10,7 +10,7 @@ import yaml
 from formation_ros.core.team import TeamSimulation
 from formation_ros.orchestrator.graph import node_arguments, plant_node, write_params_file
 from formation_ros.orchestrator.scenario import load_scenario
-from run_support import (BIN, finish, isolated_environment, Isolated, processes_in_domain,
+from run_support import (BIN, CONFIG, finish, isolated_environment, Isolated, processes_in_domain,
                          shm_segments, stop, summary, wait_for)
 
 pytestmark = pytest.mark.ros
@@ -182,5 +182,5 @@ def test_a_missing_scenario_file_exits_2(iso: Isolated) -> None:
 
 
 def test_bad_command_line_values_are_refused(iso: Isolated) -> None:
-    result = iso.formation('run', str(Path('config/wedge.yaml')), '--duration', 'nan')
+    result = iso.formation('run', str(CONFIG / 'wedge.yaml'), '--duration', 'nan')
     assert result.returncode == 2 and '--duration' in result.stderr

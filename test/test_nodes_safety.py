@@ -1,0 +1,339 @@
+"""Realtime safety of the nodes (lockstep false, use_sim_time false), at the ROS level.
+
+Non-finite inputs, stale or missing data and large errors must never turn into an unsafe command:
+the controllers brake (publish exactly zero effort for that instant) and saturate at
+max_wheel_torque; the plant applies zero torque for a refused or stale command.
+"""
+
+import math
+import time
+
+import pytest
+from nav_msgs.msg import Odometry
+from rostest_support import all_finite, isolated_graph
+from sensor_msgs.msg import JointState
+
+from formation_ros.conversions import (command_message, Frames, ns_from_time,
+                                       odometry_message, WheelJoints)
+from formation_ros.core.geometry import RobotState
+from formation_ros.core.model import RobotModel, TorqueCommand
+from formation_ros.nodes.follower import FollowerNode
+from formation_ros.nodes.leader import LeaderNode
+from formation_ros.nodes.plant import PlantNode
+
+pytestmark = pytest.mark.ros
+
+NAN, INF = math.nan, math.inf
+JOINTS = WheelJoints()
+MODEL = RobotModel()
+LEADER_FRAMES = Frames('world', 'robot1/base_link')
+FOLLOWER_FRAMES = Frames('world', 'robot2/base_link')
+QUIET = {'odom_timeout': 60.0, 'leader_timeout': 60.0}  # no timing effects unless tested
+T0 = 1_000_000_000_000  # [ns] stamps of the synthetic odometry (far from the wall clock)
+DT = 10_000_000  # [ns]
+REPLY_TIMEOUT = 5.0  # [s]
+LEADER = RobotState(0.0, 0.0, 0.0, 1.0, 0.1)
+LEADER_TORQUE = (0.3, 0.2)
+# near its slot (2 m directly behind the leader's axle, front point at (-2, 0)), but not on it
+FOLLOWER = RobotState(-2.6, 0.1, 0.05, 0.9, 0.0)
+
+# (field path, value) that make an Odometry message non-finite
+BAD_ODOMETRY = [
+    ('pose.pose.position.x', NAN), ('pose.pose.position.y', INF),
+    ('pose.pose.orientation.z', NAN), ('pose.pose.orientation.w', INF),
+    ('pose.pose.orientation.x', -INF), ('twist.twist.linear.x', NAN),
+    ('twist.twist.angular.z', -INF),
+]
+BAD_ODOMETRY_IDS = [f'{path.split(".")[-2]}.{path.split(".")[-1]}={value}'
+                    for path, value in BAD_ODOMETRY]
+
+
+@pytest.fixture
+def graph(monkeypatch):
+    with isolated_graph(monkeypatch) as graph:
+        yield graph
+
+
+def corrupt(msg: Odometry, path: str, value: float) -> Odometry:
+    *parents, field = path.split('.')
+    target = msg
+    for name in parents:
+        target = getattr(target, name)
+    setattr(target, field, value)
+    return msg
+
+
+def torque_message(left: float, right: float, stamp_ns: int) -> JointState:
+    return command_message(TorqueCommand(left, right), stamp_ns, JOINTS, MODEL)
+
+
+def is_zero(msg: JointState) -> bool:
+    return list(msg.effort) == [0.0, 0.0] and all(
+        math.copysign(1.0, value) == 1.0 for value in msg.effort)
+
+
+class ControllerRig:
+    """A leader or follower node under test, fed and watched by the tester node."""
+
+    def __init__(self, graph, node, namespace: str, frames: Frames) -> None:
+        self.graph, self.node, self.frames = graph, node, frames
+        self.odom = graph.publisher(Odometry, f'{namespace}/odom')
+        self.torques = graph.timed_recorder(JointState, f'{namespace}/wheel_torques')
+        self.states = graph.recorder(Odometry, f'{namespace}/formation/state')
+        self.stamp = T0
+
+    def next_odometry(self, state: RobotState) -> Odometry:
+        self.stamp += DT
+        return odometry_message(state, self.stamp, self.frames)
+
+    def reply(self, odom: Odometry) -> JointState:
+        """Publish odom and return the wheel_torques computed for its stamp."""
+        stamp = ns_from_time(odom.header.stamp)
+
+        def replies() -> list:
+            return [msg for _, msg, _ in self.torques if ns_from_time(msg.header.stamp) == stamp]
+        self.odom.publish(odom)
+        self.graph.spin_until(replies, REPLY_TIMEOUT, f'wheel_torques stamped {stamp}')
+        (reply,) = replies()
+        assert reply.name == JOINTS.names
+        return reply
+
+    def assert_never_non_finite(self) -> None:
+        assert self.torques, 'no wheel_torques at all'
+        for _, msg, _ in self.torques:
+            assert all_finite(msg.effort) and all_finite(msg.velocity), msg
+
+
+class FollowerRig(ControllerRig):
+    def __init__(self, graph, **parameters: object) -> None:
+        node = graph.start(FollowerNode, '/robot2', leader='robot1', **parameters)
+        super().__init__(graph, node, '/robot2', FOLLOWER_FRAMES)
+        self.leader_state = graph.publisher(Odometry, '/robot1/formation/state')
+        self.leader_torque = graph.publisher(JointState, '/robot1/wheel_torques')
+        self.state_probe = graph.probe(node, Odometry, '/robot1/formation/state')
+        self.torque_probe = graph.probe(node, JointState, '/robot1/wheel_torques')
+        graph.wait_matched()
+
+    def lead(self, state: Odometry | RobotState = LEADER,
+             torque: JointState | tuple = LEADER_TORQUE) -> None:
+        """Leader data of the current instant, handled by the follower before anything else."""
+        if isinstance(state, RobotState):
+            state = odometry_message(state, self.stamp, LEADER_FRAMES)
+        if isinstance(torque, tuple):
+            torque = torque_message(*torque, self.stamp)
+        self.graph.deliver(self.leader_state, state, self.state_probe)
+        self.graph.deliver(self.leader_torque, torque, self.torque_probe)
+
+    def controlled_reply(self, state: RobotState = FOLLOWER) -> JointState:
+        """A reply with good inputs: finite and not zero (the follower is off its slot)."""
+        reply = self.reply(self.next_odometry(state))
+        assert all_finite(reply.effort) and not is_zero(reply), reply
+        return reply
+
+
+# --- follower ------------------------------------------------------------------------------------
+@pytest.mark.parametrize('path, value', BAD_ODOMETRY, ids=BAD_ODOMETRY_IDS)
+def test_follower_brakes_on_non_finite_odometry(graph, path, value):
+    rig = FollowerRig(graph, **QUIET)
+    rig.lead()
+    rig.controlled_reply()
+    bad = corrupt(rig.next_odometry(FOLLOWER), path, value)
+    assert is_zero(rig.reply(bad))
+    rig.controlled_reply()  # and controls again on the next good sample
+    rig.assert_never_non_finite()
+
+
+@pytest.mark.parametrize('path, value', BAD_ODOMETRY, ids=BAD_ODOMETRY_IDS)
+def test_follower_brakes_on_non_finite_leader_state(graph, path, value):
+    rig = FollowerRig(graph, **QUIET)
+    rig.lead()
+    rig.controlled_reply()
+    rig.lead(corrupt(odometry_message(LEADER, rig.stamp, LEADER_FRAMES), path, value))
+    assert is_zero(rig.reply(rig.next_odometry(FOLLOWER)))
+    assert is_zero(rig.reply(rig.next_odometry(FOLLOWER)))  # it stays the latest leader data
+    rig.lead()
+    rig.controlled_reply()
+    rig.assert_never_non_finite()
+
+
+@pytest.mark.parametrize('effort', [(NAN, 0.2), (0.3, INF), (-INF, NAN)])
+def test_follower_brakes_on_non_finite_leader_torque(graph, effort):
+    rig = FollowerRig(graph, **QUIET)
+    rig.lead()
+    rig.controlled_reply()
+    rig.lead(torque=effort)
+    assert is_zero(rig.reply(rig.next_odometry(FOLLOWER)))
+    rig.lead()
+    rig.controlled_reply()
+    rig.assert_never_non_finite()
+
+
+def test_follower_brakes_on_unusable_leader_torque_message(graph):
+    rig = FollowerRig(graph, **QUIET)
+    rig.lead(torque=JointState(name=['left_wheel_joint', 'right_wheel_joint'],
+                               velocity=[NAN, 1.0]))  # velocity command with a NaN
+    assert is_zero(rig.reply(rig.next_odometry(FOLLOWER)))
+    rig.lead(torque=JointState(name=['left_wheel_joint'], effort=[0.1]))  # a wheel missing
+    assert is_zero(rig.reply(rig.next_odometry(FOLLOWER)))
+    rig.assert_never_non_finite()
+
+
+@pytest.mark.parametrize('state', [
+    RobotState(-7.45, 0.0, 0.0),  # 5 m behind its slot
+    RobotState(3.0, 4.0, 2.0, -1.0, 0.5),  # far ahead, facing away, reversing
+    RobotState(-2.45, 5.0, -1.5, 2.0, -1.0),  # 5 m to the side, fast
+    RobotState(-2.45, -5.0, math.pi, 0.0, 2.0),  # 5 m to the other side, spinning
+], ids=['behind', 'ahead', 'left', 'right'])
+def test_follower_torque_saturates_at_max_wheel_torque(graph, state):
+    rig = FollowerRig(graph, max_wheel_torque=2.0, **QUIET)
+    rig.lead()
+    reply = rig.controlled_reply(state)
+    assert max(abs(value) for value in reply.effort) <= 2.0
+    # the limit was needed: the larger wheel torque sits at it (scaling keeps the ratio)
+    assert max(abs(value) for value in reply.effort) == pytest.approx(2.0, rel=1e-12)
+    rig.assert_never_non_finite()
+
+
+def test_follower_brakes_without_leader_data(graph):
+    rig = FollowerRig(graph, **QUIET)
+    for _ in range(3):
+        assert is_zero(rig.reply(rig.next_odometry(FOLLOWER)))
+    rig.lead()
+    rig.controlled_reply()
+    rig.assert_never_non_finite()
+
+
+def test_follower_brakes_with_only_half_the_leader_data(graph):
+    rig = FollowerRig(graph, **QUIET)
+    state = odometry_message(LEADER, rig.stamp, LEADER_FRAMES)
+    graph.deliver(rig.leader_state, state, rig.state_probe)  # formation/state, no wheel_torques
+    assert is_zero(rig.reply(rig.next_odometry(FOLLOWER)))
+    rig.assert_never_non_finite()
+
+
+def test_follower_brakes_when_leader_data_is_older_than_leader_timeout(graph):
+    timeout = 1.0
+    rig = FollowerRig(graph, odom_timeout=60.0, leader_timeout=timeout)
+    rig.lead()
+    handled = time.monotonic()  # the follower received the leader data before this
+    rig.controlled_reply()
+    graph.spin_for(timeout - (time.monotonic() - handled) + 0.05)
+    assert is_zero(rig.reply(rig.next_odometry(FOLLOWER)))
+    assert is_zero(rig.reply(rig.next_odometry(FOLLOWER)))
+    rig.lead()  # fresh leader data: controlling again
+    rig.controlled_reply()
+    rig.assert_never_non_finite()
+
+
+def test_follower_watchdog_brakes_on_stale_odometry(graph, capfd):
+    timeout = 0.2
+    rig = FollowerRig(graph, odom_timeout=timeout, leader_timeout=60.0)
+    rig.lead()
+    sent = time.monotonic()  # the follower notes the odometry's arrival after this
+    rig.controlled_reply()
+    stamps = {rig.stamp}
+
+    def watchdog_messages() -> list:
+        return [(arrival, msg) for arrival, msg, _ in rig.torques
+                if ns_from_time(msg.header.stamp) not in stamps]
+    graph.spin_until(watchdog_messages, 5.0, 'the watchdog to publish')
+    arrival, msg = watchdog_messages()[0]
+    assert is_zero(msg)
+    assert timeout <= arrival - sent <= timeout + 0.8  # timer period is timeout / 2
+    assert abs(ns_from_time(msg.header.stamp) - time.time_ns()) < 5e9  # stamped with its clock
+    graph.spin_for(3 * timeout)  # it keeps braking
+    assert len(watchdog_messages()) >= 2 and all(is_zero(m) for _, m in watchdog_messages())
+    rig.controlled_reply()  # odometry back: controlling again
+    rig.assert_never_non_finite()
+    err = capfd.readouterr().err
+    assert 'no odometry for' in err and 'braking' in err, err
+    assert 'odometry is back' in err, err
+
+
+# --- leader -------------------------------------------------------------------------------------
+class LeaderRig(ControllerRig):
+    def __init__(self, graph, **parameters: object) -> None:
+        node = graph.start(LeaderNode, '/robot1', **parameters)
+        super().__init__(graph, node, '/robot1', LEADER_FRAMES)
+        graph.wait_matched()
+
+
+@pytest.mark.parametrize('path, value', BAD_ODOMETRY, ids=BAD_ODOMETRY_IDS)
+def test_leader_brakes_on_non_finite_odometry(graph, path, value):
+    rig = LeaderRig(graph, odom_timeout=60.0)
+    # first sample non-finite: no reference cart may start from it
+    assert is_zero(rig.reply(corrupt(rig.next_odometry(LEADER), path, value)))
+    good = rig.next_odometry(RobotState(0.0, 0.0, 0.0, 0.0, 0.0))
+    reply = rig.reply(good)
+    assert all_finite(reply.effort)
+    assert is_zero(rig.reply(corrupt(rig.next_odometry(LEADER), path, value)))
+    rig.assert_never_non_finite()
+
+
+def test_leader_finite_torque_and_state_republished_with_its_stamp(graph):
+    rig = LeaderRig(graph, odom_timeout=60.0)
+    sent = []
+    for k in range(3):
+        odom = rig.next_odometry(RobotState(0.1 * k, 0.02, 0.01, 0.5, 0.0))
+        sent.append(odom)
+        reply = rig.reply(odom)
+        assert all_finite(reply.effort) and not is_zero(reply)
+        assert reply.header.stamp == odom.header.stamp
+    graph.spin_until(lambda: len(rig.states) >= len(sent), REPLY_TIMEOUT, 'formation/state')
+    assert rig.states == sent  # the odometry it used, field for field, with the same stamp
+    rig.assert_never_non_finite()
+
+
+# --- plant --------------------------------------------------------------------------------------
+class PlantRig:
+    def __init__(self, graph, **parameters: object) -> None:
+        self.graph = graph
+        self.node = graph.start(PlantNode, '/robot1', **parameters)
+        self.command = graph.publisher(JointState, '/robot1/wheel_torques')
+        self.odom = graph.recorder(Odometry, '/robot1/odom')
+        self.joints = graph.timed_recorder(JointState, '/robot1/joint_states')
+        graph.wait_matched()
+
+    def wait_effort(self, effort: list[float], after: int = 0, what: str = '') -> int:
+        """Index of the first joint_states (from index `after`) reporting `effort`."""
+        def found():
+            return next((i for i in range(after, len(self.joints))
+                         if list(self.joints[i][1].effort) == effort), None)
+        self.graph.spin_until(lambda: found() is not None, REPLY_TIMEOUT,
+                              what or f'joint_states effort {effort}')
+        return found()
+
+    def assert_finite(self) -> None:
+        assert self.odom and self.joints
+        for msg in self.odom:
+            pose, twist = msg.pose.pose, msg.twist.twist
+            assert all_finite((pose.position.x, pose.position.y, pose.orientation.z,
+                               pose.orientation.w, twist.linear.x, twist.angular.z)), msg
+        for _, msg, _ in self.joints:
+            assert all_finite((*msg.position, *msg.velocity, *msg.effort)), msg
+
+
+@pytest.mark.parametrize('effort', [(NAN, 0.5), (1.0, INF), (-INF, -INF)])
+def test_plant_applies_zero_torque_for_non_finite_command(graph, effort):
+    rig = PlantRig(graph, command_timeout=60.0)
+    rig.command.publish(torque_message(1.0, 0.5, 0))
+    moving = rig.wait_effort([1.0, 0.5])
+    rig.command.publish(torque_message(*effort, 0))
+    stopped = rig.wait_effort([0.0, 0.0], moving, 'zero effort after the non-finite command')
+    graph.spin_for(0.1)
+    assert all(list(msg.effort) == [0.0, 0.0] for _, msg, _ in rig.joints[stopped:])
+    rig.assert_finite()
+
+
+def test_plant_applies_zero_torque_once_command_is_older_than_command_timeout(graph):
+    timeout = 0.2
+    rig = PlantRig(graph, command_timeout=timeout)
+    sent = time.monotonic()  # the plant receives the command after this
+    rig.command.publish(torque_message(1.0, 0.5, 0))
+    moving = rig.wait_effort([1.0, 0.5])
+    stopped = rig.wait_effort([0.0, 0.0], moving, 'zero effort after command_timeout')
+    assert timeout <= rig.joints[stopped][0] - sent <= timeout + 1.0
+    assert all(list(msg.effort) == [1.0, 0.5] for _, msg, _ in rig.joints[moving:stopped])
+    rig.command.publish(torque_message(-0.5, 0.5, 0))  # a new command is applied again
+    rig.wait_effort([-0.5, 0.5], stopped)
+    rig.assert_finite()
