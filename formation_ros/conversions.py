@@ -64,8 +64,11 @@ def robot_state(msg: Odometry) -> RobotState:
     """The planar state an Odometry message reports (may be non-finite: check is_finite)."""
     pose = msg.pose.pose
     q = pose.orientation
-    return RobotState(pose.position.x, pose.position.y, yaw_from_quaternion(q.x, q.y, q.z, q.w),
-                      msg.twist.twist.linear.x, msg.twist.twist.angular.z)
+    quaternion = (q.x, q.y, q.z, q.w)
+    # atan2 turns an infinite component into a finite angle: a non-finite quaternion has no yaw
+    yaw = yaw_from_quaternion(*quaternion) if all(map(math.isfinite, quaternion)) else math.nan
+    return RobotState(pose.position.x, pose.position.y, yaw, msg.twist.twist.linear.x,
+                      msg.twist.twist.angular.z)
 
 
 def joint_state_message(stamp_ns: int, joints: WheelJoints, angles: tuple[float, float],
