@@ -27,6 +27,7 @@ setup(
             'plant = formation_ros.nodes.plant:main',
             'leader = formation_ros.nodes.leader:main',
             'follower = formation_ros.nodes.follower:main',
+            'recorder = formation_ros.nodes.recorder:main',
             'formation = formation_ros.orchestrator.cli:main',
         ],
     },

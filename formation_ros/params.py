@@ -76,6 +76,13 @@ def declare_floats(node: Node, name: str, default: Sequence[float], description:
     return value
 
 
+def declare_strings(node: Node, name: str, description: str) -> list[str]:
+    """Declare a read-only string array without default (empty unless given)."""
+    descriptor = ParameterDescriptor(description=description, read_only=True)
+    value = node.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor).value
+    return list(value) if value is not None else []
+
+
 def build(prefix: str, factory: Callable[..., T], **values: object) -> T:
     """Call a core constructor, re-raising its ValueError with the parameter prefix."""
     try:

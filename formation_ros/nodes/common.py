@@ -33,6 +33,8 @@ READY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 READY_LISTENER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                                 reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# The recorder reports here the stamp up to which it has written every topic.
+PROGRESS_TOPIC = '/formation/recorded'
 _READY_POLL = 0.02  # [s] steady time between checks of the subscriptions' matches
 _SPIN_TIMEOUT = 0.1  # [s]
 _UNMATCHED_LOG_PERIOD = 2.0  # [s]
@@ -61,10 +63,13 @@ def declare_common(node: Node) -> tuple[bool, Frames, WheelJoints]:
     return lockstep, Frames(world, base), joints
 
 
-def finish_setup(node: Node) -> None:
-    """End of a node's constructor: refuse unknown parameters, then join the start-up barrier."""
+def finish_setup(node: Node, optional: Sequence[str] = ()) -> None:
+    """End of a node's constructor: refuse unknown parameters, then join the start-up barrier.
+
+    `optional` topics may have no publisher (the barrier does not wait for them).
+    """
     reject_unknown_overrides(node)
-    ReadyAnnouncer(node)
+    ReadyAnnouncer(node, optional)
     topics = ', '.join(sub.topic_name for sub in node.subscriptions if sub.topic_name != '/clock')
     node.get_logger().info(f'waiting for {topics}')
 
@@ -75,16 +80,19 @@ class ReadyAnnouncer:
     The orchestrator starts the lockstep clock only when every node it started has announced.
     """
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, optional: Sequence[str] = ()) -> None:
         self._node = node
+        self._optional = set(optional)
         self._since = time.monotonic()
         self._publisher = node.create_publisher(String, READY_TOPIC, READY_QOS)
         self._timer = node.create_timer(_READY_POLL, self._check,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _check(self) -> None:
-        subscriptions = [sub for sub in self._node.subscriptions if sub.topic_name != '/clock'
-                         or self._node.get_parameter('lockstep').value]
+        lockstep = self._node.get_parameter('lockstep').value
+        subscriptions = [sub for sub in self._node.subscriptions
+                         if sub.topic_name not in self._optional
+                         and (sub.topic_name != '/clock' or lockstep)]
         unmatched = sorted({sub.topic_name for sub in subscriptions
                             if sub.get_publisher_count() == 0})
         if unmatched:

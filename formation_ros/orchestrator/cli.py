@@ -10,7 +10,8 @@ import sys
 from typing import Sequence
 
 from formation_ros.orchestrator.driver import RunFailure, Timeouts
-from formation_ros.orchestrator.run import RunInterrupted, RunOptions, run_scenario
+from formation_ros.orchestrator.run import (RunInterrupted, RunOptions, run_scenario,
+                                            RunSetupError)
 from formation_ros.orchestrator.scenario import load_scenario, ScenarioError
 
 
@@ -46,6 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('--composed', action='store_true',
                      help='all nodes in this process on one executor (same topics)')
     run.add_argument('--duration', type=positive_float, help='override the duration [s]')
+    record = run.add_mutually_exclusive_group()
+    record.add_argument('--record', type=Path, metavar='DIR',
+                        help='bag directory to create (default <run dir>/bag); never overwritten')
+    record.add_argument('--no-record', action='store_true', help='do not record a bag')
     run.add_argument('--run-dir', type=Path,
                      help='where params, logs and summary.json go (default runs/<time>_<name>)')
     run.add_argument('--domain-id', type=domain_id,
@@ -74,6 +79,7 @@ def run_command(args: argparse.Namespace) -> int:
     timeouts = Timeouts(startup=args.startup_timeout, step=args.step_timeout,
                         resend_after=min(Timeouts.resend_after, args.step_timeout / 2))
     options = RunOptions(composed=args.composed, run_dir=args.run_dir,
+                         record=not args.no_record, bag=args.record,
                          domain_id=args.domain_id, network_discovery=args.network_discovery,
                          timeouts=timeouts, progress=not args.quiet)
     result = run_scenario(scenario, options)
@@ -82,6 +88,8 @@ def run_command(args: argparse.Namespace) -> int:
           f'{layout}, real-time factor {result.real_time_factor:.2f}x')
     print(result.metrics.table())
     print(f'run directory: {result.run_dir}')
+    if result.bag is not None:
+        print(f'bag: {result.bag}')
     return 0
 
 
@@ -95,6 +103,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return bench_command(args)
     except ScenarioError as error:
         print(f'formation: scenario error: {error}', file=sys.stderr)
+        return 2
+    except RunSetupError as error:
+        print(f'formation: {error}', file=sys.stderr)
         return 2
     except RunFailure as error:
         print(f'formation: run failed: {error}', file=sys.stderr)

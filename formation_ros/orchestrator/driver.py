@@ -3,7 +3,8 @@
 lockstep (SPEC): /clock steps by dt; instant t_k+1 is published only once every controller's
 formation/state of t_k is in (each controller publishes it after its wheel_torques). When nothing
 answers for `resend_after` seconds the instant is re-sent (nodes re-publish what they cached);
-after `step_timeout` the run fails naming the robots that did not answer.
+after `step_timeout` the run fails naming the robots that did not answer. When a recorder runs,
+the clock also waits while it lags more than RECORDER_WINDOW instants behind.
 realtime: no clock; the run lasts `duration` seconds of wall time after the barrier.
 """
 
@@ -20,7 +21,13 @@ from std_msgs.msg import String
 
 from formation_ros.conversions import ns_from_time, robot_state, target_pose, time_from_ns
 from formation_ros.core.geometry import RobotState
-from formation_ros.nodes.common import READY_LISTENER_QOS, READY_TOPIC, STATE_QOS
+from formation_ros.nodes.common import (PROGRESS_TOPIC, READY_LISTENER_QOS, READY_TOPIC,
+                                        STATE_QOS)
+
+
+# How many instants the recorder may lag behind the clock: well within the topics' queue depth
+# (STATE_QOS keeps 100), so that lockstep never loses a sample.
+RECORDER_WINDOW = 50
 
 
 class RunFailure(RuntimeError):
@@ -55,7 +62,8 @@ class Driver(Node):
 
     def __init__(self, expected_nodes: list[str], controllers: list[str], leaders: list[str],
                  plants: int, dt_ns: int, steps: int, lockstep: bool, reports: Reports,
-                 timeouts: Timeouts = Timeouts(), **node_options: object) -> None:
+                 timeouts: Timeouts = Timeouts(), recorder: bool = False,
+                 **node_options: object) -> None:
         super().__init__('orchestrator', namespace='/formation', **node_options)
         self.expected = set(expected_nodes)
         self.controllers = controllers
@@ -73,7 +81,12 @@ class Driver(Node):
         self.latest: dict[str, RobotState] = {}  # realtime
         self.last_progress = time.monotonic()
         self.resent = False
+        self.recorder = recorder
+        self.recorded = -1  # stamp up to which the recorder has written every topic
+        self.waiting_for_recorder = False
         self.clock_pub = self.create_publisher(Clock, '/clock', STATE_QOS)
+        if recorder:
+            self.create_subscription(Clock, PROGRESS_TOPIC, self.on_recorded, STATE_QOS)
         self.create_subscription(String, READY_TOPIC, self.on_ready, READY_LISTENER_QOS)
         for robot in controllers:
             self.create_subscription(Odometry, f'/{robot}/formation/state',
@@ -87,7 +100,8 @@ class Driver(Node):
         if self.started is None:
             return False
         if self.lockstep:
-            return self.index >= self.steps
+            return self.index >= self.steps and (
+                not self.recorder or self.recorded >= (self.steps - 1) * self.dt_ns)
         return time.monotonic() - self.started >= self.steps * self.dt_ns * 1e-9
 
     @property
@@ -119,7 +133,20 @@ class Driver(Node):
             self.last_progress = time.monotonic()
             self.resent = False
             if self.index < self.steps:
-                self.publish_clock()
+                self.advance()
+
+    def advance(self) -> None:
+        """Publish the next instant, unless the recorder is too far behind (then wait for it)."""
+        lag = self.index - RECORDER_WINDOW
+        self.waiting_for_recorder = self.recorder and self.recorded < lag * self.dt_ns
+        if not self.waiting_for_recorder:
+            self.publish_clock()
+
+    def on_recorded(self, msg: Clock) -> None:
+        self.recorded = ns_from_time(msg.clock)
+        self.last_progress = time.monotonic()
+        if self.waiting_for_recorder:
+            self.advance()
 
     def on_target(self, robot: str, msg: PoseStamped) -> None:
         if self.started is not None:
@@ -147,9 +174,14 @@ class Driver(Node):
             return
         waited = now - self.last_progress
         if waited > self.timeouts.step:
+            if self.waiting_for_recorder or self.index >= self.steps:
+                raise RunFailure(f'lockstep: the recorder wrote nothing after t = '
+                                 f'{self.recorded * 1e-9:.3f} s for {self.timeouts.step:g} s')
             silent = [robot for robot in self.controllers if robot not in self.answers]
             raise RunFailure(f'lockstep: no formation/state from {", ".join(silent)} for '
                              f't = {self.sim_time:.3f} s within {self.timeouts.step:g} s')
+        if self.waiting_for_recorder or self.index >= self.steps:
+            return
         if waited > self.timeouts.resend_after and not self.resent:
             self.resent = True
             self.get_logger().warning(f'instant {self.sim_time:.3f} s unanswered after '

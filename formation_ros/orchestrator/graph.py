@@ -9,19 +9,20 @@ from formation_ros.core.model import RobotModel
 from formation_ros.orchestrator.scenario import ReferenceSpec, RobotSpec, Scenario
 
 MODEL_FIELDS = tuple(f.name for f in fields(RobotModel))
+TEAM = 'formation'  # namespace of the team-wide nodes
 
 
 @dataclass(frozen=True)
 class NodeSpec:
     """One node to start: executable, namespace and its ROS parameters."""
 
-    robot: str
-    executable: str  # plant | leader | follower
+    group: str  # the robot it serves, or TEAM for the recorder
+    executable: str  # plant | leader | follower | recorder
     parameters: dict
 
     @property
     def namespace(self) -> str:
-        return '/' + self.robot
+        return '/' + self.group
 
     @property
     def fqn(self) -> str:
@@ -86,15 +87,23 @@ def plant_node(scenario: Scenario, robot: RobotSpec) -> NodeSpec:
         **model_parameters(robot.plant_model)})
 
 
-def graph_nodes(scenario: Scenario) -> list[NodeSpec]:
-    """Every node of the scenario: plants (unless external) first, then controllers."""
+def recorder_node(scenario: Scenario, bag: Path) -> NodeSpec:
+    """The recorder of every robot's topics (log time = sim time in lockstep)."""
+    return NodeSpec(TEAM, 'recorder', {**clock_parameters(scenario), 'bag': str(bag),
+                                       'robots': [robot.name for robot in scenario.robots]})
+
+
+def graph_nodes(scenario: Scenario, bag: Path | None = None) -> list[NodeSpec]:
+    """Every node of the scenario: the recorder when recording, plants (unless external), then
+    controllers."""
+    recorder = [recorder_node(scenario, bag)] if bag is not None else []
     plants = [plant_node(scenario, robot) for robot in scenario.robots if robot.plant == 'sim']
-    return plants + [controller_node(scenario, robot) for robot in scenario.robots]
+    return recorder + plants + [controller_node(scenario, robot) for robot in scenario.robots]
 
 
 def write_params_file(node: NodeSpec, directory: Path) -> Path:
     """Write a ROS 2 parameters file for one node; returns its path."""
-    path = directory / f'{node.robot}_{node.executable}.yaml'
+    path = directory / f'{node.group}_{node.executable}.yaml'
     path.write_text(yaml.safe_dump({node.fqn: {'ros__parameters': node.parameters}},
                                    sort_keys=True))
     return path

@@ -14,6 +14,7 @@ import rclpy
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+import yaml
 
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.metrics import (ErrorStats, FollowerMetrics, FormationMetrics,
@@ -23,6 +24,7 @@ from formation_ros.nodes.common import make_executor
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.leader import LeaderNode
 from formation_ros.nodes.plant import PlantNode
+from formation_ros.nodes.recorder import RecorderNode
 from formation_ros.orchestrator.driver import Driver, RunFailure, Timeouts
 from formation_ros.orchestrator.graph import graph_nodes, node_arguments, NodeSpec
 from formation_ros.orchestrator.graph import write_params_file
@@ -32,7 +34,8 @@ from formation_ros.orchestrator.processes import (Child, executable_command,
 from formation_ros.orchestrator.scenario import Scenario
 
 NODE_CLASSES: dict[str, Callable[..., Node]] = {
-    'plant': PlantNode, 'leader': LeaderNode, 'follower': FollowerNode}
+    'plant': PlantNode, 'leader': LeaderNode, 'follower': FollowerNode, 'recorder': RecorderNode}
+SCENARIO_FILE = 'scenario.yaml'  # the scenario of a run, kept in its bag directory
 _CHECK_PERIOD = 0.05  # [s] wall time between checks of timeouts and children
 _PROGRESS_PERIOD = 0.5  # [s] on a terminal; 10x that otherwise
 
@@ -41,12 +44,18 @@ class RunInterrupted(RuntimeError):
     """Ctrl-C or SIGTERM ended the run early."""
 
 
+class RunSetupError(ValueError):
+    """The run cannot start as asked (nothing was started)."""
+
+
 @dataclass(frozen=True)
 class RunOptions:
     """How to run a scenario."""
 
     composed: bool = False
     run_dir: Path | None = None  # default: runs/<timestamp>_<name>
+    record: bool = True
+    bag: Path | None = None  # default: <run_dir>/bag
     domain_id: int | None = None
     network_discovery: bool = False
     timeouts: Timeouts = Timeouts()
@@ -115,6 +124,7 @@ class RunResult:
     steps: int
     wall_time: float  # [s] from the clock's start to the last instant
     run_dir: Path
+    bag: Path | None
 
     @property
     def real_time_factor(self) -> float:
@@ -155,9 +165,12 @@ def default_run_dir(scenario: Scenario) -> Path:
 def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunResult:
     """Run the scenario's node graph to its end. Raises RunFailure or RunInterrupted."""
     run_dir = Path(options.run_dir or default_run_dir(scenario))
+    bag = Path(options.bag or run_dir / 'bag') if options.record else None
+    if bag is not None and bag.exists():
+        raise RunSetupError(f'{bag}: exists already; a bag is never overwritten')
     (run_dir / 'params').mkdir(parents=True, exist_ok=True)
     (run_dir / 'logs').mkdir(exist_ok=True)
-    nodes = graph_nodes(scenario)
+    nodes = graph_nodes(scenario, bag)
     params = {node.fqn: write_params_file(node, run_dir / 'params') for node in nodes}
     env = isolated_environment(options.domain_id, options.network_discovery, run_dir)
     os.environ.update(env)  # this process hosts the driver (and, composed, every node)
@@ -174,7 +187,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                         [robot.name for robot in scenario.leaders()],
                         sum(node.executable == 'plant' for node in nodes), scenario.dt_ns,
                         scenario.steps, scenario.clock == 'lockstep', collector,
-                        options.timeouts, context=context)
+                        options.timeouts, recorder=bag is not None, context=context)
         executor.add_node(driver)
         if options.composed:
             hosted = _compose(nodes, params, context)
@@ -195,12 +208,14 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         executor.shutdown()
         rclpy.try_shutdown(context=context)
         stop.restore()
+        if bag is not None and bag.is_dir():
+            (bag / SCENARIO_FILE).write_text(yaml.safe_dump(scenario.data, sort_keys=False))
     if stopped:
         print(f'warning: {", ".join(stopped)} needed SIGKILL to stop', file=sys.stderr)
     final = collector.history[-1][1] if collector.history else dict(driver.latest)
     steps = driver.index if driver.lockstep else round(wall_time / scenario.dt)
     result = RunResult(scenario, collector.metrics, collector.history, final, steps, wall_time,
-                       run_dir)
+                       run_dir, bag)
     (run_dir / 'summary.json').write_text(json.dumps(result.summary(), indent=2))
     return result
 

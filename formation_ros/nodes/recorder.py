@@ -1,0 +1,161 @@
+"""recorder: writes the SPEC topics of a team to a rosbag2 bag (metadata v9 + one MCAP file).
+
+Messages are taken raw and written as the CDR bytes received: no deserialisation. A topic's
+connection is added at its first message, with the QoS its publishers offer, so a bag holds only
+topics that carried data (scan only where a sensor ran). In lockstep the log time is the stamp the
+message carries (sim time) and a re-sent instant is not written twice; in realtime it is the time
+of receipt. The recorder reports on /formation/recorded the stamp up to which every recorded
+topic has been written, so that the orchestrator never lets it fall further behind than the
+topics' queues hold. The bag is closed on shutdown, whatever ended the run.
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
+from rosbags.interfaces import QosTime
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.writer import Connection
+from rosbags.typesys import get_typestore, Stores
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState, LaserScan
+
+from formation_ros.nodes.common import (declare_common, finish_setup, PROGRESS_TOPIC, run_node,
+                                        STATE_QOS)
+from formation_ros.params import declare_string, declare_strings, ParameterError
+
+# The topics of each robot (SPEC.md) and their types; `scan` is recorded where it is published.
+ROBOT_TOPICS = {'odom': Odometry, 'joint_states': JointState, 'wheel_torques': JointState,
+                'formation/state': Odometry, 'formation/target': PoseStamped, 'scan': LaserScan}
+OPTIONAL_TOPICS = ('scan',)
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def message_type_name(msg_class: type) -> str:
+    """'nav_msgs/msg/Odometry' for nav_msgs.msg.Odometry."""
+    return f'{msg_class.__module__.split(".")[0]}/msg/{msg_class.__name__}'
+
+
+def cdr_stamp_ns(data: bytes) -> int:
+    """The header stamp (or builtin_interfaces/Time) that opens a CDR-serialised message."""
+    order = 'little' if data[1] == 1 else 'big'
+    return (int.from_bytes(data[4:8], order, signed=True) * 1_000_000_000
+            + int.from_bytes(data[8:12], order))
+
+
+def bag_qos(profile: QoSProfile) -> Qos:
+    """A publisher's rclpy QoS profile as rosbags records it in metadata.yaml."""
+    def duration(value) -> QosTime:
+        sec, nsec = divmod(value.nanoseconds, 1_000_000_000)
+        return QosTime(sec, nsec)
+    return Qos(QosHistory(int(profile.history)), profile.depth,
+               QosReliability(int(profile.reliability)), QosDurability(int(profile.durability)),
+               duration(profile.deadline), duration(profile.lifespan),
+               QosLiveliness(int(profile.liveliness)),
+               duration(profile.liveliness_lease_duration),
+               profile.avoid_ros_namespace_conventions)
+
+
+@dataclass
+class Channel:
+    """One recorded topic."""
+
+    topic: str
+    msg_class: type
+    connection: Connection | None = None
+    latest: int = -1  # stamp of the last message written
+    count: int = 0
+
+
+class RecorderNode(Node):
+    """Records a team's topics to an MCAP bag."""
+
+    def __init__(self, **node_options: object) -> None:
+        super().__init__('recorder', **node_options)
+        self.lockstep, _, _ = declare_common(self)
+        bag = declare_string(self, 'bag', '', 'Bag directory to create (refused if it exists).')
+        robots = declare_strings(self, 'robots', 'Namespaces of the robots whose topics are '
+                                 'recorded (required).')
+        if not bag:
+            raise ParameterError('bag: must name the bag directory to create')
+        if not robots or any(not name.strip('/') for name in robots):
+            raise ParameterError(f'robots: needs robot namespaces, got {robots}')
+        self.writer: Writer | None = None
+        try:
+            writer = Writer(Path(bag), version=9, storage_plugin=StoragePlugin.MCAP)
+            writer.open()
+        except WriterError as error:
+            raise ParameterError(f'bag: {error}') from None
+        self.writer = writer
+        self.channels: list[Channel] = []
+        for robot in robots:
+            for name, msg_class in ROBOT_TOPICS.items():
+                self.subscribe(f'/{robot.strip("/")}/{name}', msg_class)
+        if self.lockstep:
+            self.subscribe('/clock', Clock)
+        self.progress_pub = self.create_publisher(Clock, PROGRESS_TOPIC, STATE_QOS)
+        self.recorded_through = -1
+        finish_setup(self, optional=[channel.topic for channel in self.channels
+                                     if channel.topic.rsplit('/', 1)[-1] in OPTIONAL_TOPICS])
+
+    def subscribe(self, topic: str, msg_class: type) -> None:
+        channel = Channel(topic, msg_class)
+        self.channels.append(channel)
+        self.create_subscription(msg_class, topic, lambda data: self.record(channel, data),
+                                 STATE_QOS, raw=True)
+
+    def record(self, channel: Channel, data: bytes) -> None:
+        stamp = cdr_stamp_ns(data)
+        if self.lockstep:
+            if stamp <= channel.latest:
+                return  # an instant re-sent by the orchestrator
+            log_time = stamp
+        else:
+            log_time = self.get_clock().now().nanoseconds
+        if channel.connection is None:
+            channel.connection = self.writer.add_connection(
+                channel.topic, message_type_name(channel.msg_class), typestore=TYPESTORE,
+                offered_qos_profiles=self.offered_qos(channel.topic))
+        self.writer.write(channel.connection, log_time, data)
+        lagging = channel.latest == self.recorded_through
+        channel.latest = stamp
+        channel.count += 1
+        if lagging:
+            self.report_progress()
+
+    def offered_qos(self, topic: str) -> list[Qos]:
+        """The QoS profiles the topic's publishers offer."""
+        return [bag_qos(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)]
+
+    def report_progress(self) -> None:
+        """Publish the stamp up to which every topic that has data was written."""
+        through = min(channel.latest for channel in self.channels if channel.count)
+        if through > self.recorded_through:
+            self.recorded_through = through
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = divmod(through, 1_000_000_000)
+            self.progress_pub.publish(msg)
+
+    def close(self) -> None:
+        """Close the bag: metadata.yaml is written then (idempotent)."""
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def main(args: Sequence[str] | None = None) -> None:
+    """Console script entry point."""
+    raise SystemExit(run_node(RecorderNode, args))
+
+
+if __name__ == '__main__':
+    main()
