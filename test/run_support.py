@@ -95,6 +95,18 @@ class Isolated:
         process = self.start([str(BIN / 'formation'), *args])
         return finish(process, timeout)
 
+    def node_pid(self, namespace: str, executable: str) -> int | None:
+        """The PID of a node process of this domain, found by its command line."""
+        for pid in processes_in_domain(self.domain):
+            try:
+                args = Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')
+            except OSError:
+                continue
+            if f'__ns:={namespace}'.encode() in args and any(
+                    arg.endswith(executable.encode()) for arg in args):
+                return pid
+        return None
+
     def scenario(self, name: str, **changes: object) -> Path:
         """A copy of config/NAME with top-level keys changed, written under tmp."""
         data = yaml.safe_load((CONFIG / name).read_text())

@@ -115,25 +115,12 @@ def test_a_missing_input_fails_the_start_up_naming_the_node(iso: Isolated) -> No
     assert 'no publisher yet on /robot3/odom' in result.stderr
 
 
-def node_pid(iso: Isolated, namespace: str, executable: str) -> int | None:
-    """The PID of a node process of this test's domain, found by its command line."""
-    for pid in processes_in_domain(iso.domain):
-        try:
-            args = Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')
-        except OSError:
-            continue
-        if f'__ns:={namespace}'.encode() in args and any(
-                arg.endswith(executable.encode()) for arg in args):
-            return pid
-    return None
-
-
 def test_a_node_that_dies_fails_the_run_naming_it(iso: Isolated) -> None:
     scenario = iso.scenario('wedge.yaml', duration=120.0)
     process = iso.start([str(BIN / 'formation'), 'run', str(scenario), '--run-dir',
                          str(iso.tmp / 'run'), '--quiet'])
     try:
-        pid = wait_for(lambda: node_pid(iso, '/robot3', 'follower'), 30.0, 'the follower')
+        pid = wait_for(lambda: iso.node_pid('/robot3', 'follower'), 30.0, 'the follower')
         os.kill(pid, signal.SIGKILL)
         result = finish(process, 30.0)
     finally:

@@ -1,0 +1,131 @@
+"""The recorder: every sample of a lockstep run lands in the bag exactly once, with its values."""
+
+from collections import Counter
+import os
+from pathlib import Path
+import signal
+
+import pytest
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import get_typestore, Stores
+
+from formation_ros.core.model import TorqueCommand
+from formation_ros.core.team import TeamSimulation
+from formation_ros.orchestrator.scenario import load_scenario
+from run_support import BIN, finish, isolated_environment, Isolated, stop, summary, wait_for
+
+pytestmark = pytest.mark.ros
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+PER_STEP = ('odom', 'joint_states', 'wheel_torques', 'formation/state', 'formation/target')
+
+
+@pytest.fixture
+def iso(tmp_path: Path):
+    yield from isolated_environment(tmp_path)
+
+
+def read_bag(bag: Path) -> dict[str, list]:
+    """Every message of a bag, deserialised strictly, by topic: (log time, message)."""
+    messages: dict[str, list] = {}
+    with Reader(bag) as reader:
+        for connection, timestamp, data in reader.messages():
+            msg = TYPESTORE.deserialize_cdr(data, connection.msgtype)
+            messages.setdefault(connection.topic, []).append((timestamp, msg))
+    return messages
+
+
+@pytest.mark.parametrize('layout', [[], ['--composed']], ids=['processes', 'composed'])
+def test_a_lockstep_bag_holds_every_sample_once_with_the_published_values(
+        iso: Isolated, layout: list[str]) -> None:
+    scenario_path = iso.scenario('wedge.yaml', duration=2.0)
+    result = iso.formation('run', str(scenario_path), '--run-dir', str(iso.tmp / 'run'),
+                           '--quiet', *layout)
+    assert result.returncode == 0, result.stderr
+    messages = read_bag(iso.tmp / 'run' / 'bag')
+    scenario = load_scenario(scenario_path)
+    steps = scenario.steps
+    expected = {f'/{robot.name}/{topic}': steps for robot in scenario.robots for topic in PER_STEP}
+    expected['/clock'] = steps
+    assert {topic: len(items) for topic, items in messages.items()} == expected
+    for topic, items in messages.items():
+        stamps = [timestamp for timestamp, _ in items]
+        assert stamps == [k * scenario.dt_ns for k in range(steps)], topic
+
+    records = TeamSimulation(scenario.team_members(), scenario.dt_ns).run(steps)
+    for robot in scenario.robots:
+        odom = messages[f'/{robot.name}/odom']
+        torques = messages[f'/{robot.name}/wheel_torques']
+        for record, (_, pose), (_, command) in zip(records, odom, torques):
+            state = record.states[robot.name]
+            position = pose.pose.pose.position
+            assert (position.x, position.y, pose.twist.twist.linear.x) == (
+                state.x, state.y, state.v)
+            core = record.outputs[robot.name].command
+            assert isinstance(core, TorqueCommand)
+            assert list(command.effort) == [core.left, core.right]
+            assert list(command.name) == ['left_wheel_joint', 'right_wheel_joint']
+    assert (iso.tmp / 'run' / 'bag' / 'scenario.yaml').exists()
+    assert summary(iso.tmp / 'run')['steps'] == steps
+
+
+def test_an_existing_bag_is_never_overwritten(iso: Isolated) -> None:
+    bag = iso.tmp / 'bag'
+    bag.mkdir()
+    (bag / 'keep.txt').write_text('mine')
+    result = iso.formation('run', str(iso.scenario('wedge.yaml', duration=1.0)), '--record',
+                           str(bag), '--run-dir', str(iso.tmp / 'run'), '--quiet')
+    assert result.returncode == 2
+    assert 'exists already' in result.stderr and str(bag) in result.stderr
+    assert (bag / 'keep.txt').read_text() == 'mine'
+    assert not (iso.tmp / 'run').exists()
+
+
+def test_no_record_writes_no_bag(iso: Isolated) -> None:
+    result = iso.formation('run', str(iso.scenario('wedge.yaml', duration=0.5)), '--no-record',
+                           '--run-dir', str(iso.tmp / 'run'), '--quiet')
+    assert result.returncode == 0, result.stderr
+    assert not (iso.tmp / 'run' / 'bag').exists()
+    assert 'bag:' not in result.stdout
+
+
+def recorded_counts(bag: Path) -> Counter:
+    with Reader(bag) as reader:
+        return Counter(connection.topic for connection, _, _ in reader.messages())
+
+
+def test_ctrl_c_leaves_a_readable_bag(iso: Isolated) -> None:
+    run_dir = iso.tmp / 'run'
+    process = iso.start([str(BIN / 'formation'), 'run',
+                         str(iso.scenario('wedge.yaml', duration=300.0)), '--run-dir',
+                         str(run_dir), '--quiet'])
+    try:
+        wait_for(lambda: (run_dir / 'bag' / 'bag.mcap').exists()
+                 and (run_dir / 'bag' / 'bag.mcap').stat().st_size > 200_000, 60.0,
+                 'the bag to fill')
+        process.send_signal(signal.SIGINT)
+        result = finish(process, 10.0)
+    finally:
+        stop(process)
+    assert result.returncode == 130
+    counts = recorded_counts(run_dir / 'bag')
+    assert counts['/clock'] > 10
+    assert counts['/robot1/odom'] >= counts['/clock'] - 1
+
+
+def test_a_failing_node_leaves_a_readable_bag(iso: Isolated) -> None:
+    run_dir = iso.tmp / 'run'
+    process = iso.start([str(BIN / 'formation'), 'run',
+                         str(iso.scenario('wedge.yaml', duration=300.0)), '--run-dir',
+                         str(run_dir), '--quiet'])
+    try:
+        wait_for(lambda: (run_dir / 'bag' / 'bag.mcap').exists()
+                 and (run_dir / 'bag' / 'bag.mcap').stat().st_size > 200_000, 60.0,
+                 'the bag to fill')
+        plant = iso.node_pid('/robot2', 'plant')
+        os.kill(plant, signal.SIGKILL)
+        result = finish(process, 30.0)
+    finally:
+        stop(process)
+    assert result.returncode == 1 and '/robot2/plant exited' in result.stderr
+    assert recorded_counts(run_dir / 'bag')['/robot1/odom'] > 10
+
