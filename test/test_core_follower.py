@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from formation_ros.core.control import ComputedTorque, PerfectVelocityTracking
+from formation_ros.core.control import ComputedTorque, Demand, PerfectVelocityTracking
 from formation_ros.core.follower import (
     formation_error, formation_error_rate, FollowerController, FollowerGains, lyapunov,
     separation_bearing, Slot, target_point, velocity_command, velocity_command_rate)
@@ -369,7 +369,7 @@ def test_velocity_commanding_leader_has_zero_acceleration():
     e_dot = formation_error_rate(out.error, SLOTS[2], 1.5, 0.2, 1.2, -0.1, MODEL.front_offset)
     rate = velocity_command_rate(out.error, e_dot, SLOTS[2], 1.5, 0.2, 0.0, 0.0, GAINS,
                                  MODEL.front_offset)
-    assert out.command == law.command(out.v_c, out.w_c, *rate, 1.2, -0.1)
+    assert out.command == law.command(Demand(out.v_c, out.w_c, *rate, 1.2, -0.1))
     pushed = controller.update(follower, leader, TorqueCommand(5.0, 8.0))
     assert pushed.command != out.command  # the leader's torque does enter the follower's law
 

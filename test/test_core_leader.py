@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from formation_ros.core.control import (
-    ComputedTorque, PerfectVelocityTracking, torque_law)
+    ComputedTorque, Demand, PerfectVelocityTracking, torque_law)
 from formation_ros.core.geometry import rear_from_front, RobotState, wrap_angle
 from formation_ros.core.leader import (
     LeaderController, LeaderGains, tracking_error, tracking_error_rate, velocity_command,
@@ -207,20 +207,20 @@ def test_leader_output_is_what_the_equations_give():
     v_c, w_c = velocity_command(ref, e, GAINS)
     rate = velocity_command_rate(ref, e, tracking_error_rate(ref, e, 0.7, 0.1, D), GAINS)
     assert out.reference == ref and out.error == e and (out.v_c, out.w_c) == (v_c, w_c)
-    assert out.command == law.command(v_c, w_c, *rate, 0.7, 0.1)
+    assert out.command == law.command(Demand(v_c, w_c, *rate, 0.7, 0.1))
     kinematic = LeaderController(MODEL, GAINS, cart, PerfectVelocityTracking()).update(1.3, state)
     assert kinematic.command == VelocityCommand(v_c, w_c)
 
 
 def test_computed_torque_gives_u_of_eq_41_when_unsaturated():
     law = ComputedTorque(MODEL, 40.0)
-    command = law.command(1.0, 0.2, 0.1, -0.05, 0.98, 0.21)
+    command = law.command(Demand(1.0, 0.2, 0.1, -0.05, 0.98, 0.21))
     u = (0.1 + 40.0 * 0.02, -0.05 + 40.0 * -0.01)
     assert MODEL.accelerations(0.98, 0.21, command.left, command.right) == pytest.approx(u)
 
 
 def test_computed_torque_is_limited():
-    command = ComputedTorque(MODEL, 40.0).command(5.0, 3.0, 0.0, 0.0, 0.0, 0.0)
+    command = ComputedTorque(MODEL, 40.0).command(Demand(5.0, 3.0, 0.0, 0.0, 0.0, 0.0))
     assert max(abs(command.left), abs(command.right)) == pytest.approx(MODEL.max_wheel_torque)
     assert command.right > command.left  # still turning left
 

@@ -15,11 +15,25 @@ from formation_ros.core.model import Command, RobotModel, TorqueCommand, Velocit
 CONTROL_MODES = ('computed_torque', 'kinematic')
 
 
-class TorqueLaw(Protocol):
-    """Maps (v_c, v̇_c) and the measured velocities to the command of one sampling instant."""
+@dataclass(frozen=True)
+class Demand:
+    """What a kinematic controller hands its torque law at one sampling instant."""
 
-    def command(self, v_c: float, w_c: float, v_c_dot: float, w_c_dot: float, v: float,
-                w: float) -> Command:
+    v_c: float  # [m/s] commanded velocity v_c
+    w_c: float  # [rad/s]
+    v_c_dot: float  # [m/s²] its derivative v̇_c
+    w_c_dot: float  # [rad/s²]
+    v: float  # [m/s] measured velocity
+    w: float  # [rad/s]
+    features: tuple[float, ...] = ()  # NN input (P2 eq 32 / 48), for laws that need_features
+
+
+class TorqueLaw(Protocol):
+    """Maps a Demand to the command of one sampling instant (it may keep state)."""
+
+    needs_features: bool  # whether the controller must fill Demand.features
+
+    def command(self, demand: Demand) -> Command:
         """The command to hold until the next sampling instant."""
 
 
@@ -29,16 +43,17 @@ class ComputedTorque:
 
     model: RobotModel
     k4: float  # [1/s] velocity-error gain, K4 = k4 I (eq 43)
+    needs_features = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.k4) and self.k4 > 0.0):
             raise ValueError(f'k4: must be > 0, got {self.k4}')
 
-    def command(self, v_c: float, w_c: float, v_c_dot: float, w_c_dot: float, v: float,
-                w: float) -> TorqueCommand:
-        u_v = v_c_dot + self.k4 * (v_c - v)  # eq 41
-        u_w = w_c_dot + self.k4 * (w_c - w)
-        left, right = self.model.limit_torques(*self.model.computed_torque(u_v, u_w, v, w))
+    def command(self, demand: Demand) -> TorqueCommand:
+        u_v = demand.v_c_dot + self.k4 * (demand.v_c - demand.v)  # eq 41
+        u_w = demand.w_c_dot + self.k4 * (demand.w_c - demand.w)
+        left, right = self.model.limit_torques(*self.model.computed_torque(
+            u_v, u_w, demand.v, demand.w))
         return TorqueCommand(left, right)
 
 
@@ -46,9 +61,10 @@ class ComputedTorque:
 class PerfectVelocityTracking:
     """Kinematic-only baseline (Assumption 9): v = v_c exactly."""
 
-    def command(self, v_c: float, w_c: float, v_c_dot: float, w_c_dot: float, v: float,
-                w: float) -> VelocityCommand:
-        return VelocityCommand(v_c, w_c)
+    needs_features = False
+
+    def command(self, demand: Demand) -> VelocityCommand:
+        return VelocityCommand(demand.v_c, demand.w_c)
 
 
 def torque_law(mode: str, model: RobotModel, k4: float) -> TorqueLaw:

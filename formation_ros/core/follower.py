@@ -9,7 +9,7 @@ v̇_jc carries the leader's acceleration, obtained from the leader's torque thro
 from dataclasses import dataclass
 import math
 
-from formation_ros.core.control import TorqueLaw
+from formation_ros.core.control import Demand, TorqueLaw
 from formation_ros.core.geometry import RobotState, wrap_angle
 from formation_ros.core.model import Command, RobotModel, TorqueCommand
 
@@ -164,6 +164,16 @@ class FollowerController:
             return (0.0, 0.0)
         return self.leader_model.accelerations(leader.v, leader.w, torque.left, torque.right)
 
+    def nn_input(self, e: tuple[float, float, float], e_dot: tuple[float, float, float],
+                 own: RobotState, leader: RobotState, leader_torque: TorqueCommand | None,
+                 v_c: tuple[float, float]) -> tuple[float, ...]:
+        """P2 eq 32: [v_jr, θ_i, τ_i, e_j, ė_j, v_j, v_jc, v̇_jc with the leader's acceleration 0]."""
+        tau = (leader_torque.left, leader_torque.right) if leader_torque else (0.0, 0.0)
+        v_c_dot_0 = velocity_command_rate(e, e_dot, self.slot, leader.v, leader.w, 0.0, 0.0,
+                                          self.gains, self.model.front_offset)
+        return (abs(leader.v), abs(leader.w), leader.yaw, *tau, *e, *e_dot, own.v, own.w, *v_c,
+                *v_c_dot_0)
+
     def update(self, own: RobotState, leader: RobotState,
                leader_torque: TorqueCommand | None) -> FollowerOutput:
         """Control for one sampling instant from own odometry and the leader's report."""
@@ -176,7 +186,9 @@ class FollowerController:
         v_i_dot, w_i_dot = self.leader_acceleration(leader, leader_torque)
         v_c_dot, w_c_dot = velocity_command_rate(e, e_dot, self.slot, leader.v, leader.w,
                                                  v_i_dot, w_i_dot, self.gains, d_j)
-        command = self.law.command(v_c, w_c, v_c_dot, w_c_dot, own.v, own.w)
+        features = (self.nn_input(e, e_dot, own, leader, leader_torque, (v_c, w_c))
+                    if self.law.needs_features else ())
+        command = self.law.command(Demand(v_c, w_c, v_c_dot, w_c_dot, own.v, own.w, features))
         target = target_point(leader, self.slot)
         return FollowerOutput(command, v_c, w_c, e, separation, bearing,
                               (target[0], target[1], leader.yaw))

@@ -8,7 +8,7 @@ Erratum: eq 50 is the rear-axle error dynamics; for the front point of eq 15 ė_
 from dataclasses import dataclass
 import math
 
-from formation_ros.core.control import TorqueLaw
+from formation_ros.core.control import Demand, TorqueLaw
 from formation_ros.core.geometry import RobotState, to_body_frame, wrap_angle
 from formation_ros.core.model import Command, RobotModel
 from formation_ros.core.trajectory import ReferenceSample, ReferenceTrajectory
@@ -94,5 +94,8 @@ class LeaderController:
         v_c, w_c = velocity_command(ref, e, self.gains)
         e_dot = tracking_error_rate(ref, e, state.v, state.w, d)
         v_c_dot, w_c_dot = velocity_command_rate(ref, e, e_dot, self.gains)
-        command = self.law.command(v_c, w_c, v_c_dot, w_c_dot, state.v, state.w)
+        features = ((state.v, state.w, v_c, w_c, v_c_dot, w_c_dot)  # P2 eq 48: v_i, v_ic, v̇_ic
+                    if self.law.needs_features else ())
+        command = self.law.command(Demand(v_c, w_c, v_c_dot, w_c_dot, state.v, state.w,
+                                          features))
         return LeaderOutput(command, v_c, w_c, e, ref)
