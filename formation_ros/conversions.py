@@ -45,19 +45,38 @@ def ns_from_time(stamp: Time) -> int:
     return stamp.sec * NS_PER_S + stamp.nanosec
 
 
-def odometry_message(state: RobotState, stamp_ns: int, frames: Frames) -> Odometry:
-    """nav_msgs/Odometry of base_link: pose in the world frame, twist in the child frame."""
+def set_stamp(header: Header, stamp_ns: int) -> None:
+    """Set a header's stamp from integer nanoseconds."""
+    header.stamp.sec, header.stamp.nanosec = divmod(stamp_ns, NS_PER_S)
+
+
+# The nodes fill one message per topic in place every sampling instant (no allocation on the hot
+# path); the *_message functions below make a fresh one.
+
+def new_odometry(frames: Frames) -> Odometry:
+    """An Odometry message with the frames set."""
     msg = Odometry()
-    msg.header.stamp = time_from_ns(stamp_ns)
     msg.header.frame_id = frames.world
     msg.child_frame_id = frames.base
-    msg.pose.pose.position.x = state.x
-    msg.pose.pose.position.y = state.y
-    q = msg.pose.pose.orientation
+    return msg
+
+
+def fill_odometry(msg: Odometry, state: RobotState, stamp_ns: int) -> Odometry:
+    """base_link pose in the world frame, twist (v, ω) in the child frame."""
+    set_stamp(msg.header, stamp_ns)
+    pose = msg.pose.pose
+    pose.position.x = state.x
+    pose.position.y = state.y
+    q = pose.orientation
     q.x, q.y, q.z, q.w = quaternion_from_yaw(state.yaw)
     msg.twist.twist.linear.x = state.v
     msg.twist.twist.angular.z = state.w
     return msg
+
+
+def odometry_message(state: RobotState, stamp_ns: int, frames: Frames) -> Odometry:
+    """nav_msgs/Odometry of base_link: pose in the world frame, twist in the child frame."""
+    return fill_odometry(new_odometry(frames), state, stamp_ns)
 
 
 def robot_state(msg: Odometry) -> RobotState:
@@ -71,21 +90,40 @@ def robot_state(msg: Odometry) -> RobotState:
                       msg.twist.twist.angular.z)
 
 
+def new_joint_state(joints: WheelJoints) -> JointState:
+    """A JointState message naming the two wheels, left first."""
+    return JointState(name=joints.names)
+
+
+def fill_joint_state(msg: JointState, stamp_ns: int, angles: tuple[float, float],
+                     rates: tuple[float, float], efforts: tuple[float, float]) -> JointState:
+    """joint_states of the wheels: angle, rate and applied effort, left first."""
+    set_stamp(msg.header, stamp_ns)
+    msg.position, msg.velocity, msg.effort = angles, rates, efforts
+    return msg
+
+
 def joint_state_message(stamp_ns: int, joints: WheelJoints, angles: tuple[float, float],
                         rates: tuple[float, float], efforts: tuple[float, float]) -> JointState:
     """sensor_msgs/JointState of the wheels, left first."""
-    return JointState(header=_header(stamp_ns), name=joints.names, position=list(angles),
-                      velocity=list(rates), effort=list(efforts))
+    return fill_joint_state(new_joint_state(joints), stamp_ns, angles, rates, efforts)
+
+
+def fill_command(msg: JointState, command: Command, stamp_ns: int,
+                 model: RobotModel) -> JointState:
+    """wheel_torques: effort [τ_left, τ_right]; a velocity command fills `velocity` instead."""
+    set_stamp(msg.header, stamp_ns)
+    if isinstance(command, TorqueCommand):
+        msg.effort = (command.left, command.right)
+    else:
+        msg.velocity = model.wheel_rates(command.v, command.w)
+    return msg
 
 
 def command_message(command: Command, stamp_ns: int, joints: WheelJoints,
                     model: RobotModel) -> JointState:
-    """wheel_torques: effort [τ_left, τ_right]; a velocity command fills `velocity` instead."""
-    if isinstance(command, TorqueCommand):
-        return JointState(header=_header(stamp_ns), name=joints.names,
-                          effort=[command.left, command.right])
-    return JointState(header=_header(stamp_ns), name=joints.names,
-                      velocity=list(model.wheel_rates(command.v, command.w)))
+    """A fresh wheel_torques message (see fill_command)."""
+    return fill_command(new_joint_state(joints), command, stamp_ns, model)
 
 
 def effort_array_message(command: TorqueCommand) -> Float64MultiArray:
@@ -124,10 +162,10 @@ def torque_from_message(msg: JointState, joints: WheelJoints,
     return command if isinstance(command, TorqueCommand) else None
 
 
-def target_message(target: tuple[float, float, float], stamp_ns: int, frame: str) -> PoseStamped:
-    """formation/target: q_jr of eq 17 as a pose in the world frame."""
-    msg = PoseStamped()
-    msg.header = _header(stamp_ns, frame)
+def fill_target(msg: PoseStamped, target: tuple[float, float, float],
+                stamp_ns: int) -> PoseStamped:
+    """formation/target: q_jr of eq 17 (or a leader's cart) as a pose in the world frame."""
+    set_stamp(msg.header, stamp_ns)
     msg.pose.position.x = target[0]
     msg.pose.position.y = target[1]
     q = msg.pose.orientation
@@ -135,15 +173,18 @@ def target_message(target: tuple[float, float, float], stamp_ns: int, frame: str
     return msg
 
 
+def target_message(target: tuple[float, float, float], stamp_ns: int, frame: str) -> PoseStamped:
+    """A fresh formation/target message (see fill_target)."""
+    msg = PoseStamped()
+    msg.header.frame_id = frame
+    return fill_target(msg, target, stamp_ns)
+
+
 def target_pose(msg: PoseStamped) -> tuple[float, float, float]:
     """(x, y, yaw) of a formation/target message."""
     pose = msg.pose
     q = pose.orientation
     return (pose.position.x, pose.position.y, yaw_from_quaternion(q.x, q.y, q.z, q.w))
-
-
-def _header(stamp_ns: int, frame: str = '') -> Header:
-    return Header(stamp=time_from_ns(stamp_ns), frame_id=frame)
 
 
 def _require_finite(field: str, *values: float) -> None:

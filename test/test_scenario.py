@@ -76,7 +76,7 @@ BAD = [
     (('defaults',), [], r'^defaults: must be a mapping, got list'),
     (('defaults',), {'speed': 1.0}, r'^defaults.speed: unknown key \(allowed: mode, plant, '),
     (('defaults',), {'mode': 'magic'},
-     r"^defaults.mode: must be one of computed_torque, kinematic, got str 'magic'"),
+     r"^defaults.mode: must be one of computed_torque, kinematic, nn, case1, got str 'magic'"),
     (('defaults',), {'model': {'mass': -1.0}}, r'^defaults.model.mass: must be > 0, got -1.0'),
     (('defaults',), {'model': {'weight': 1.0}},
      r'^defaults.model.weight: unknown key \(allowed: mass, inertia, wheel_radius, '),
@@ -136,7 +136,7 @@ BAD = [
      r'^robots\[0\].leader_gains.k4: must be > 0, got -1.0'),
     (('robots', 1, 'follower_gains'), {'k5': 1.0},
      r'^robots\[1\].follower_gains.k5: unknown key \(allowed: k1, k2, k3, k4, kv\)'),
-    (('robots', 0, 'mode'), 'nn', r'^robots\[0\].mode: must be one of computed_torque, kinem'),
+    (('robots', 0, 'mode'), 'neural', r'^robots\[0\].mode: must be one of computed_torque, kin'),
     (('robots', 0, 'plant'), 'gazebo', r'^robots\[0\].plant: must be one of sim, external'),
     # references
     (REFERENCE, {'speed': 1.0}, r'^robots\[0\].reference.type: required key is missing'),

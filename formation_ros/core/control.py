@@ -4,6 +4,10 @@ Paper 1 §III-C backsteps a kinematic velocity law into the dynamics: with the a
 u = v̇_c + K4 e_c (eq 41), e_c = v_c - v (eq 35), the torque is τ = B̄⁻¹(M̄ u + V̄m v + F̄(v)) (eq 11,
 eq 42 for followers, eq 52 for the leader; V̄m ≡ 0). The kinematic law is the thesis'
 perfect-velocity-tracking case: the plant is told to follow v_c exactly.
+
+Unknown dynamics (Paper 2, core/nn.py): `nn` is the neural-network adaptive law (P2 eqs 31, 36,
+48, 49) that knows only B̄; `case1` is the thesis' baseline τ = B̄⁻¹ M̄ v̇_c without velocity
+feedback or friction compensation.
 """
 
 from dataclasses import dataclass
@@ -11,8 +15,9 @@ import math
 from typing import Protocol
 
 from formation_ros.core.model import Command, RobotModel, TorqueCommand, VelocityCommand
+from formation_ros.core.nn import Case1, NNParams, NNTorque
 
-CONTROL_MODES = ('computed_torque', 'kinematic')
+CONTROL_MODES = ('computed_torque', 'kinematic', 'nn', 'case1')
 
 
 @dataclass(frozen=True)
@@ -67,10 +72,22 @@ class PerfectVelocityTracking:
         return VelocityCommand(demand.v_c, demand.w_c)
 
 
-def torque_law(mode: str, model: RobotModel, k4: float) -> TorqueLaw:
-    """The torque law of a controller mode (one of CONTROL_MODES)."""
+def torque_law(mode: str, model: RobotModel, k4: float, *, dt: float | None = None,
+               nn: NNParams = NNParams()) -> TorqueLaw:
+    """The torque law of a controller mode (one of CONTROL_MODES).
+
+    `dt` [s], the control period, is required by `nn` (its weights are integrated over it); `nn`
+    holds that mode's network parameters. Other modes ignore both.
+    """
     if mode == 'computed_torque':
         return ComputedTorque(model, k4)
     if mode == 'kinematic':
         return PerfectVelocityTracking()
+    if mode == 'nn':
+        if dt is None:
+            raise ValueError('dt: the nn mode needs the control period dt [s] (its weight '
+                             'tuning law is integrated over it)')
+        return NNTorque(model, k4, dt, nn)
+    if mode == 'case1':
+        return Case1(model)
     raise ValueError(f'mode: unknown controller mode {mode!r}; expected one of {CONTROL_MODES}')

@@ -214,30 +214,48 @@ class Plant:
 
     def _integrate_torque(self, state: PlantState, torque: TorqueCommand, t: float,
                           dt: float) -> PlantState:
-        """Classic RK4 in fixed substeps on (x, y, θ, v, ω, φ_L, φ_R) of the rear axle."""
+        """Classic RK4 in fixed substeps on the rear axle's (x, y, θ, v, ω) (eq 8, eq 10).
+
+        Written out in scalars: this is the simulator's hot path. The wheel angles follow from the
+        distance travelled and the heading change: φ_L,R += (Δs ∓ R Δθ) / r.
+        """
+        model = self.model
+        force, moment = model.generalized_forces(torque.left, torque.right)  # held: ZOH
+        mass, inertia = model.mass, model.axle_inertia
+        disturbance = self.disturbance
+
+        def accelerations(v: float, w: float, at: float) -> tuple[float, float]:
+            fric_v, fric_w = model.friction_forces(v, w)
+            d_v, d_w = disturbance.at(at)
+            return ((force - fric_v - d_v) / mass, (moment - fric_w - d_w) / inertia)
+
         h = dt / self.substeps
+        half, sixth = 0.5 * h, h / 6.0
         robot = state.robot
-        s = (robot.x, robot.y, robot.yaw, robot.v, robot.w, state.left_angle, state.right_angle)
+        x, y, yaw, v, w = robot.x, robot.y, robot.yaw, robot.v, robot.w
+        travelled = turned = 0.0
         for i in range(self.substeps):
-            s = self._rk4(s, torque, t + i * h, h)
-        return PlantState(RobotState(s[0], s[1], s[2], s[3], s[4]), s[5], s[6])
+            t0 = t + i * h
+            a1v, a1w = accelerations(v, w, t0)
+            v2, w2, yaw2 = v + half * a1v, w + half * a1w, yaw + half * w
+            a2v, a2w = accelerations(v2, w2, t0 + half)
+            v3, w3, yaw3 = v + half * a2v, w + half * a2w, yaw + half * w2
+            a3v, a3w = accelerations(v3, w3, t0 + half)
+            v4, w4, yaw4 = v + h * a3v, w + h * a3w, yaw + h * w3
+            a4v, a4w = accelerations(v4, w4, t0 + h)
+            x += sixth * (v * math.cos(yaw) + 2.0 * v2 * math.cos(yaw2)
+                          + 2.0 * v3 * math.cos(yaw3) + v4 * math.cos(yaw4))
+            y += sixth * (v * math.sin(yaw) + 2.0 * v2 * math.sin(yaw2)
+                          + 2.0 * v3 * math.sin(yaw3) + v4 * math.sin(yaw4))
+            d_yaw = sixth * (w + 2.0 * w2 + 2.0 * w3 + w4)
+            travelled += sixth * (v + 2.0 * v2 + 2.0 * v3 + v4)
+            turned += d_yaw
+            yaw += d_yaw
+            v += sixth * (a1v + 2.0 * a2v + 2.0 * a3v + a4v)
+            w += sixth * (a1w + 2.0 * a2w + 2.0 * a3w + a4w)
+        r, track = model.wheel_radius, model.half_track
+        return PlantState(RobotState(x, y, yaw, v, w),
+                          state.left_angle + (travelled - track * turned) / r,
+                          state.right_angle + (travelled + track * turned) / r)
 
-    def _derivative(self, s: tuple, torque: TorqueCommand, t: float) -> tuple:
-        _, _, yaw, v, w, _, _ = s
-        v_dot, w_dot = self.model.accelerations(v, w, torque.left, torque.right,
-                                                self.disturbance.at(t))
-        left_rate, right_rate = self.model.wheel_rates(v, w)
-        return (v * math.cos(yaw), v * math.sin(yaw), w, v_dot, w_dot, left_rate, right_rate)
 
-    def _rk4(self, s: tuple, torque: TorqueCommand, t: float, h: float) -> tuple:
-        k1 = self._derivative(s, torque, t)
-        k2 = self._derivative(_axpy(s, k1, 0.5 * h), torque, t + 0.5 * h)
-        k3 = self._derivative(_axpy(s, k2, 0.5 * h), torque, t + 0.5 * h)
-        k4 = self._derivative(_axpy(s, k3, h), torque, t + h)
-        sixth = h / 6.0
-        return tuple(si + sixth * (a + 2.0 * b + 2.0 * c + d)
-                     for si, a, b, c, d in zip(s, k1, k2, k3, k4))
-
-
-def _axpy(s: tuple, k: tuple, h: float) -> tuple:
-    return tuple(si + h * ki for si, ki in zip(s, k))

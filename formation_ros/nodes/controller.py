@@ -9,6 +9,7 @@ command) with a throttled warning when odometry goes stale.
 
 from typing import Sequence
 
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.publisher import Publisher
@@ -16,7 +17,8 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from formation_ros.conversions import command_message, effort_array_message, ns_from_time
+from formation_ros.conversions import (effort_array_message, fill_command, fill_target,
+                                       new_joint_state, ns_from_time)
 from formation_ros.core.control import CONTROL_MODES, torque_law, TorqueLaw
 from formation_ros.core.model import Command, TorqueCommand, VelocityCommand, ZERO_TORQUE
 from formation_ros.nodes.common import declare_common, STATE_QOS
@@ -39,7 +41,11 @@ class ControllerNode(Node):
         self.odom_timeout = declare_float(self, 'odom_timeout', 0.5,
                                           'realtime: brake once odometry is older than this [s].',
                                           1e-3, 1e3)
+        self.torque_msg = new_joint_state(self.joints)
+        self.target_msg = PoseStamped()
+        self.target_msg.header.frame_id = self.frames.world
         self.torque_pub = self.create_publisher(JointState, 'wheel_torques', STATE_QOS)
+        self.target_pub = self.create_publisher(PoseStamped, 'formation/target', STATE_QOS)
         self.state_pub = self.create_publisher(Odometry, 'formation/state', STATE_QOS)
         self.effort_pub: Publisher | None = None
         if declare_bool(self, 'publish_effort_array', False,
@@ -82,7 +88,7 @@ class ControllerNode(Node):
                         extras: Sequence[tuple[Publisher, object]] = ()) -> None:
         """Publish wheel_torques, formation/state and extras for one instant, in that order."""
         messages: list[tuple[Publisher, object]] = [
-            (self.torque_pub, command_message(command, stamp_ns, self.joints, self.model))]
+            (self.torque_pub, fill_command(self.torque_msg, command, stamp_ns, self.model))]
         if self.effort_pub is not None and isinstance(command, TorqueCommand):
             messages.append((self.effort_pub, effort_array_message(command)))
         messages.append((self.state_pub, odom))
@@ -90,6 +96,10 @@ class ControllerNode(Node):
         for publisher, msg in messages:
             publisher.publish(msg)
         self.sent_stamp, self.sent = stamp_ns, messages
+
+    def target(self, pose: tuple[float, float, float], stamp_ns: int) -> tuple[Publisher, object]:
+        """formation/target of this instant, for publish_outputs' extras."""
+        return (self.target_pub, fill_target(self.target_msg, pose, stamp_ns))
 
     def brake(self, stamp_ns: int, odom: Odometry, reason: str) -> None:
         """Publish a zero command for this instant and say why (throttled)."""
@@ -107,8 +117,8 @@ class ControllerNode(Node):
         self.get_logger().warning(f'no odometry for {age:.2f} s: braking (zero command)',
                                   throttle_duration_sec=WARN_PERIOD)
         stamp = self.get_clock().now().nanoseconds
-        self.torque_pub.publish(command_message(self.zero_command(), stamp, self.joints,
-                                                self.model))
+        self.torque_pub.publish(fill_command(self.torque_msg, self.zero_command(), stamp,
+                                             self.model))
 
 
 def stamp_of(msg: object) -> int:

@@ -10,12 +10,11 @@ each odom sample with the latest leader data, braking while that is older than l
 import math
 from typing import Sequence
 
-from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
-from formation_ros.conversions import CommandError, robot_state, target_message
+from formation_ros.conversions import CommandError, robot_state
 from formation_ros.conversions import torque_from_message
 from formation_ros.core.follower import FollowerController, Slot
 from formation_ros.nodes.common import finish_setup, run_node, STATE_QOS
@@ -58,7 +57,6 @@ class FollowerNode(ControllerNode):
         self.leader_timeout = declare_float(
             self, 'leader_timeout', 0.5, 'realtime: brake once the leader\'s data is older than '
             'this [s].', 1e-3, 1e3)
-        self.target_pub = self.create_publisher(PoseStamped, 'formation/target', STATE_QOS)
         self.pending: dict[int, list] = {}  # lockstep: stamp -> [odom, leader state, torque]
         self.latest: list = [None, None]  # realtime: leader state, torque
         self.latest_time: list[Time | None] = [None, None]
@@ -123,8 +121,7 @@ class FollowerNode(ControllerNode):
             self.brake(stamp, odom, f'leader {self.leader_ns} wheel_torques unusable ({error})')
             return
         output = self.controller.update(own, leader, torque)
-        self.publish_outputs(stamp, output.command, odom, [
-            (self.target_pub, target_message(output.target, stamp, self.frames.world))])
+        self.publish_outputs(stamp, output.command, odom, [self.target(output.target, stamp)])
 
 
 def main(args: Sequence[str] | None = None) -> None:

@@ -9,10 +9,9 @@ leader's front point and heading of that first sample when it is left empty.
 import math
 from typing import Sequence
 
-from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 
-from formation_ros.conversions import robot_state, target_message
+from formation_ros.conversions import robot_state
 from formation_ros.core.leader import LeaderController
 from formation_ros.core.timing import seconds
 from formation_ros.core.trajectory import REFERENCE_TYPES, reference_trajectory
@@ -40,7 +39,6 @@ class LeaderNode(ControllerNode):
               **self.reference)  # refuse bad reference parameters now, not at the first sample
         self.controller: LeaderController | None = None
         self.start_stamp = 0
-        self.target_pub = self.create_publisher(PoseStamped, 'formation/target', STATE_QOS)
         self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
         finish_setup(self)
 
@@ -91,8 +89,8 @@ class LeaderNode(ControllerNode):
         controller = self.controller_for(stamp, msg)
         output = controller.update(seconds(stamp - self.start_stamp), state)
         ref = output.reference
-        self.publish_outputs(stamp, output.command, msg, [
-            (self.target_pub, target_message((ref.x, ref.y, ref.yaw), stamp, self.frames.world))])
+        self.publish_outputs(stamp, output.command, msg,
+                             [self.target((ref.x, ref.y, ref.yaw), stamp)])
 
 
 def main(args: Sequence[str] | None = None) -> None:

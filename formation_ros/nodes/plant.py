@@ -14,8 +14,9 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
-from formation_ros.conversions import command_from_message, CommandError, joint_state_message
-from formation_ros.conversions import ns_from_time, odometry_message
+from formation_ros.conversions import (command_from_message, CommandError, fill_joint_state,
+                                       fill_odometry, new_joint_state, new_odometry,
+                                       ns_from_time)
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import (Command, Disturbance, Plant, PlantState, TorqueCommand,
                                       ZERO_TORQUE)
@@ -53,6 +54,7 @@ class PlantNode(Node):
             raise ParameterError(f'initial_pose: must be finite, got {[x, y, yaw]}')
         self.state = PlantState(RobotState(x, y, yaw))
         self.applied = ZERO_TORQUE
+        self.odom_msg, self.joint_msg = new_odometry(self.frames), new_joint_state(self.joints)
         self.odom_pub = self.create_publisher(Odometry, 'odom', STATE_QOS)
         self.joint_pub = self.create_publisher(JointState, 'joint_states', STATE_QOS)
         self.create_subscription(JointState, 'wheel_torques', self.on_command, STATE_QOS)
@@ -131,12 +133,12 @@ class PlantNode(Node):
 
     def publish(self, stamp_ns: int) -> None:
         robot = self.state.robot
-        self.odom_pub.publish(odometry_message(robot, stamp_ns, self.frames))
+        self.odom_pub.publish(fill_odometry(self.odom_msg, robot, stamp_ns))
         efforts = ((self.applied.left, self.applied.right)
                    if isinstance(self.applied, TorqueCommand) else (0.0, 0.0))
         applied = self.plant.applied(TorqueCommand(*efforts))
-        self.joint_pub.publish(joint_state_message(
-            stamp_ns, self.joints, (self.state.left_angle, self.state.right_angle),
+        self.joint_pub.publish(fill_joint_state(
+            self.joint_msg, stamp_ns, (self.state.left_angle, self.state.right_angle),
             self.plant.model.wheel_rates(robot.v, robot.w), (applied.left, applied.right)))
 
 

@@ -100,6 +100,7 @@ class RecorderNode(Node):
             self.subscribe('/clock', Clock)
         self.progress_pub = self.create_publisher(Clock, PROGRESS_TOPIC, STATE_QOS)
         self.recorded_through = -1
+        self.behind = 0  # channels still at recorded_through (progress is rechecked at 0)
         finish_setup(self, optional=[channel.topic for channel in self.channels
                                      if channel.topic.rsplit('/', 1)[-1] in OPTIONAL_TOPICS])
 
@@ -126,7 +127,9 @@ class RecorderNode(Node):
         channel.latest = stamp
         channel.count += 1
         if lagging:
-            self.report_progress()
+            self.behind -= 1
+            if self.behind <= 0:
+                self.report_progress()
 
     def offered_qos(self, topic: str) -> list[Qos]:
         """The QoS profiles the topic's publishers offer."""
@@ -134,7 +137,9 @@ class RecorderNode(Node):
 
     def report_progress(self) -> None:
         """Publish the stamp up to which every topic that has data was written."""
-        through = min(channel.latest for channel in self.channels if channel.count)
+        latest = [channel.latest for channel in self.channels if channel.count]
+        through = min(latest)
+        self.behind = latest.count(through)  # the channels that hold the mark back
         if through > self.recorded_through:
             self.recorded_through = through
             msg = Clock()

@@ -6,14 +6,17 @@
     clock: lockstep           # lockstep | realtime (default lockstep)
     physics_substeps: 10      # RK4 substeps per period, integer >= 1 (default 10)
     transient: 10.0           # [s] metrics ignore t < transient, < duration (default duration / 3)
+    friction_seed: 0          # integer >= 0 for `friction: random` plants (default 0)
     defaults:                 # optional, under every robot's own keys (mappings merge key by key)
-      mode: computed_torque   # computed_torque | kinematic (default computed_torque)
+      mode: computed_torque   # computed_torque | kinematic | nn | case1 (default computed_torque)
       plant: sim              # sim | external: driven by a real robot or another simulator
       model: {mass: 5.0}      # any RobotModel fields; friction is a list of 4 (μ1..μ4)
-      plant_model: {}         # RobotModel fields the simulated plant has differently (mismatch)
+      plant_model: {}         # RobotModel fields the simulated plant has differently (mismatch);
+                              # friction: random draws μ1..μ4 for each robot (below)
       leader_gains: {}        # any LeaderGains fields (k1..k4)
       follower_gains: {}      # any FollowerGains fields (k1..k4, kv)
       disturbance: {amplitude: [0.0, 0.0], frequency: 0.5}
+      nn: {hidden: 10}        # any core.nn.NNParams fields, for mode nn (types as their defaults)
     robots:                   # at least one leader
       - name: robot1          # unique ROS name token [A-Za-z][A-Za-z0-9_]*
         role: leader          # leader | follower
@@ -25,8 +28,21 @@
         separation: 2.0       # L_ijd [m] > 0
         bearing_deg: 120.0    # ψ_ijd [deg] in [-180, 180]
 
-A robot may set any key of `defaults` (gains of its own role only). Reference types and their
-(required) parameters, speed [m/s] > 0 in all:
+A robot may set any key of `defaults` (gains of its own role only).
+
+Modes: computed_torque (Paper 1, the controller's model known), kinematic (perfect velocity
+tracking), nn (Paper 2's neural-network law: only B̄, i.e. wheel_radius, half_track, and
+max_wheel_torque of `model` are used; its tuning law is integrated over dt) and case1 (Paper 2
+§IV's baseline B̄⁻¹ M̄ v̇_c: no velocity feedback, no friction compensation).
+
+Unknown plants (Paper 2 §IV): `plant_model: {friction: random}` (in defaults or per robot) gives
+robot k (its index in `robots`, from 0) the friction μ1..μ4 =
+numpy.random.default_rng([friction_seed, k]).uniform(0, 1, 4): in [0, 1), different per robot,
+reproducible, and unchanged when other robots are added after it. `model` (what the controller
+assumes) needs numbers. Mass and inertia errors are plant_model's mass and inertia; a bounded
+disturbance τ̄_d is `disturbance`.
+
+Reference types and their (required) parameters, speed [m/s] > 0 in all:
 
     line        speed
     turn        speed, yaw_rate [rad/s]
@@ -50,6 +66,7 @@ import re
 import reprlib
 from typing import Callable, Mapping, NoReturn, Sequence, TypeVar
 
+import numpy as np
 import yaml
 
 from formation_ros.core.control import CONTROL_MODES, torque_law
@@ -57,6 +74,7 @@ from formation_ros.core.follower import FollowerController, FollowerGains, Slot
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.leader import LeaderController, LeaderGains
 from formation_ros.core.model import Disturbance, Plant, PlantState, RobotModel
+from formation_ros.core.nn import NNParams
 from formation_ros.core.team import Controller, TeamMember
 from formation_ros.core.timing import period_ns
 from formation_ros.core.trajectory import (reference_trajectory, REFERENCE_TYPES,
@@ -69,17 +87,17 @@ ROLES = ('leader', 'follower')
 CLOCKS = ('lockstep', 'realtime')
 PLANTS = ('sim', 'external')
 
-_TOP_KEYS = ('name', 'dt', 'duration', 'clock', 'physics_substeps', 'transient', 'defaults',
-             'robots')
+_TOP_KEYS = ('name', 'dt', 'duration', 'clock', 'physics_substeps', 'transient',
+             'friction_seed', 'defaults', 'robots')
 _CHOICES = {'mode': CONTROL_MODES, 'plant': PLANTS}
 _SECTIONS = {'model': RobotModel, 'plant_model': RobotModel, 'leader_gains': LeaderGains,
-             'follower_gains': FollowerGains, 'disturbance': Disturbance}
+             'follower_gains': FollowerGains, 'disturbance': Disturbance, 'nn': NNParams}
 _BUILTIN = {'mode': 'computed_torque', 'plant': 'sim'}
 _ROLE_KEYS = {'leader': ('reference', 'leader_gains'),
               'follower': ('leader', 'separation', 'bearing_deg', 'follower_gains')}
 _REQUIRED = {'leader': ('reference',), 'follower': ('leader', 'separation', 'bearing_deg')}
 _ROBOT_KEYS = ('name', 'role', 'pose', 'mode', 'plant', 'model', 'plant_model', 'disturbance',
-               *_ROLE_KEYS['leader'], *_ROLE_KEYS['follower'])
+               'nn', *_ROLE_KEYS['leader'], *_ROLE_KEYS['follower'])
 _REFERENCE_PARAMS = {
     'line': ('speed',),
     'turn': ('speed', 'yaw_rate'),
@@ -89,7 +107,9 @@ _REFERENCE_PARAMS = {
 }
 _NAME = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
 _BARE_EXPONENT = re.compile(r'[-+]?\d+(\.\d*)?[eE][-+]?\d+')
-_CORE_PREFIXES = {'gains.': '', 'disturbance_': '', 'waypoints': 'points'}  # core name -> key
+_CORE_PREFIXES = {'gains.': '', 'nn.': '', 'disturbance_': '',
+                  'waypoints': 'points'}  # core name -> key
+RANDOM = 'random'  # plant_model.friction drawn from friction_seed
 
 
 class ScenarioError(ValueError):
@@ -240,15 +260,46 @@ class _Values:
         return _built(lambda: cls(**self.values), path, self.origins)
 
 
+def _typed(default: object, value: object, path: str) -> object:
+    """A field value typed like its default: numbers (also for a None default), a list of as
+    many numbers as a tuple default, an integer, a boolean or a string."""
+    if isinstance(default, tuple):
+        return _numbers(value, path, len(default))
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            _fail(path, f'must be true or false, got {_describe(value)}')
+        return value
+    if isinstance(default, int):
+        return _integer(value, path, _ANY)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            _fail(path, f'must be a string, got {_describe(value)}')
+        return value
+    return _number(value, path)
+
+
 def _overrides(cls: type, value: object, path: str) -> _Values:
     """A mapping of some of the fields of dataclass `cls`, typed like the fields' defaults."""
     data = _mapping(value, path)
     defaults = {item.name: item.default for item in fields(cls)}
     _known(data, path, tuple(defaults))
-    values = {key: _numbers(item, _join(path, key), len(defaults[key]))
-              if isinstance(defaults[key], tuple) else _number(item, _join(path, key))
-              for key, item in data.items()}
+    values = {key: _typed(defaults[key], item, _join(path, key)) for key, item in data.items()}
     return _Values(values, dict.fromkeys(values, path))
+
+
+def _plant_overrides(cls: type, value: object, path: str) -> _Values:
+    """plant_model: RobotModel fields, where friction may also be `random`."""
+    data = _mapping(value, path)
+    if data.get('friction') != RANDOM:
+        return _overrides(cls, data, path)
+    rest = _overrides(cls, {key: item for key, item in data.items() if key != 'friction'}, path)
+    return rest.over(_Values({'friction': RANDOM}, {'friction': path}))
+
+
+def random_friction(seed: int, index: int) -> tuple[float, float, float, float]:
+    """μ1..μ4 of robot `index` (file order) for friction: random, uniform in [0, 1)."""
+    mu = np.random.default_rng([seed, index]).uniform(0.0, 1.0, 4)
+    return (float(mu[0]), float(mu[1]), float(mu[2]), float(mu[3]))
 
 
 @dataclass(frozen=True)
@@ -270,9 +321,13 @@ class _Shared:
 
 
 def _shared(data: Mapping[str, object], path: str) -> _Shared:
+    if isinstance(data.get('model'), dict) and data['model'].get('friction') == RANDOM:
+        _fail(_join(path, 'model.friction'), f'{RANDOM} is only for plant_model (what the '
+                                             'plant has); the controller\'s model needs numbers')
     return _Shared({key: _choice(data[key], _join(path, key), options)
                     for key, options in _CHOICES.items() if key in data},
-                   {key: _overrides(cls, data.get(key, {}), _join(path, key))
+                   {key: (_plant_overrides if key == 'plant_model' else _overrides)(
+                       cls, data.get(key, {}), _join(path, key))
                     for key, cls in _SECTIONS.items()})
 
 
@@ -347,6 +402,7 @@ class RobotSpec:
     follower_gains: FollowerGains | None  # followers
     plant: str  # sim | external
     reference: ReferenceSpec | None  # leaders
+    nn: NNParams = NNParams()  # the network of mode nn
 
 
 def _leader_fields(data: Mapping[str, object], path: str, shared: _Shared) -> dict[str, object]:
@@ -368,7 +424,8 @@ def _follower_fields(data: Mapping[str, object], path: str,
 _ROLE_FIELDS = {'leader': _leader_fields, 'follower': _follower_fields}
 
 
-def _robot(value: object, path: str, inherited: _Shared) -> RobotSpec:
+def _robot(value: object, path: str, inherited: _Shared, index: int,
+           friction_seed: int) -> RobotSpec:
     data = _mapping(value, path)
     _known(data, path, _ROBOT_KEYS)
     _require(data, path, ('name', 'role'))
@@ -382,12 +439,15 @@ def _robot(value: object, path: str, inherited: _Shared) -> RobotSpec:
     shared = inherited.over(_shared(data, path))
     model = shared.build('model', path)
     plant = shared.sections['plant_model']
+    if plant.values.get('friction') == RANDOM:
+        plant = replace(plant, values={**plant.values,
+                                       'friction': random_friction(friction_seed, index)})
     return RobotSpec(
         name=name, role=role, pose=RobotState(*_pose(data.get('pose', {}), f'{path}.pose')),
         mode=shared.choices['mode'], model=model,
         plant_model=_built(lambda: replace(model, **plant.values), f'{path}.plant_model',
                            plant.origins),
-        disturbance=shared.build('disturbance', path),
+        disturbance=shared.build('disturbance', path), nn=shared.build('nn', path),
         plant=shared.choices['plant'], **_ROLE_FIELDS[role](data, path, shared))
 
 
@@ -439,10 +499,12 @@ def _team(top: Mapping[str, object]) -> tuple[RobotSpec, ...]:
     defaults = _mapping(top.get('defaults', {}), 'defaults')
     _known(defaults, 'defaults', (*_CHOICES, *_SECTIONS))
     inherited = _shared(_BUILTIN, '').over(_shared(defaults, 'defaults'))
+    friction_seed = _integer(top.get('friction_seed', 0), 'friction_seed', _NON_NEGATIVE)
     items = _list(top['robots'], 'robots')
     if not items:
         _fail('robots', 'must list at least one robot')
-    robots = tuple(_robot(item, f'robots[{index}]', inherited) for index, item in enumerate(items))
+    robots = tuple(_robot(item, f'robots[{index}]', inherited, index, friction_seed)
+                   for index, item in enumerate(items))
     for check in (_check_names, _check_leaders, _check_cycles):
         check(robots)
     return robots
@@ -504,7 +566,7 @@ class Scenario:
     def controller(self, robot: RobotSpec) -> Controller:
         """The core controller of a robot."""
         gains = robot.leader_gains or robot.follower_gains
-        law = torque_law(robot.mode, robot.model, gains.k4)
+        law = torque_law(robot.mode, robot.model, gains.k4, dt=self.dt, nn=robot.nn)
         if robot.role == 'leader':
             return LeaderController(robot.model, gains, robot.reference.build(
                 self.reference_start(robot)), law)

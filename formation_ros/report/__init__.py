@@ -1,0 +1,1 @@
+"""`formation report`: metrics and the thesis' figures from a recorded bag."""

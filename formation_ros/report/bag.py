@@ -1,0 +1,235 @@
+"""Read a recorded bag: per robot time series of the SPEC topics, and the scenario it ran.
+
+A robot is a namespace with an `odom` topic: `/robot1/odom` is robot1, `/odom` the robot '/' of a
+single-robot bag in the root namespace. Samples are placed at their header stamps [ns] (in lockstep
+every message of one instant carries the same stamp). The scenario is the `scenario.yaml` the
+orchestrator keeps in the bag directory; a real robot's bag has none.
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+import re
+from typing import Callable, Iterable
+
+import numpy as np
+from rosbags.rosbag2 import Reader, ReaderError
+from rosbags.rosbag2.reader import Connection
+from rosbags.serde import SerdeError
+
+from formation_ros.conversions import ns_from_time, robot_state, target_pose, WheelJoints
+from formation_ros.core.timing import seconds
+from formation_ros.nodes.recorder import message_type_name, ROBOT_TOPICS, TYPESTORE
+from formation_ros.orchestrator.run import SCENARIO_FILE
+from formation_ros.orchestrator.scenario import load_scenario, Scenario, ScenarioError
+
+METADATA_FILE = 'metadata.yaml'
+ROOT = '/'  # the name of a robot in the root namespace
+# What a damaged file provokes in the MCAP reader and the CDR decoder.
+_DAMAGE = (ReaderError, SerdeError, OverflowError, ValueError)
+
+
+class ReportError(Exception):
+    """A bag, option or output directory the report cannot use (the message says which)."""
+
+
+@dataclass(frozen=True)
+class Series:
+    """Samples of one topic: a row of values per message, in stamp order."""
+
+    stamps: np.ndarray  # [ns] int64
+    values: np.ndarray  # one row per stamp
+
+    def at(self, stamps: np.ndarray) -> np.ndarray:
+        """Index of the latest sample at or before each stamp (-1 before the first)."""
+        return np.searchsorted(self.stamps, stamps, side='right') - 1
+
+
+@dataclass(frozen=True)
+class RobotData:
+    """The recorded series of one robot."""
+
+    name: str
+    odom: Series  # base_link x [m], y [m], yaw [rad]
+    target: Series | None  # formation/target x [m], y [m], yaw [rad]
+    torques: Series | None  # wheel_torques τ_left, τ_right [N·m] (torque commands only)
+    clearance: Series | None  # nearest valid range of each scan [m], inf when none
+
+
+@dataclass(frozen=True)
+class Bag:
+    """A bag read for the report."""
+
+    path: Path
+    robots: dict[str, RobotData]  # in natural order of their names
+    scenario: Scenario | None
+    message_counts: dict[str, int]  # per topic, as the bag lists them
+    start: int  # [ns] the first odom stamp
+    end: int  # [ns] the last odom stamp
+
+    @property
+    def duration(self) -> float:
+        """[s] from the first odom sample to the last."""
+        return seconds(self.end - self.start)
+
+    def info(self) -> dict:
+        """JSON-ready description of the bag."""
+        return {'path': str(self.path), 'start_ns': self.start, 'duration_s': self.duration,
+                'scenario': self.scenario.name if self.scenario else None,
+                'message_counts': self.message_counts}
+
+
+def topic_name(robot: str, suffix: str) -> str:
+    """The topic of a robot: /robot1/odom, or /odom in the root namespace."""
+    return f'/{suffix}' if robot == ROOT else f'/{robot}/{suffix}'
+
+
+def natural_key(name: str) -> list:
+    """Sort key that puts robot2 before robot10."""
+    return [int(part) if part.isdigit() else part for part in re.split(r'(\d+)', name)]
+
+
+def _pose_row(msg: object) -> tuple[float, ...]:
+    state = robot_state(msg)
+    return (state.x, state.y, state.yaw)
+
+
+def _torque_row(msg: object) -> tuple[float, ...] | None:
+    """(τ_left, τ_right) by joint name; None for a velocity command or other joints."""
+    efforts = dict(zip(msg.name, msg.effort))
+    joints = WheelJoints()
+    if len(msg.effort) != len(msg.name) or not set(joints.names) <= efforts.keys():
+        return None
+    return (float(efforts[joints.left]), float(efforts[joints.right]))
+
+
+def _clearance_row(msg: object) -> tuple[float, ...]:
+    """The nearest return within [range_min, range_max], inf when there is none."""
+    ranges = np.asarray(msg.ranges, dtype=float)
+    valid = ranges[np.isfinite(ranges) & (ranges >= msg.range_min) & (ranges <= msg.range_max)]
+    return (float(valid.min()) if valid.size else float('inf'),)
+
+
+# The topics the report reads: suffix -> the row of a message (None: no row).
+_ROWS: dict[str, Callable[[object], tuple[float, ...] | None]] = {
+    'odom': _pose_row, 'formation/target': lambda msg: target_pose(msg),
+    'wheel_torques': _torque_row, 'scan': _clearance_row}
+
+
+def _check_layout(path: Path) -> None:
+    if not path.is_dir():
+        msg = f'{path}: no such bag directory'
+        raise ReportError(msg)
+    if not (path / METADATA_FILE).is_file():
+        hint = f' (the bag of a run is its bag/: {path / "bag"})' if (
+            path / 'bag' / METADATA_FILE).is_file() else ''
+        msg = f'{path}: no {METADATA_FILE}, so not a rosbag2 bag directory{hint}'
+        raise ReportError(msg)
+
+
+def _scenario(path: Path) -> Scenario | None:
+    file = path / SCENARIO_FILE
+    if not file.is_file():
+        return None
+    try:
+        return load_scenario(file)
+    except ScenarioError as error:
+        msg = f'{file}: {error}'
+        raise ReportError(msg) from None
+
+
+def _split_topic(topic: str) -> tuple[str, str] | None:
+    """(robot, suffix) of a topic the report reads, else None."""
+    for suffix in _ROWS:
+        if topic == f'/{suffix}':
+            return (ROOT, suffix)
+        if topic.endswith(f'/{suffix}') and len(topic) > len(suffix) + 2:
+            return (topic[1:-len(suffix) - 1], suffix)
+    return None
+
+
+def _wanted(connections: Iterable[Connection]) -> dict[int, tuple[str, str]]:
+    """Connection id -> (robot, suffix) of the topics the report reads; checks their types."""
+    wanted = {}
+    for connection in connections:
+        split = _split_topic(connection.topic)
+        if split is None:
+            continue
+        expected = message_type_name(ROBOT_TOPICS[split[1]])
+        if connection.msgtype != expected:
+            msg = f'{connection.topic}: has type {connection.msgtype}, expected {expected}'
+            raise ReportError(msg)
+        wanted[connection.id] = split
+    return wanted
+
+
+def _rows(reader: Reader, wanted: dict[int, tuple[str, str]]) -> dict[tuple[str, str], list]:
+    """(robot, suffix) -> [(stamp, row), ...]; checks that every listed message was read."""
+    rows: dict[tuple[str, str], list] = {key: [] for key in wanted.values()}
+    counts = dict.fromkeys(wanted, 0)
+    connections = [c for c in reader.connections if c.id in wanted]
+    for connection, _, raw in reader.messages(connections=connections):
+        msg = TYPESTORE.deserialize_cdr(raw, connection.msgtype)
+        counts[connection.id] += 1
+        row = _ROWS[wanted[connection.id][1]](msg)
+        if row is not None:
+            rows[wanted[connection.id]].append((ns_from_time(msg.header.stamp), row))
+    for connection in connections:
+        if counts[connection.id] != connection.msgcount:
+            msg = (f'{connection.topic}: read {counts[connection.id]} of the '
+                   f'{connection.msgcount} messages the bag lists (truncated or corrupt)')
+            raise ReportError(msg)
+    return rows
+
+
+def _series(rows: list) -> Series | None:
+    if not rows:
+        return None
+    stamps = np.array([stamp for stamp, _ in rows], dtype=np.int64)
+    order = np.argsort(stamps, kind='stable')
+    return Series(stamps[order], np.array([row for _, row in rows], dtype=float)[order])
+
+
+def _robots(rows: dict[tuple[str, str], list]) -> dict[str, RobotData]:
+    names = sorted({robot for robot, _ in rows}, key=natural_key)
+    series = {key: _series(value) for key, value in rows.items()}
+    without = [name for name in names if series.get((name, 'odom')) is None]
+    if without:
+        msg = (f'no odometry ({", ".join(topic_name(name, "odom") for name in without)}) of '
+               f'{", ".join(without)}, whose other topics the bag has')
+        raise ReportError(msg)
+    return {name: RobotData(name, odom=series[(name, 'odom')],
+                            target=series.get((name, 'formation/target')),
+                            torques=series.get((name, 'wheel_torques')),
+                            clearance=series.get((name, 'scan')))
+            for name in names}
+
+
+def _read(path: Path) -> tuple[dict[str, RobotData], dict[str, int]]:
+    """The robots' series and the message count of every topic."""
+    try:
+        with Reader(path) as reader:
+            rows = _rows(reader, _wanted(reader.connections))
+            counts = {c.topic: c.msgcount for c in reader.connections}
+    except _DAMAGE as error:
+        msg = f'cannot read the bag (truncated or corrupt?): {error}'
+        raise ReportError(msg) from None
+    robots = _robots(rows)
+    if not robots:
+        odom = message_type_name(ROBOT_TOPICS['odom'])
+        msg = (f'no robot odometry (/<robot>/odom, {odom}) in the bag; its topics: '
+               f'{", ".join(sorted(counts)) or "none"}')
+        raise ReportError(msg)
+    return robots, counts
+
+
+def read_bag(path: Path) -> Bag:
+    """Read the series the report needs. Raises ReportError naming what is wrong."""
+    _check_layout(path)
+    scenario = _scenario(path)
+    try:
+        robots, counts = _read(path)
+    except ReportError as error:
+        msg = f'{path}: {error}'
+        raise ReportError(msg) from None
+    starts, ends = zip(*((r.odom.stamps[0], r.odom.stamps[-1]) for r in robots.values()))
+    return Bag(path, robots, scenario, counts, int(min(starts)), int(max(ends)))
