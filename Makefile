@@ -23,7 +23,7 @@ $(INSTALLED): $(BIN)/python requirements.txt $(SOURCES)
 	touch $@
 
 demo: $(INSTALLED)
-	$(BIN)/formation run config/wedge.yaml
+	$(BIN)/formation run config/wedge.yaml --report
 
 test: $(INSTALLED)
 	$(BIN)/pytest

@@ -4,6 +4,7 @@ from dataclasses import dataclass
 import math
 
 from builtin_interfaces.msg import Time
+import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
@@ -127,8 +128,21 @@ def command_message(command: Command, stamp_ns: int, joints: WheelJoints,
 
 
 def effort_array_message(command: TorqueCommand) -> Float64MultiArray:
-    """std_msgs/Float64MultiArray [τ_left, τ_right] for a ros2_control JointGroupEffortController."""
+    """Float64MultiArray [τ_left, τ_right] for a ros2_control JointGroupEffortController."""
     return Float64MultiArray(data=[command.left, command.right])
+
+
+def fill_weights(msg: JointState, weights: np.ndarray, stamp_ns: int) -> JointState:
+    """formation/nn_weights: Ŵ as JointState positions named 'W[i][j]', then 'norm' = ‖Ŵ‖_F.
+
+    A stamped type, so that bags log it at its instant and plotting tools pick entries by name.
+    """
+    set_stamp(msg.header, stamp_ns)
+    if len(msg.name) != weights.size + 1:
+        rows, cols = weights.shape
+        msg.name = [f'W[{i}][{j}]' for i in range(rows) for j in range(cols)] + ['norm']
+    msg.position = weights.ravel().tolist() + [float(np.linalg.norm(weights))]
+    return msg
 
 
 class CommandError(ValueError):

@@ -1,8 +1,8 @@
 """Parameter declaration shared by the nodes: every parameter has a default and a descriptor.
 
-Values outside a descriptor's range are refused by rclpy itself at declaration, with a message that
-names the parameter; cross-parameter rules are checked by the core dataclasses and re-raised here as
-ParameterError naming the parameter.
+Values outside a descriptor's range are refused by rclpy itself at declaration, with a message
+that names the parameter; cross-parameter rules are checked by the core dataclasses and re-raised
+here as ParameterError naming the parameter.
 """
 
 from typing import Callable, Sequence, TypeVar
@@ -14,6 +14,7 @@ from rclpy.parameter import Parameter
 from formation_ros.core.follower import FollowerGains
 from formation_ros.core.leader import LeaderGains
 from formation_ros.core.model import RobotModel
+from formation_ros.core.nn import NNParams
 
 T = TypeVar('T')
 
@@ -57,7 +58,7 @@ def declare_string(node: Node, name: str, default: str, description: str,
     descriptor = ParameterDescriptor(description=description, read_only=True)
     value = node.declare_parameter(name, default, descriptor).value
     if choices and value not in choices:
-        raise ParameterError(f"{name}: unknown value '{value}'; expected one of {list(choices)}")
+        raise ParameterError(f'{name}: unknown value {value!r}; expected one of {list(choices)}')
     return value
 
 
@@ -100,7 +101,7 @@ def declare_model(node: Node, prefix: str = '',
     return build(
         prefix, RobotModel,
         mass=number('mass', 'Robot mass m [kg].', 1e-3, 1e4),
-        inertia=number('inertia', 'Yaw inertia I about the front point (the thesis\' I) '
+        inertia=number('inertia', "Yaw inertia I about the front point (the thesis' I) "
                        '[kg m^2]; must exceed mass * front_offset^2.', 1e-6, 1e4),
         wheel_radius=number('wheel_radius', 'Wheel radius r [m].', 1e-3, 10.0),
         half_track=number('half_track', 'Half the axle track R [m].', 1e-3, 10.0),
@@ -131,6 +132,37 @@ def declare_follower_gains(node: Node) -> FollowerGains:
         name: declare_float(node, name, getattr(defaults, name), f'Follower gain {name} '
                             '(Paper 1 eq 26-28, 43, Table I).', 1e-9, 1e6)
         for name in ('k1', 'k2', 'k3', 'k4', 'kv')})
+
+
+def declare_nn(node: Node) -> NNParams:
+    """nn.* parameters: the network of the `nn` mode (Paper 2 §II-C, core.nn.NNParams)."""
+    d = NNParams()
+
+    def scale(name: str, what: str) -> float:
+        return declare_float(node, f'nn.{name}', getattr(d, name),
+                             f'Input scale of {what} (each input is divided by it).', 1e-9, 1e9)
+
+    bound = declare_float(node, 'nn.weight_bound', 0.0, 'Bound on the Frobenius norm of the '
+                          'output weights that is monitored and reported; 0: sqrt(L) / kappa.',
+                          0.0, 1e9)
+    return build('', NNParams, hidden=declare_int(
+        node, 'nn.hidden', d.hidden, 'Hidden neurons L.', 1, 10000), seed=declare_int(
+        node, 'nn.seed', d.seed, 'Seed of the fixed random first layer V.', 0, 2 ** 31 - 1),
+        gain=declare_float(node, 'nn.gain', d.gain, 'Tuning gain f, F = f I (P2 eq 36).',
+                           1e-9, 1e9),
+        kappa=declare_float(node, 'nn.kappa', d.kappa, 'e-modification kappa (P2 eq 36).',
+                            1e-9, 1e9),
+        first_layer=declare_string(node, 'nn.first_layer', d.first_layer,
+                                   'Distribution of the entries of V.', ('uniform', 'normal')),
+        first_layer_scale=declare_float(node, 'nn.first_layer_scale', d.first_layer_scale,
+                                        'Scale of the entries of V.', 1e-9, 1e9),
+        bias=declare_bool(node, 'nn.bias', d.bias, 'Append a constant input (bias row in V).'),
+        speed_scale=scale('speed_scale', 'speeds [m/s]'),
+        rate_scale=scale('rate_scale', 'yaw rates [rad/s]'),
+        torque_scale=scale('torque_scale', "the leader's wheel torques [N m]"),
+        distance_scale=scale('distance_scale', 'position errors [m]'),
+        accel_scale=scale('accel_scale', 'accelerations'),
+        weight_bound=bound or None)
 
 
 def reject_unknown_overrides(node: Node) -> None:

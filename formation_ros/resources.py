@@ -7,8 +7,7 @@ PACKAGE = 'formation_ros'
 
 
 def share_directory() -> Path:
-    """share/formation_ros of the ament index, else of this interpreter's prefix (pip install),
-    else the source tree."""
+    """Return share/formation_ros: of the ament index, of this prefix (pip), or the source tree."""
     try:
         from ament_index_python.packages import get_package_share_directory
         return Path(get_package_share_directory(PACKAGE))

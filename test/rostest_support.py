@@ -1,17 +1,20 @@
 """Support for the ROS-level node tests: isolated domains, in-process graphs, node subprocesses.
 
 Every test that starts ROS entities gets its own ROS_DOMAIN_ID (from the pid and a counter, in
-1..200 without 93..99) and localhost-only discovery. In-process tests use one fresh rclpy Context
-per test with a SingleThreadedExecutor that is always spun with a timeout; results are waited for
-by spinning until a condition holds or a deadline passes, never by sleeping.
+101..149, reserved by a lock file) and localhost-only discovery. In-process tests use one fresh
+rclpy Context per test with a SingleThreadedExecutor that is always spun with a timeout; results
+are waited for by spinning until a condition holds or a deadline passes, never by sleeping.
 """
 
 from contextlib import contextmanager
+import fcntl
 import itertools
 import math
 import os
+from pathlib import Path
 import signal
 import subprocess
+import tempfile
 import threading
 import time
 from typing import Callable, Iterator
@@ -25,16 +28,43 @@ from rclpy.parameter import Parameter
 
 from formation_ros.nodes.common import STATE_QOS
 
-# 93..99 are used by another engineer's tests
-DOMAIN_IDS = tuple(i for i in range(1, 201) if not 93 <= i <= 99)
+# Inside 1..200 and away from the other users of this machine's domains: `formation run` derives
+# 1..100 from its pid, test/run_support.py uses 150..229, and 93..99 are taken by hand.
+DOMAIN_IDS = tuple(range(101, 150))
 _domain_counter = itertools.count()
+_LOCK_DIR = Path(tempfile.gettempdir()) / 'formation_ros_test_domains'
 SPIN_STEP = 0.05  # [s] timeout of one spin_once
 STOP_TIMEOUT = 5.0  # [s] SIGINT -> SIGKILL
 
 
-def fresh_domain_id() -> int:
-    """A ROS_DOMAIN_ID for one test: derived from the pid and a per-process counter."""
-    return DOMAIN_IDS[(os.getpid() * 37 + next(_domain_counter)) % len(DOMAIN_IDS)]
+class DomainLease:
+    """A ROS_DOMAIN_ID held for one test.
+
+    Derived from the pid and a per-process counter, then the next one whose lock file no other
+    live process holds (flock, released on exit too). The lock keeps concurrent test sessions on
+    this machine (another engineer running the same tests) out of each other's domains.
+    """
+
+    def __init__(self) -> None:
+        _LOCK_DIR.mkdir(mode=0o777, exist_ok=True)
+        start = os.getpid() * 37 + next(_domain_counter)
+        for offset in range(len(DOMAIN_IDS)):
+            domain = DOMAIN_IDS[(start + offset) % len(DOMAIN_IDS)]
+            fd = os.open(_LOCK_DIR / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                continue
+            self.domain_id, self._fd = domain, fd
+            return
+        pytest.fail(f'every ROS domain in {DOMAIN_IDS[0]}..{DOMAIN_IDS[-1]} is in use')
+
+    def release(self) -> None:
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
 
 
 def ros_environment(domain_id: int) -> dict[str, str]:
@@ -160,15 +190,18 @@ class RosGraph:
 @contextmanager
 def isolated_graph(monkeypatch: pytest.MonkeyPatch) -> Iterator[RosGraph]:
     """A RosGraph in a fresh domain with localhost discovery, always shut down afterwards."""
-    domain = fresh_domain_id()
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
-    monkeypatch.delenv('ROS_LOCALHOST_ONLY', raising=False)
-    graph = RosGraph(domain)
+    lease = DomainLease()
     try:
-        yield graph
+        monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        monkeypatch.setenv('ROS_DOMAIN_ID', str(lease.domain_id))
+        monkeypatch.delenv('ROS_LOCALHOST_ONLY', raising=False)
+        graph = RosGraph(lease.domain_id)
+        try:
+            yield graph
+        finally:
+            graph.close()
     finally:
-        graph.close()
+        lease.release()
 
 
 class NodeProcess:

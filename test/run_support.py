@@ -24,7 +24,7 @@ _DOMAINS = itertools.count()
 
 
 def fresh_domain() -> int:
-    """A ROS domain id for one test (150..229), distinct within this test session."""
+    """Return a ROS domain id for one test (150..229), distinct within this test session."""
     return 150 + (os.getpid() + next(_DOMAINS)) % 80
 
 
@@ -37,7 +37,7 @@ def ros_environment(domain: int) -> dict[str, str]:
 
 
 def processes_in_domain(domain: int) -> list[int]:
-    """PIDs of live processes whose environment has ROS_DOMAIN_ID=domain."""
+    """Return the PIDs of live processes whose environment has ROS_DOMAIN_ID=domain."""
     marker = f'ROS_DOMAIN_ID={domain}'.encode()
     found = []
     for entry in Path('/proc').iterdir():

@@ -6,7 +6,7 @@ import subprocess
 
 import pytest
 
-from run_support import BIN, isolated_environment, Isolated, REPO, stop, wait_for
+from run_support import BIN, Isolated, isolated_environment, REPO, stop, wait_for
 
 pytestmark = pytest.mark.ros
 EXECUTABLES = ('plant', 'leader', 'follower', 'formation')
@@ -47,14 +47,14 @@ def test_colcon_is_an_ament_python_build(colcon_install: Path) -> None:
 
 
 def test_the_workspace_python_is_the_colcon_install(colcon_install: Path, iso: Isolated) -> None:
-    process = iso.start(in_workspace(
-        colcon_install, f'"{BIN}/python" -c "import formation_ros; print(formation_ros.__file__)"'))
+    script = 'import formation_ros; print(formation_ros.__file__)'
+    process = iso.start(in_workspace(colcon_install, f'"{BIN}/python" -c "{script}"'))
     out, err = process.communicate(timeout=60)
     assert out.strip().startswith(str(colcon_install)), out + err
 
 
-def test_installed_follower_starts_with_defaults_and_waits(colcon_install: Path,
-                                                          iso: Isolated) -> None:
+def test_installed_follower_starts_with_defaults_and_waits(
+        colcon_install: Path, iso: Isolated) -> None:
     follower = colcon_install / 'formation_ros' / 'lib' / 'formation_ros' / 'follower'
     log = iso.tmp / 'follower.log'
     process = iso.start_logged(in_workspace(

@@ -1,14 +1,16 @@
-"""Lockstep mode at the ROS level: the test plays the orchestrator (publishes /clock) and the
-other robots, and checks that the nodes join their inputs by stamp and compute exactly what the
-core computes on the same, identically decoded inputs."""
+"""Lockstep mode at the ROS level.
+
+The test plays the orchestrator (publishes /clock) and the other robots, and checks that the
+nodes join their inputs by stamp and compute exactly what the core computes on the same,
+identically decoded inputs.
+"""
 
 import math
 
-import pytest
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
+import pytest
 from rosgraph_msgs.msg import Clock
-from rostest_support import isolated_graph
 from sensor_msgs.msg import JointState
 
 from formation_ros.conversions import (command_message, Frames, joint_state_message,
@@ -22,6 +24,7 @@ from formation_ros.core.model import Disturbance, Plant, PlantState, RobotModel,
 from formation_ros.core.timing import seconds
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.plant import PlantNode
+from rostest_support import isolated_graph
 
 pytestmark = pytest.mark.ros
 
@@ -104,50 +107,52 @@ def test_plant_steps_on_clock_and_command_of_the_instant(graph):
     rig.expect_nothing_new(0)  # nothing before the first /clock
 
     rig.tick(T0)  # the initial pose at the first instant
-    rig.expect(1, T0, zero)
-    assert robot_state(rig.odom[0]).x == 1.0 and robot_state(rig.odom[0]).y == 2.0
+    first = rig.expect(1, T0, zero)
+    assert robot_state(first).x == 1.0 and robot_state(first).y == 2.0
+    rig.tick(T0)  # re-sent before any command: the identical initial state again
+    assert rig.expect(2, T0, zero) == first
 
     # command first, then the clock
     rig.send(1.5, -0.5, T0)
-    rig.expect_nothing_new(1)
+    rig.expect_nothing_new(2)
     rig.tick(T0 + DT)
     rig.core_step(TorqueCommand(1.5, -0.5), T0)
-    rig.expect(2, T0 + DT, TorqueCommand(1.5, -0.5))
+    rig.expect(3, T0 + DT, TorqueCommand(1.5, -0.5))
 
     # clock first, then the command
     rig.tick(T0 + 2 * DT)
-    rig.expect_nothing_new(2)
+    rig.expect_nothing_new(3)
     rig.send(2.0, 1.0, T0 + DT)
     rig.core_step(TorqueCommand(2.0, 1.0), T0 + DT)
-    before = rig.expect(3, T0 + 2 * DT, TorqueCommand(2.0, 1.0))
+    before = rig.expect(4, T0 + 2 * DT, TorqueCommand(2.0, 1.0))
 
     # an idempotent re-send of /clock re-publishes the identical state
     rig.tick(T0 + 2 * DT)
-    rig.graph.spin_until(lambda: len(rig.odom) >= 4 and len(rig.joints) >= 4, TIMEOUT,
+    rig.graph.spin_until(lambda: len(rig.odom) >= 5 and len(rig.joints) >= 5, TIMEOUT,
                          'the re-published odom and joint_states')
-    assert rig.odom[3] == before and rig.joints[3] == rig.joints[2]
+    assert rig.odom[4] == before and rig.joints[4] == rig.joints[3]
 
     # commands for other instants (the past one, a future one) are ignored
     rig.send(9.0, 9.0, T0 + DT)
     rig.send(-9.0, 9.0, T0 + 5 * DT)
     rig.tick(T0 + 3 * DT)
-    rig.expect_nothing_new(4)
+    rig.expect_nothing_new(5)
     rig.send(-1.0, 0.25, T0 + 2 * DT)
     rig.core_step(TorqueCommand(-1.0, 0.25), T0 + 2 * DT)
-    rig.expect(5, T0 + 3 * DT, TorqueCommand(-1.0, 0.25))
+    rig.expect(6, T0 + 3 * DT, TorqueCommand(-1.0, 0.25))
 
     # a second command for an instant already integrated is ignored (zero-order hold of the first)
     rig.send(0.5, 0.5, T0 + 3 * DT)
     rig.send(7.0, -7.0, T0 + 3 * DT)
     rig.tick(T0 + 4 * DT)
     rig.core_step(TorqueCommand(0.5, 0.5), T0 + 3 * DT)
-    rig.expect(6, T0 + 4 * DT, TorqueCommand(0.5, 0.5))
+    rig.expect(7, T0 + 4 * DT, TorqueCommand(0.5, 0.5))
 
     # a torque beyond max_wheel_torque is integrated and reported saturated, as the core does
     rig.send(45.0, -3.0, T0 + 4 * DT)
     rig.tick(T0 + 5 * DT)
     rig.core_step(TorqueCommand(45.0, -3.0), T0 + 4 * DT)
-    rig.expect(7, T0 + 5 * DT, TorqueCommand(MODEL.max_wheel_torque, -3.0))
+    rig.expect(8, T0 + 5 * DT, TorqueCommand(MODEL.max_wheel_torque, -3.0))
 
 
 # --- follower ------------------------------------------------------------------------------------

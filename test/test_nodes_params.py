@@ -1,21 +1,24 @@
-"""Node parameters: the follower starts on the thesis' defaults, bad parameters are refused at
-start-up (exit code 2, the parameter named on stderr), every parameter is described."""
+"""Node parameters at the ROS level.
+
+The follower starts on the thesis' defaults, bad parameters are refused at start-up (exit code
+2, the parameter named on stderr), every parameter is described and read-only.
+"""
 
 import math
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 import pytest
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import parameter_value_to_python
-from rostest_support import fresh_domain_id, isolated_graph, NodeProcess
 
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.leader import LeaderNode
 from formation_ros.nodes.plant import PlantNode
+from rostest_support import DomainLease, isolated_graph, NodeProcess
 
 pytestmark = pytest.mark.ros
 
@@ -50,15 +53,25 @@ def executable(name: str) -> str:
 def processes():
     """Start node processes; each is stopped (SIGINT, then SIGKILL) and checked at teardown."""
     started: list[NodeProcess] = []
+    leases: list[DomainLease] = []
 
     def start(argv: list[str], domain_id: int | None = None) -> NodeProcess:
-        process = NodeProcess(argv, fresh_domain_id() if domain_id is None else domain_id,
-                              cwd=str(ROOT))
+        if domain_id is None:
+            leases.append(DomainLease())
+            domain_id = leases[-1].domain_id
+        process = NodeProcess(argv, domain_id, cwd=str(ROOT))
         started.append(process)
         return process
     yield start
-    for process in started:
-        process.stop()
+    failures = []
+    for process in started:  # stop every one, even when one of them fails its check
+        try:
+            process.stop()
+        except AssertionError as error:
+            failures.append(str(error))
+    for lease in leases:
+        lease.release()
+    assert not failures, failures
 
 
 def test_follower_starts_on_thesis_defaults_and_waits(processes, monkeypatch):
@@ -88,7 +101,7 @@ def test_follower_starts_on_thesis_defaults_and_waits(processes, monkeypatch):
     assert time.monotonic() - started < EXIT_PROMPTLY
     output = follower.output
     assert code == 0, output
-    assert "waiting for /robot2/odom, /robot1/formation/state, /robot1/wheel_torques" in output
+    assert 'waiting for /robot2/odom, /robot1/formation/state, /robot1/wheel_torques' in output
     for bad in ('ERROR', 'FATAL', 'Traceback', 'WARN'):
         assert bad not in output, output
 
@@ -119,29 +132,34 @@ REFUSED = [
 ]
 
 
-@pytest.mark.parametrize('name, args, parameter', REFUSED,
-                         ids=[f'{name}-{" ".join(args[-2:])}' for name, args, _ in REFUSED])
-def test_refused_at_start_up(processes, name, args, parameter):
-    process = processes([executable(name), '--ros-args', *args])
+def refusal(process: NodeProcess, program: str) -> str:
+    """The one `<program>: refused: ...` line of a process that exited with code 2."""
     code = process.wait(START_TIMEOUT)
     stderr = ''.join(process.stderr)
     assert code == 2, process.output
-    refusal = [line for line in stderr.splitlines() if line.startswith(f'{name}: refused:')]
-    assert len(refusal) == 1, stderr
-    assert parameter in refusal[0], stderr
+    lines = [line for line in stderr.splitlines() if line.startswith(f'{program}: refused:')]
+    assert len(lines) == 1, stderr
     assert 'Traceback' not in process.output
+    return lines[0]
 
 
-@pytest.mark.parametrize('module, args, parameter', [
+@pytest.mark.parametrize('name, args, parameter', REFUSED,
+                         ids=[f'{name}-{" ".join(args[-2:])}' for name, args, _ in REFUSED])
+def test_refused_at_start_up(processes, name, args, parameter):
+    # python -m from the source tree: what is being edited, and immune to a concurrent reinstall
+    process = processes([sys.executable, '-m', f'formation_ros.nodes.{name}', '--ros-args',
+                         *args])
+    assert parameter in refusal(process, f'{name}.py')
+
+
+@pytest.mark.parametrize('name, args, parameter', [
     ('plant', ('-p', 'dt:=0.0'), 'dt'),
+    ('leader', ('-p', 'mode:=pid'), 'mode'),
     ('follower', ('-r', '__ns:=/robot2', '-p', 'leader:=robot2'), 'leader'),
 ])
-def test_refused_when_run_as_module(processes, module, args, parameter):
-    process = processes([sys.executable, '-m', f'formation_ros.nodes.{module}', '--ros-args',
-                         *args])
-    assert process.wait(START_TIMEOUT) == 2, process.output
-    refusal = [line for line in ''.join(process.stderr).splitlines() if 'refused:' in line]
-    assert len(refusal) == 1 and parameter in refusal[0], process.output
+def test_console_script_refuses(processes, name, args, parameter):
+    process = processes([executable(name), '--ros-args', *args])
+    assert parameter in refusal(process, name)
 
 
 @pytest.mark.parametrize('factory, namespace, parameters', [

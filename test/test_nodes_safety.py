@@ -8,9 +8,8 @@ max_wheel_torque; the plant applies zero torque for a refused or stale command.
 import math
 import time
 
-import pytest
 from nav_msgs.msg import Odometry
-from rostest_support import all_finite, isolated_graph
+import pytest
 from sensor_msgs.msg import JointState
 
 from formation_ros.conversions import (command_message, Frames, ns_from_time,
@@ -20,6 +19,7 @@ from formation_ros.core.model import RobotModel, TorqueCommand
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.leader import LeaderNode
 from formation_ros.nodes.plant import PlantNode
+from rostest_support import all_finite, isolated_graph
 
 pytestmark = pytest.mark.ros
 

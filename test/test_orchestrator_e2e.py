@@ -10,8 +10,8 @@ import yaml
 from formation_ros.core.team import TeamSimulation
 from formation_ros.orchestrator.graph import node_arguments, plant_node, write_params_file
 from formation_ros.orchestrator.scenario import load_scenario
-from run_support import (BIN, CONFIG, finish, isolated_environment, Isolated, processes_in_domain,
-                         shm_segments, stop, summary, wait_for)
+from run_support import (BIN, CONFIG, finish, Isolated, isolated_environment,
+                         processes_in_domain, shm_segments, stop, summary, wait_for)
 
 pytestmark = pytest.mark.ros
 

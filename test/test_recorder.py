@@ -12,7 +12,7 @@ from rosbags.typesys import get_typestore, Stores
 from formation_ros.core.model import TorqueCommand
 from formation_ros.core.team import TeamSimulation
 from formation_ros.orchestrator.scenario import load_scenario
-from run_support import BIN, finish, isolated_environment, Isolated, stop, summary, wait_for
+from run_support import BIN, finish, Isolated, isolated_environment, stop, summary, wait_for
 
 pytestmark = pytest.mark.ros
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -128,4 +128,3 @@ def test_a_failing_node_leaves_a_readable_bag(iso: Isolated) -> None:
         stop(process)
     assert result.returncode == 1 and '/robot2/plant exited' in result.stderr
     assert recorded_counts(run_dir / 'bag')['/robot1/odom'] > 10
-

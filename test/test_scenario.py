@@ -12,9 +12,10 @@ from formation_ros.core.follower import FollowerController, FollowerGains, Slot,
 from formation_ros.core.geometry import rear_from_front, RobotState, wrap_angle
 from formation_ros.core.leader import LeaderController, LeaderGains
 from formation_ros.core.model import Disturbance, RobotModel
+from formation_ros.core.nn import Case1, NNParams, NNTorque
 from formation_ros.core.team import TeamSimulation
-from formation_ros.orchestrator.scenario import (load_scenario, parse_scenario, RobotSpec,
-                                                 Scenario, ScenarioError)
+from formation_ros.orchestrator.scenario import (load_scenario, parse_scenario, random_friction,
+                                                 RobotSpec, Scenario, ScenarioError)
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 DELETE = object()
@@ -138,6 +139,32 @@ BAD = [
      r'^robots\[1\].follower_gains.k5: unknown key \(allowed: k1, k2, k3, k4, kv\)'),
     (('robots', 0, 'mode'), 'neural', r'^robots\[0\].mode: must be one of computed_torque, kin'),
     (('robots', 0, 'plant'), 'gazebo', r'^robots\[0\].plant: must be one of sim, external'),
+    # unknown dynamics: random plant friction and the NN parameters
+    (('friction_seed',), -1, r'^friction_seed: must be >= 0, got -1'),
+    (('friction_seed',), 1.5, r'^friction_seed: must be an integer, got float 1.5'),
+    (('defaults',), {'model': {'friction': 'random'}},
+     r'^defaults.model.friction: random is only for plant_model'),
+    (('robots', 1, 'model'), {'friction': 'random'},
+     r'^robots\[1\].model.friction: random is only for plant_model'),
+    (('robots', 1, 'plant_model'), {'friction': 'randm'},
+     r"^robots\[1\].plant_model.friction: must be a list, got str 'randm'"),
+    (('robots', 1, 'plant_model'), {'friction': 'random', 'mass': -1.0},
+     r'^robots\[1\].plant_model.mass: must be > 0'),
+    (('defaults',), {'nn': []}, r'^defaults.nn: must be a mapping, got list'),
+    (('defaults',), {'nn': {'neurons': 5}},
+     r'^defaults.nn.neurons: unknown key \(allowed: hidden, seed, gain, kappa, first_layer, '),
+    (('defaults',), {'nn': {'hidden': 0}}, r'^defaults.nn.hidden: must be an integer in \[1, '),
+    (('robots', 0, 'nn'), {'hidden': 2.5}, r'^robots\[0\].nn.hidden: must be an integer, got '),
+    (('robots', 1, 'nn'), {'seed': -3}, r'^robots\[1\].nn.seed: must be an integer >= 0'),
+    (('robots', 1, 'nn'), {'kappa': 0.0}, r'^robots\[1\].nn.kappa: must be a finite number > 0'),
+    (('robots', 1, 'nn'), {'gain': 'big'}, r'^robots\[1\].nn.gain: must be a number, got str'),
+    (('robots', 1, 'nn'), {'bias': 'yes'}, r'^robots\[1\].nn.bias: must be true or false, got s'),
+    (('robots', 1, 'nn'), {'first_layer': 3},
+     r'^robots\[1\].nn.first_layer: must be a string, got int 3'),
+    (('robots', 1, 'nn'), {'first_layer': 'cauchy'},
+     r"^robots\[1\].nn.first_layer: must be one of uniform, normal, got 'cauchy'"),
+    (('robots', 2, 'nn'), {'weight_bound': -1.0},
+     r'^robots\[2\].nn.weight_bound: must be a finite number > 0'),
     # references
     (REFERENCE, {'speed': 1.0}, r'^robots\[0\].reference.type: required key is missing'),
     (REFERENCE, {'type': 'spiral'},
@@ -351,6 +378,60 @@ def test_team_members() -> None:
     assert follower.model == RobotModel()
     assert all(member.plant.substeps == 4 for member in members)
     assert members[2].initial.robot == scenario.robot('robot3').pose
+
+
+def test_random_plant_friction_per_robot_from_one_seed() -> None:
+    random_plants = (('defaults',), {'plant_model': {'friction': 'random'}})
+    scenario = parse((('friction_seed',), 7), random_plants,
+                     (('robots', 2, 'plant_model'), {'mass': 6.0}))
+    frictions = [robot.plant_model.friction for robot in scenario.robots]
+    assert frictions == [random_friction(7, index) for index in range(3)]
+    assert len(set(frictions)) == 3
+    assert all(0.0 <= mu < 1.0 for friction in frictions for mu in friction)
+    assert all(robot.model == RobotModel() for robot in scenario.robots)  # the controller's
+    assert scenario.robot('robot3').plant_model.mass == 6.0
+    assert parse((('friction_seed',), 7), random_plants).robots == parse(
+        (('friction_seed',), 7), random_plants).robots
+    other_seed = parse(random_plants)
+    assert [robot.plant_model.friction for robot in other_seed.robots] == [
+        random_friction(0, index) for index in range(3)]  # friction_seed defaults to 0
+    assert other_seed.robots[0].plant_model.friction != frictions[0]
+
+
+def test_random_friction_merges_like_any_key() -> None:
+    fixed = [0.1, 0.2, 0.3, 0.4]
+    scenario = parse((('defaults',), {'plant_model': {'friction': 'random'}}),
+                     (('robots', 1, 'plant_model'), {'friction': fixed}))
+    assert scenario.robot('robot2').plant_model.friction == tuple(fixed)
+    assert scenario.robot('robot3').plant_model.friction == random_friction(0, 2)
+    scenario = parse((('defaults',), {'plant_model': {'friction': fixed}}),
+                     (('robots', 1, 'plant_model'), {'friction': 'random'}))
+    assert scenario.robot('robot2').plant_model.friction == random_friction(0, 1)
+    assert scenario.robot('robot1').plant_model.friction == tuple(fixed)
+    # a robot's draw depends on its index only: a robot added at the end changes no other
+    longer = scenario_data((('defaults',), {'plant_model': {'friction': 'random'}}))
+    longer['robots'].append({'name': 'robot4', 'role': 'follower', 'leader': 'robot1',
+                             'separation': 3.0, 'bearing_deg': 180.0})
+    shorter = parse((('defaults',), {'plant_model': {'friction': 'random'}}))
+    assert [robot.plant_model for robot in parse_scenario(longer).robots[:3]] == [
+        robot.plant_model for robot in shorter.robots]
+
+
+def test_nn_section_merges_and_reaches_the_law() -> None:
+    scenario = parse((('dt',), 0.004),
+                     (('defaults',), {'mode': 'nn', 'nn': {'hidden': 5, 'bias': False}}),
+                     (('robots', 1, 'nn'), {'seed': 3, 'first_layer': 'normal', 'kappa': 0.2}),
+                     (('robots', 2, 'mode'), 'case1'))
+    assert scenario.robot('robot1').nn == NNParams(hidden=5, bias=False)
+    assert scenario.robot('robot2').nn == NNParams(hidden=5, bias=False, seed=3,
+                                                   first_layer='normal', kappa=0.2)
+    assert parse().robot('robot1').nn == NNParams()
+    leader, follower, case1 = (member.controller for member in scenario.team_members())
+    assert isinstance(leader.law, NNTorque) and isinstance(follower.law, NNTorque)
+    assert (follower.law.params, follower.law.dt, follower.law.k4) == (
+        scenario.robot('robot2').nn, 0.004, FollowerGains().k4)
+    assert leader.law.k4 == LeaderGains().k4
+    assert case1.law == Case1(RobotModel())
 
 
 def test_external_plant_is_rejected_only_by_team_members() -> None:

@@ -1,8 +1,8 @@
 """Torque laws that turn a velocity command v_c and its derivative into a plant command.
 
 Paper 1 §III-C backsteps a kinematic velocity law into the dynamics: with the auxiliary input
-u = v̇_c + K4 e_c (eq 41), e_c = v_c - v (eq 35), the torque is τ = B̄⁻¹(M̄ u + V̄m v + F̄(v)) (eq 11,
-eq 42 for followers, eq 52 for the leader; V̄m ≡ 0). The kinematic law is the thesis'
+u = v̇_c + K4 e_c (eq 41), e_c = v_c - v (eq 35), the torque is τ = B̄⁻¹(M̄ u + V̄m v + F̄(v))
+(eq 11, eq 42 for followers, eq 52 for the leader; V̄m ≡ 0). The kinematic law is the thesis'
 perfect-velocity-tracking case: the plant is told to follow v_c exactly.
 
 Unknown dynamics (Paper 2, core/nn.py): `nn` is the neural-network adaptive law (P2 eqs 31, 36,

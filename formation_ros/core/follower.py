@@ -8,10 +8,15 @@ v̇_jc carries the leader's acceleration, obtained from the leader's torque thro
 
 from dataclasses import dataclass
 import math
+from typing import TYPE_CHECKING
 
 from formation_ros.core.control import Demand, TorqueLaw
 from formation_ros.core.geometry import RobotState, wrap_angle
 from formation_ros.core.model import Command, RobotModel, TorqueCommand
+
+if TYPE_CHECKING:  # avoidance imports this module
+    from formation_ros.core.avoidance import Avoidance
+    from formation_ros.core.obstacles import Scan
 
 
 @dataclass(frozen=True)
@@ -137,14 +142,22 @@ class FollowerOutput:
     error: tuple[float, float, float]  # e_j of eq 21 [m, m, rad]
     separation: float  # L_ij [m]
     bearing: float  # ψ_ij [rad]
-    target: tuple[float, float, float]  # q_jr of eq 17 (x, y, θ_i)
+    target: tuple[float, float, float]  # q_jr of eq 17 (x, y, θ_i), at L_ijd(t), ψ_ijd(t)
+    desired_separation: float = math.nan  # L_ijd(t) of eq 66 [m] (the slot's when not avoiding)
+    desired_bearing: float = math.nan  # ψ_ijd(t) of eq 66 [rad]
+    obstacle_range: float = math.inf  # s of eq 67: nearest return from the front point [m]
+    obstacle_angle: float = math.nan  # θ_s of eq 67: world angle, obstacle point -> front point
+    avoiding: bool = False  # the set point is shifted (paper: eq 75 is in use)
 
 
 @dataclass(frozen=True)
 class FollowerController:
-    """Eqs 21-28 and 39-42 around a torque law.
+    """Eqs 21-28 and 39-42 around a torque law, with optional obstacle avoidance (§IV).
 
     `leader_model` is what the follower knows of its leader's dynamics (Assumption 2).
+    `avoidance` (core.avoidance.Avoidance) holds the avoidance law and its state between
+    instants; None (the default) is the obstacle-free controller, unchanged to the bit.
+    During avoidance `error` is e_jo of eq 62 (eq 21 at the moved set point).
     """
 
     model: RobotModel
@@ -152,6 +165,7 @@ class FollowerController:
     gains: FollowerGains
     slot: Slot
     law: TorqueLaw
+    avoidance: 'Avoidance | None' = None
 
     def leader_acceleration(self, leader: RobotState,
                             torque: TorqueCommand | None) -> tuple[float, float]:
@@ -175,20 +189,46 @@ class FollowerController:
                 *v_c_dot_0)
 
     def update(self, own: RobotState, leader: RobotState,
-               leader_torque: TorqueCommand | None) -> FollowerOutput:
-        """Control for one sampling instant from own odometry and the leader's report."""
+               leader_torque: TorqueCommand | None, scan: 'Scan | None' = None,
+               t: float | None = None) -> FollowerOutput:
+        """Control for one sampling instant from own odometry and the leader's report.
+
+        With avoidance, `t` [s] is the sampling instant (it must increase from call to call)
+        and `scan` this instant's scan from the front point (None: nothing seen). Without
+        avoidance both are ignored.
+        """
         d_j = self.model.front_offset
         front = own.front_point(d_j)
         separation, bearing = separation_bearing(leader, front)
-        e = formation_error(separation, bearing, self.slot, wrap_angle(leader.yaw - own.yaw))
-        v_c, w_c = velocity_command(e, self.slot, leader.v, leader.w, self.gains, d_j)
-        e_dot = formation_error_rate(e, self.slot, leader.v, leader.w, own.v, own.w, d_j)
-        v_i_dot, w_i_dot = self.leader_acceleration(leader, leader_torque)
-        v_c_dot, w_c_dot = velocity_command_rate(e, e_dot, self.slot, leader.v, leader.w,
-                                                 v_i_dot, w_i_dot, self.gains, d_j)
+        set_point = None
+        if self.avoidance is not None:
+            if t is None:
+                raise ValueError('t: the sampling instant is required with avoidance')
+            set_point = self.avoidance.step(t, scan, own, leader, self.slot)
+        if set_point is None or not set_point.law_active:
+            e = formation_error(separation, bearing, self.slot,
+                                wrap_angle(leader.yaw - own.yaw))
+            v_c, w_c = velocity_command(e, self.slot, leader.v, leader.w, self.gains, d_j)
+            e_dot = formation_error_rate(e, self.slot, leader.v, leader.w, own.v, own.w, d_j)
+            v_i_dot, w_i_dot = self.leader_acceleration(leader, leader_torque)
+            v_c_dot, w_c_dot = velocity_command_rate(e, e_dot, self.slot, leader.v, leader.w,
+                                                     v_i_dot, w_i_dot, self.gains, d_j)
+            target = target_point(leader, self.slot)
+            desired = (self.slot.separation, self.slot.bearing)
+        else:
+            accel = self.leader_acceleration(leader, leader_torque)
+            e, e_dot, (v_c, w_c, v_c_dot, w_c_dot) = self.avoidance.control(
+                set_point, separation, bearing, own, leader, accel, self.gains, d_j)
+            desired = (set_point.separation, set_point.bearing)
+            angle = set_point.bearing + leader.yaw  # eq 17 at L_ijd(t), ψ_ijd(t)
+            target = (leader.x + set_point.separation * math.cos(angle),
+                      leader.y + set_point.separation * math.sin(angle))
         features = (self.nn_input(e, e_dot, own, leader, leader_torque, (v_c, w_c))
                     if self.law.needs_features else ())
         command = self.law.command(Demand(v_c, w_c, v_c_dot, w_c_dot, own.v, own.w, features))
-        target = target_point(leader, self.slot)
+        if set_point is None:
+            return FollowerOutput(command, v_c, w_c, e, separation, bearing,
+                                  (target[0], target[1], leader.yaw), *desired)
         return FollowerOutput(command, v_c, w_c, e, separation, bearing,
-                              (target[0], target[1], leader.yaw))
+                              (target[0], target[1], leader.yaw), *desired, set_point.range,
+                              set_point.obstacle_angle, set_point.law_active)

@@ -3,8 +3,8 @@
 When mass, inertia and friction are unknown, each robot learns f(x) = M̄ v̇_c + V̄m v_c + F̄(v)
 (P2 eq 26) online with a two-layer network and applies
 
-    τ̄ = Ŵᵀ σ(Vᵀ x̄) + K4 e_c,   e_c = v_c - v,   τ = B̄⁻¹ τ̄          (P2 eq 31 follower, eq 48 leader)
-    Ŵ̇ = F σ e_cᵀ - κ F ‖e_c‖ Ŵ,  F = f I                          (P2 eq 36 follower, eq 49 leader)
+    τ̄ = Ŵᵀ σ(Vᵀ x̄) + K4 e_c,  e_c = v_c - v,  τ = B̄⁻¹ τ̄    (P2 eq 31 follower, eq 48 leader)
+    Ŵ̇ = F σ e_cᵀ - κ F ‖e_c‖ Ŵ,  F = f I                    (P2 eq 36 follower, eq 49 leader)
 
 Only B̄ (wheel radius r, half track R) and the actuator limit are used: NNTorque never reads the
 model's mass, inertia or friction, nor Demand.v_c_dot / w_c_dot (the follower computes those with
@@ -12,12 +12,13 @@ its leader's dynamics); v̇_c enters only through the features, with the leader'
 
 Design choices (deterministic, tested in test/test_core_nn.py):
 
-- Input x̄: the controllers' Demand.features in the layout FOLLOWER_LAYOUT (P2 eq 32, 17 values) or
-  LEADER_LAYOUT (P2 eq 48, 6 values), told apart by their length. Each value is divided by a fixed
-  scale of its kind (NNParams.*_scale) so that typical values are O(1); the leader's heading θ_i
-  (an angle in (-π, π] that jumps by 2π) enters as cos θ_i, sin θ_i, so the network sees a
-  continuous function of the heading. Angle errors e3 are in rad and not scaled. With `bias` a
-  constant 1 is appended, so V carries one bias row.
+- Input x̄: the controllers' Demand.features in the layout FOLLOWER_LAYOUT (P2 eq 32, 17 values)
+  or LEADER_LAYOUT (P2 eq 48, 6 values), told apart by their length. Each value is divided by a
+  fixed scale of its kind (NNParams.*_scale) so that typical values are O(1); the leader's heading
+  θ_i (an angle in (-π, π] that jumps by 2π) enters as cos θ_i, sin θ_i, so the network sees a
+  continuous function of the heading (it makes the law depend on the world frame's orientation,
+  as P2 eq 32 does). Angle errors e3 are in rad and not scaled. With `bias` a constant 1 is
+  appended, so V carries one bias row.
 - First layer V (n_in × L): fixed, drawn once from numpy.random.default_rng(seed), uniformly in
   [-s, s] or normal N(0, s²) with s = first_layer_scale; sigmoid activations σ(z) = 1/(1 + e^-z).
 - Output weights Ŵ (L × 2) start at zero: the first torques are the pure K4 e_c feedback and the
@@ -37,8 +38,8 @@ Design choices (deterministic, tested in test/test_core_nn.py):
   to t_k+1 with σ and e_c of t_k. τ(t_k) is thus eq 31 evaluated exactly at t_k.
 - A non-finite feature, velocity or command leaves the weights unchanged and commands zero torque.
 
-Case 1 (P2 §IV): τ = B̄⁻¹ (M̄ v̇_c + V̄m v_c) with V̄m ≡ 0: the inertia is known, there is no velocity
-feedback and no friction compensation.
+Case 1 (P2 §IV): τ = B̄⁻¹ (M̄ v̇_c + V̄m v_c) with V̄m ≡ 0: the inertia is known, there is no
+velocity feedback and no friction compensation.
 """
 
 from dataclasses import dataclass
@@ -108,18 +109,20 @@ def _positive(name: str, value: float) -> None:
 class NNParams:
     """The network and its tuning law (P2 §II-C, §IV: F = 40 I, κ = 0.1)."""
 
-    # L = 10: the network has to learn two smooth, slowly varying functions (friction and the
-    # inertial term M̄ v̇_c); the effective learning-loop gain f ‖σ‖² grows with L (f L / 4 per
-    # unit e_c at σ ≈ 1/2), and with K4 = 40 the v channel (m = 5 kg) stays well damped for L ≲ 20.
-    # The NN is cheap at any of these sizes (numpy overhead dominates).
+    # L = 10: the network learns two smooth, slowly varying functions (friction and the inertial
+    # term M̄ v̇_c). Eq 36 acts like an integral of e_c with gain f ‖σ‖² ~ f L / 4 (σ ≈ 1/2), in
+    # a loop closed by K4 = 40 on a 5 kg robot: it is well damped for small L and oscillates for
+    # large L. On wedge_nn, L = 5, 10 and 20 all hold the wedge (worst error in the turn 2.4, 2.5,
+    # 3.8 cm), L = 40 loses it. The cost hardly depends on L (numpy call overhead dominates).
     hidden: int = 10  # L, hidden neurons
-    seed: int = 0  # of the first layer V
+    seed: int = 0  # of the first layer V (robots with the same seed and layout share V)
     gain: float = 40.0  # f, F = f I
     kappa: float = 0.1  # κ of the e-modification term
     first_layer: str = 'uniform'  # V entries: 'uniform' in [-s, s] or 'normal' N(0, s²)
     first_layer_scale: float = 1.0  # s
     bias: bool = True  # append a constant 1 input (a bias row in V)
-    # fixed input scales: each raw feature is divided by the scale of its kind
+    # fixed input scales, each raw feature divided by that of its kind: magnitudes of P2 §IV's
+    # 5 m/s wedge in formation. wedge_nn is insensitive to them (all scales 1: same errors).
     speed_scale: float = 5.0  # [m/s] v, v_c, ė1, ė2
     rate_scale: float = 1.0  # [rad/s] ω, ω_c, ė3
     torque_scale: float = 30.0  # [N·m] the leader's wheel torques
@@ -207,8 +210,9 @@ class NNTorque:
         self.dt = dt  # [s] control period: the tuning law is integrated over it
         self.params = params
         self.layout: FeatureLayout | None = None  # fixed by the first features seen
+        self._heading: int | None = None
+        self._inverse_scales: np.ndarray | None = None
         self._v: np.ndarray | None = None
-        self._scales: np.ndarray | None = None
         self._weights = np.zeros((params.hidden, 2))  # Ŵ_0 = 0
         self.peak_weight_norm = 0.0  # max ‖Ŵ‖_F so far
         self.updates = 0  # tuning steps taken
@@ -222,7 +226,7 @@ class NNTorque:
     @property
     def weight_norm(self) -> float:
         """‖Ŵ‖_F."""
-        return float(np.linalg.norm(self._weights))
+        return math.sqrt(float(np.vdot(self._weights, self._weights)))
 
     @property
     def weight_bound(self) -> float:
@@ -240,35 +244,46 @@ class NNTorque:
             known = ', '.join(f'{item.name} {item.size}' for item in LAYOUTS.values())
             raise ValueError(f'features: {size} values match no NN input layout ({known})')
         self.layout = layout
-        self._scales = self.params.scales(layout)
+        self._heading = layout.kinds.index(HEADING) if HEADING in layout.kinds else None
+        self._inverse_scales = 1.0 / self.params.scales(layout)
         self._v = first_layer(self.params, layout.inputs)
 
+    def _scaled(self, raw: np.ndarray) -> np.ndarray:
+        """The scaled inputs (θ_i as cos, sin), without the bias."""
+        if self.layout is None or raw.size != self.layout.size:
+            self._prepare(raw.size)
+        h = self._heading
+        if h is not None:
+            theta = raw[h]
+            raw = np.concatenate((raw[:h], (math.cos(theta), math.sin(theta)), raw[h + 1:]))
+        return raw * self._inverse_scales
+
     def inputs(self, features: tuple[float, ...]) -> np.ndarray:
-        """The preprocessed network input: scaled features (θ_i as cos, sin) and the bias."""
-        if self.layout is None or len(features) != self.layout.size:
-            self._prepare(len(features))
-        values: list[float] = []
-        for value, kind in zip(features, self.layout.kinds):
-            values.extend((math.cos(value), math.sin(value)) if kind == HEADING else (value,))
-        x = np.array(values) / self._scales
+        """The preprocessed network input: scaled features (θ_i as cos, sin), then the bias."""
+        x = self._scaled(np.asarray(features, dtype=float))
         return np.append(x, 1.0) if self.params.bias else x
 
     def hidden(self, features: tuple[float, ...]) -> np.ndarray:
         """σ(Vᵀ x̄) for raw features."""
-        x = self.inputs(features)
+        return self._hidden(self._scaled(np.asarray(features, dtype=float)))
+
+    def _hidden(self, x: np.ndarray) -> np.ndarray:
+        if self.params.bias:  # Vᵀ [x; 1] = V[:-1]ᵀ x + V[-1]
+            return sigmoid(x @ self._v[:-1] + self._v[-1])
         return sigmoid(x @ self._v)
 
     def command(self, demand: 'Demand') -> TorqueCommand:
         e_c = np.array((demand.v_c - demand.v, demand.w_c - demand.w))  # P2 eq 24
-        if not (np.isfinite(e_c).all() and all(math.isfinite(f) for f in demand.features)):
+        raw = np.asarray(demand.features, dtype=float)
+        if not (np.isfinite(e_c).all() and np.isfinite(raw).all()):
             self.rejected += 1
             return ZERO_TORQUE
-        sigma = self.hidden(demand.features)
+        sigma = self._hidden(self._scaled(raw))
         f_hat = sigma @ self._weights  # f̂ = Ŵᵀ σ
         force = float(f_hat[0]) + self.k4 * float(e_c[0])  # eq 31 / 48: τ̄ = f̂ + K4 e_c
         torque = float(f_hat[1]) + self.k4 * float(e_c[1])
         weights = tuning_step(self._weights, sigma, e_c, self.params.gain, self.params.kappa,
-                              self.dt)  # eq 36 / 49 over [t_k, t_k + dt)
+                              self.dt)  # eq 36 / 49 over [t_k, t_k + dt), after τ(t_k)
         if not (math.isfinite(force) and math.isfinite(torque) and np.isfinite(weights).all()):
             self.rejected += 1
             return ZERO_TORQUE

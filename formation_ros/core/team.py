@@ -3,15 +3,25 @@
 At each sampling instant t_k every plant reports its state (yaw passed through a quaternion, as a
 message carries it), controllers run leaders first, each follower with its leader's state and torque
 of t_k (Assumption 5), then every plant integrates over [t_k, t_k+1) with the command of t_k held.
+
+With obstacles, at t_k every scanned robot gets the scan of its sensor from its front point at its
+reported pose, against the obstacles where they are at t_k; obstacles first seen in any of these
+scans are recorded as detected at t_k (those that start moving on detection move from t_k on).
+Followers with avoidance get their scan and t_k. Each record also holds every robot's body
+clearance (core.obstacles.body_clearance of its true pose at t_k).
 """
 
-from dataclasses import dataclass
-from typing import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Collection, Sequence
+
+import numpy as np
 
 from formation_ros.core.follower import FollowerController, FollowerOutput
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.leader import LeaderController, LeaderOutput
 from formation_ros.core.model import Plant, PlantState, TorqueCommand
+from formation_ros.core.obstacles import (
+    body_clearance, Obstacle, ObstacleField, RobotBody, Scan, ScanSensor, Shape)
 from formation_ros.core.timing import seconds
 
 Controller = LeaderController | FollowerController
@@ -36,6 +46,8 @@ class StepRecord:
     stamp_ns: int
     states: dict[str, RobotState]  # as observed (odom, formation/state)
     outputs: dict[str, Output]
+    clearances: dict[str, float] = field(default_factory=dict)  # body clearance [m] (obstacles)
+    scans: dict[str, Scan] = field(default_factory=dict)  # with record_scans only
 
 
 def control_order(members: Sequence[TeamMember]) -> list[TeamMember]:
@@ -64,29 +76,80 @@ def torque_of(output: Output) -> TorqueCommand | None:
     return output.command if isinstance(output.command, TorqueCommand) else None
 
 
-class TeamSimulation:
-    """Lockstep simulation of a team without any middleware."""
+def _fresh(member: TeamMember) -> TeamMember:
+    """The member with its follower avoidance state at rest (each simulation owns its own)."""
+    avoidance = getattr(member.controller, 'avoidance', None)
+    if avoidance is None:
+        return member
+    return replace(member, controller=replace(member.controller, avoidance=avoidance.fresh()))
 
-    def __init__(self, members: Sequence[TeamMember], dt_ns: int) -> None:
-        self.members = control_order(members)
+
+class TeamSimulation:
+    """Lockstep simulation of a team without any middleware.
+
+    obstacles: the run's obstacles (an ObstacleField is copied with no detections); sensor: the
+    scan every robot in `scanned` (default: all) carries, ScanSensor() by default when there are
+    obstacles; body_radius: the RobotBody radius [m] for clearances (front_offset from each
+    robot's controller model).
+    """
+
+    def __init__(self, members: Sequence[TeamMember], dt_ns: int,
+                 obstacles: 'ObstacleField | Sequence[Obstacle | Shape] | None' = None,
+                 sensor: ScanSensor | None = None, scanned: Collection[str] | None = None,
+                 body_radius: float = RobotBody.radius, record_scans: bool = False) -> None:
+        self.members = control_order([_fresh(member) for member in members])
         self.dt_ns = dt_ns
         self.step_index = 0
         self.plants = {member.name: member.initial for member in self.members}
+        items = obstacles.obstacles if isinstance(obstacles, ObstacleField) else obstacles
+        self.field = ObstacleField(tuple(items)) if items is not None else None
+        self.sensor = sensor if sensor is not None or self.field is None else ScanSensor()
+        self.scanned = (set(scanned) if scanned is not None
+                        else {member.name for member in self.members})
+        self.bodies = {member.name: RobotBody(member.controller.model.front_offset, body_radius)
+                       for member in self.members}
+        self.record_scans = record_scans
+
+    def _sense(self, t: float, stamp: int, states: dict[str, RobotState]
+               ) -> tuple[dict[str, Scan], dict[str, float]]:
+        """Every scanned robot's scan and every robot's body clearance at t."""
+        if self.field is None:
+            return {}, {}
+        shapes = self.field.shapes(t)
+        scans: dict[str, Scan] = {}
+        seen = []
+        if self.sensor is not None:
+            for member in self.members:
+                if member.name in self.scanned:
+                    scans[member.name], index = self.sensor.sense(
+                        shapes, states[member.name], member.controller.model.front_offset,
+                        member.name, stamp)
+                    seen.append(index)
+        self.field.record_detections(t, np.concatenate(seen) if seen else ())
+        clearances = {name: body_clearance(plant.robot, self.bodies[name], shapes)
+                      for name, plant in self.plants.items()}
+        return scans, clearances
 
     def control(self) -> StepRecord:
         """Compute every controller's output for the current instant."""
         stamp = self.step_index * self.dt_ns
         t = seconds(stamp)
         states = {name: plant.robot.observed() for name, plant in self.plants.items()}
+        scans, clearances = self._sense(t, stamp, states)
         outputs: dict[str, Output] = {}
         for member in self.members:
             own = states[member.name]
             if member.leader is None:
                 outputs[member.name] = member.controller.update(t, own)
+            elif getattr(member.controller, 'avoidance', None) is not None:
+                outputs[member.name] = member.controller.update(
+                    own, states[member.leader], torque_of(outputs[member.leader]),
+                    scans.get(member.name), t)
             else:
                 outputs[member.name] = member.controller.update(
                     own, states[member.leader], torque_of(outputs[member.leader]))
-        return StepRecord(stamp, states, outputs)
+        return StepRecord(stamp, states, outputs, clearances,
+                          scans if self.record_scans else {})
 
     def advance(self, record: StepRecord) -> None:
         """Integrate every plant over one period with the commands of `record`."""

@@ -2,6 +2,7 @@
 
 from pathlib import Path
 import os
+import signal
 import sys
 import time
 from typing import Callable, Sequence
@@ -126,8 +127,19 @@ def spin_forever(executor: Executor, context: Context | None = None) -> None:
         executor.spin_once(timeout_sec=_SPIN_TIMEOUT)
 
 
+def _interrupt_once(signum: int, frame: object) -> None:
+    """Python's part of the first SIGINT: nothing to raise.
+
+    rclpy's own handler, which runs first, has shut the context down and so ends spin_forever; a
+    KeyboardInterrupt would instead be raised inside whatever callback runs at that moment, which
+    EventsExecutor reports as a FATAL exception. A second SIGINT raises as usual.
+    """
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Initialise rclpy, spin one node, clean up; 2 when a parameter is refused."""
+    signal.signal(signal.SIGINT, _interrupt_once)  # before rclpy.init, which chains to it
     rclpy.init(args=args)
     node = executor = None
     try:

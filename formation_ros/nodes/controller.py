@@ -18,11 +18,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from formation_ros.conversions import (effort_array_message, fill_command, fill_target,
-                                       new_joint_state, ns_from_time)
+                                       fill_weights, new_joint_state, ns_from_time)
 from formation_ros.core.control import CONTROL_MODES, torque_law, TorqueLaw
+from formation_ros.core.nn import NNTorque
 from formation_ros.core.model import Command, TorqueCommand, VelocityCommand, ZERO_TORQUE
 from formation_ros.nodes.common import declare_common, STATE_QOS
-from formation_ros.params import declare_bool, declare_float, declare_model, declare_string
+from formation_ros.params import (build, declare_bool, declare_float, declare_model, declare_nn,
+                                  declare_string)
 
 WARN_PERIOD = 2.0  # [s] between repeats of one warning
 
@@ -38,6 +40,9 @@ class ControllerNode(Node):
                                    '(Paper 1) or perfect velocity tracking (kinematic).',
                                    CONTROL_MODES)
         self.model = declare_model(self)
+        self.dt = declare_float(self, 'dt', 0.01, 'Control period [s]: the nn mode integrates its '
+                                'weight tuning over it.', 1e-4, 1.0)
+        self.nn = declare_nn(self)
         self.odom_timeout = declare_float(self, 'odom_timeout', 0.5,
                                           'realtime: brake once odometry is older than this [s].',
                                           1e-3, 1e3)
@@ -61,8 +66,23 @@ class ControllerNode(Node):
             self.create_timer(self.odom_timeout / 2.0, self.watchdog)
 
     def make_law(self, k4: float) -> TorqueLaw:
-        """The torque law of this node's mode."""
-        return torque_law(self.mode, self.model, k4)
+        """The torque law of this node's mode; the nn mode also publishes its weights."""
+        law = build('', torque_law, mode=self.mode, model=self.model, k4=k4, dt=self.dt,
+                    nn=self.nn)
+        if isinstance(law, NNTorque):
+            self.weights_pub = self.create_publisher(JointState, 'formation/nn_weights',
+                                                     STATE_QOS)
+            self.weights_msg = JointState()
+        return law
+
+    def learning(self, law: TorqueLaw, stamp_ns: int) -> list[tuple[Publisher, object]]:
+        """formation/nn_weights of this instant (nn mode only; see conversions.fill_weights)."""
+        if not isinstance(law, NNTorque):
+            return []
+        if law.bound_exceeded:
+            self.get_logger().warning(f'NN weight norm {law.weight_norm:.3g} exceeds its bound '
+                                      f'{law.weight_bound:.3g}', throttle_duration_sec=WARN_PERIOD)
+        return [(self.weights_pub, fill_weights(self.weights_msg, law.weights, stamp_ns))]
 
     def zero_command(self) -> Command:
         """The braking command of this mode's actuation interface."""

@@ -121,7 +121,8 @@ class FollowerNode(ControllerNode):
             self.brake(stamp, odom, f'leader {self.leader_ns} wheel_torques unusable ({error})')
             return
         output = self.controller.update(own, leader, torque)
-        self.publish_outputs(stamp, output.command, odom, [self.target(output.target, stamp)])
+        self.publish_outputs(stamp, output.command, odom, [
+            self.target(output.target, stamp), *self.learning(self.controller.law, stamp)])
 
 
 def main(args: Sequence[str] | None = None) -> None:

@@ -89,8 +89,8 @@ class LeaderNode(ControllerNode):
         controller = self.controller_for(stamp, msg)
         output = controller.update(seconds(stamp - self.start_stamp), state)
         ref = output.reference
-        self.publish_outputs(stamp, output.command, msg,
-                             [self.target((ref.x, ref.y, ref.yaw), stamp)])
+        self.publish_outputs(stamp, output.command, msg, [
+            self.target((ref.x, ref.y, ref.yaw), stamp), *self.learning(self.law, stamp)])
 
 
 def main(args: Sequence[str] | None = None) -> None:

@@ -31,8 +31,9 @@ from formation_ros.params import declare_string, declare_strings, ParameterError
 
 # The topics of each robot (SPEC.md) and their types; `scan` is recorded where it is published.
 ROBOT_TOPICS = {'odom': Odometry, 'joint_states': JointState, 'wheel_torques': JointState,
-                'formation/state': Odometry, 'formation/target': PoseStamped, 'scan': LaserScan}
-OPTIONAL_TOPICS = ('scan',)
+                'formation/state': Odometry, 'formation/target': PoseStamped, 'scan': LaserScan,
+                'formation/nn_weights': JointState}
+OPTIONAL_TOPICS = ('scan', 'formation/nn_weights')  # only where a sensor / an NN runs
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -102,7 +103,7 @@ class RecorderNode(Node):
         self.recorded_through = -1
         self.behind = 0  # channels still at recorded_through (progress is rechecked at 0)
         finish_setup(self, optional=[channel.topic for channel in self.channels
-                                     if channel.topic.rsplit('/', 1)[-1] in OPTIONAL_TOPICS])
+                                     if channel.topic.endswith(OPTIONAL_TOPICS)])
 
     def subscribe(self, topic: str, msg_class: type) -> None:
         channel = Channel(topic, msg_class)

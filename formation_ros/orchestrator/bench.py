@@ -15,9 +15,9 @@ import tempfile
 import time
 
 from formation_ros.core.team import TeamSimulation
-from formation_ros.resources import config_file
-from formation_ros.orchestrator.run import RunOptions, run_scenario
+from formation_ros.orchestrator.run import run_scenario, RunOptions
 from formation_ros.orchestrator.scenario import load_scenario, Scenario
+from formation_ros.resources import config_file
 
 LAYOUTS = ('core', 'composed', 'processes')
 

@@ -1,4 +1,4 @@
-"""`formation`: run a scenario through the node graph, or benchmark it.
+"""`formation`: run a scenario through the node graph, report on a bag, or benchmark it.
 
 Exit codes: 0 the run completed; 1 it failed (a node died or stopped answering); 2 bad usage or
 scenario; 130 interrupted.
@@ -13,6 +13,7 @@ from formation_ros.orchestrator.driver import RunFailure, Timeouts
 from formation_ros.orchestrator.run import (RunInterrupted, RunOptions, run_scenario,
                                             RunSetupError)
 from formation_ros.orchestrator.scenario import load_scenario, ScenarioError
+from formation_ros.report.cli import add_report_parser, report_after_run, report_command
 
 
 def positive_float(text: str) -> float:
@@ -63,6 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('--startup-timeout', type=positive_float, default=Timeouts.startup,
                      help='fail when the nodes are not all ready after this long [s]')
     run.add_argument('--quiet', action='store_true', help='no progress line')
+    run.add_argument('--report', action='store_true',
+                     help='then write the report of the bag to <run dir>/report')
     bench = verbs.add_parser('bench', help='benchmark the lockstep wedge')
     bench.add_argument('scenario', type=Path, nargs='?', default=None,
                        help='scenario YAML (default: the installed config/wedge.yaml)')
@@ -70,10 +73,13 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument('--duration', type=positive_float, default=10.0,
                        help='simulated seconds per run')
     bench.add_argument('--json', type=Path, help='also write the figures as JSON here')
+    add_report_parser(verbs)
     return parser
 
 
 def run_command(args: argparse.Namespace) -> int:
+    if args.report and args.no_record:
+        raise RunSetupError('--report needs the bag: drop --no-record')
     scenario = load_scenario(args.scenario).with_overrides(duration=args.duration,
                                                            clock=args.clock)
     timeouts = Timeouts(startup=args.startup_timeout, step=args.step_timeout,
@@ -90,6 +96,8 @@ def run_command(args: argparse.Namespace) -> int:
     print(f'run directory: {result.run_dir}')
     if result.bag is not None:
         print(f'bag: {result.bag}')
+    if args.report:
+        return report_after_run(result.bag, result.run_dir / 'report')
     return 0
 
 
@@ -99,6 +107,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.verb == 'run':
             return run_command(args)
+        if args.verb == 'report':
+            return report_command(args)
         from formation_ros.orchestrator.bench import bench_command
         return bench_command(args)
     except ScenarioError as error:

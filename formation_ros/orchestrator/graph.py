@@ -6,6 +6,7 @@ from pathlib import Path
 import yaml
 
 from formation_ros.core.model import RobotModel
+from formation_ros.core.nn import NNParams
 from formation_ros.orchestrator.scenario import ReferenceSpec, RobotSpec, Scenario
 
 MODEL_FIELDS = tuple(f.name for f in fields(RobotModel))
@@ -35,10 +36,18 @@ class NodeSpec:
 
 
 def model_parameters(model: RobotModel, prefix: str = '') -> dict:
-    """RobotModel as node parameters (see params.declare_model)."""
+    """Node parameters of a RobotModel (see params.declare_model)."""
     values = {name: float(getattr(model, name)) for name in MODEL_FIELDS if name != 'friction'}
     values['friction'] = [float(mu) for mu in model.friction]
     return {prefix + name: value for name, value in values.items()}
+
+
+def nn_parameters(nn: NNParams) -> dict:
+    """nn.* parameters of a controller node (see params.declare_nn)."""
+    values = {f.name: getattr(nn, f.name) for f in fields(NNParams)}
+    values['weight_bound'] = float(nn.weight_bound or 0.0)
+    return {f'nn.{name}': float(value) if type(value) is float else value
+            for name, value in values.items()}
 
 
 def reference_parameters(reference: ReferenceSpec, start: tuple[float, float, float]) -> dict:
@@ -53,15 +62,15 @@ def reference_parameters(reference: ReferenceSpec, start: tuple[float, float, fl
 
 
 def clock_parameters(scenario: Scenario) -> dict:
-    """use_sim_time and lockstep, from the scenario's clock mode."""
+    """Parameters use_sim_time and lockstep, from the scenario's clock mode."""
     lockstep = scenario.clock == 'lockstep'
     return {'use_sim_time': lockstep, 'lockstep': lockstep}
 
 
 def controller_node(scenario: Scenario, robot: RobotSpec) -> NodeSpec:
     """The leader or follower node of a robot."""
-    parameters = {**clock_parameters(scenario), 'mode': robot.mode,
-                  **model_parameters(robot.model)}
+    parameters = {**clock_parameters(scenario), 'mode': robot.mode, 'dt': float(scenario.dt),
+                  **model_parameters(robot.model), **nn_parameters(robot.nn)}
     if robot.role == 'leader':
         gains = robot.leader_gains
         parameters.update({name: float(getattr(gains, name)) for name in ('k1', 'k2', 'k3', 'k4')})
@@ -94,8 +103,7 @@ def recorder_node(scenario: Scenario, bag: Path) -> NodeSpec:
 
 
 def graph_nodes(scenario: Scenario, bag: Path | None = None) -> list[NodeSpec]:
-    """Every node of the scenario: the recorder when recording, plants (unless external), then
-    controllers."""
+    """Every node: the recorder (when recording), plants (unless external), controllers."""
     recorder = [recorder_node(scenario, bag)] if bag is not None else []
     plants = [plant_node(scenario, robot) for robot in scenario.robots if robot.plant == 'sim']
     return recorder + plants + [controller_node(scenario, robot) for robot in scenario.robots]

@@ -1,4 +1,4 @@
-"""Child processes of a run: isolated environment, logs, and shutdown that leaves nothing behind."""
+"""Child processes of a run: isolated environment, logs, a shutdown that leaves nothing behind."""
 
 import ctypes
 from dataclasses import dataclass

@@ -199,7 +199,8 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                                     run_dir / 'logs') for node in nodes]
         wall_time = _loop(driver, executor, children, stop, options.progress, scenario)
     except RunFailure as failure:
-        raise RunFailure(_with_logs(str(failure), failure.nodes, children), failure.nodes) from None
+        message = _with_logs(str(failure), failure.nodes, children)
+        raise RunFailure(message, failure.nodes) from None
     finally:
         stopped = stop_children(children)
         for node in hosted:

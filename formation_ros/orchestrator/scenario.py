@@ -261,8 +261,11 @@ class _Values:
 
 
 def _typed(default: object, value: object, path: str) -> object:
-    """A field value typed like its default: numbers (also for a None default), a list of as
-    many numbers as a tuple default, an integer, a boolean or a string."""
+    """A field value typed like its default.
+
+    A number (also for a None default), a list of as many numbers as a tuple default, an integer,
+    a boolean or a string.
+    """
     if isinstance(default, tuple):
         return _numbers(value, path, len(default))
     if isinstance(default, bool):
@@ -323,7 +326,7 @@ class _Shared:
 def _shared(data: Mapping[str, object], path: str) -> _Shared:
     if isinstance(data.get('model'), dict) and data['model'].get('friction') == RANDOM:
         _fail(_join(path, 'model.friction'), f'{RANDOM} is only for plant_model (what the '
-                                             'plant has); the controller\'s model needs numbers')
+                                             'plant has); the controller model needs numbers')
     return _Shared({key: _choice(data[key], _join(path, key), options)
                     for key, options in _CHOICES.items() if key in data},
                    {key: (_plant_overrides if key == 'plant_model' else _overrides)(

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from formation_ros.core.follower import separation_bearing
-from formation_ros.core.geometry import RobotState, wrap_angle
+from formation_ros.core.geometry import wrap_angle
 from formation_ros.core.metrics import ErrorStats, FollowerMetrics, FormationMetrics
 from formation_ros.core.metrics import leader_tracking_error
 from formation_ros.core.timing import seconds
@@ -157,10 +157,6 @@ class FollowerSeries:
         return float(self.t[last[-1] + 1] if last.size else self.t[0])
 
 
-def _state(robot: RobotData, index: int) -> RobotState:
-    return RobotState(*map(float, robot.odom.values[index]))
-
-
 def _aligned(bag: Bag, robot: RobotData, leader: RobotData) -> list[tuple[float, int, int, int]]:
     """(t, target row, own odom row, leader odom row) of each target with odometry up to it."""
     stamps = robot.target.stamps
@@ -174,11 +170,11 @@ def follower_series(bag: Bag, member: Member) -> FollowerSeries:
     robot, leader = bag.robots[member.name], bag.robots[member.leader]
     columns = []
     for t, row, own, lead in _aligned(bag, robot, leader):
-        leader_state = _state(leader, lead)
+        leader_state = leader.pose(lead)
         target = robot.target.values[row]
         desired = separation_bearing(leader_state, (float(target[0]), float(target[1])))
         measured = separation_bearing(
-            leader_state, _state(robot, own).front_point(member.front_offset))
+            leader_state, robot.pose(own).front_point(member.front_offset))
         columns.append((t, measured[0] - desired[0], wrap_angle(measured[1] - desired[1]),
                         *desired))
     t, separation, bearing, desired_separation, desired_bearing = np.array(
@@ -193,7 +189,7 @@ def _add_leader(metrics: FormationMetrics, bag: Bag, member: Member) -> None:
     for t, row, own, _ in _aligned(bag, robot, robot):
         cart = robot.target.values[row]
         metrics.add_leader(member.name, t, leader_tracking_error(
-            (float(cart[0]), float(cart[1])), _state(robot, own), member.front_offset))
+            (float(cart[0]), float(cart[1])), robot.pose(own), member.front_offset))
 
 
 @dataclass(frozen=True)
@@ -270,7 +266,7 @@ class Analysis:
         return '\n'.join(lines)
 
     def as_dict(self) -> dict:
-        """The metrics as FormationMetrics.as_dict() has them, plus settle times, torques, etc."""
+        """JSON-ready: the metrics table, settle times, torques, clearance, team and bag."""
         found = self.clearance
         return {**self.metrics.as_dict(),
                 'settle_s': self.settle_times(),

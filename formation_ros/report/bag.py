@@ -17,6 +17,7 @@ from rosbags.rosbag2.reader import Connection
 from rosbags.serde import SerdeError
 
 from formation_ros.conversions import ns_from_time, robot_state, target_pose, WheelJoints
+from formation_ros.core.geometry import RobotState
 from formation_ros.core.timing import seconds
 from formation_ros.nodes.recorder import message_type_name, ROBOT_TOPICS, TYPESTORE
 from formation_ros.orchestrator.run import SCENARIO_FILE
@@ -53,6 +54,10 @@ class RobotData:
     target: Series | None  # formation/target x [m], y [m], yaw [rad]
     torques: Series | None  # wheel_torques τ_left, τ_right [N·m] (torque commands only)
     clearance: Series | None  # nearest valid range of each scan [m], inf when none
+
+    def pose(self, index: int) -> RobotState:
+        """The base_link pose of odom sample `index` (velocities left at 0)."""
+        return RobotState(*map(float, self.odom.values[index]))
 
 
 @dataclass(frozen=True)
@@ -103,15 +108,21 @@ def _torque_row(msg: object) -> tuple[float, ...] | None:
 
 
 def _clearance_row(msg: object) -> tuple[float, ...]:
-    """The nearest return within [range_min, range_max], inf when there is none."""
+    """The nearest return within [range_min, range_max], inf when there is none.
+
+    REP 117: -inf is an obstacle too close to measure, so it counts as range_min; other values
+    outside the limits (NaN, +inf, a driver's out-of-range readings) are no return.
+    """
     ranges = np.asarray(msg.ranges, dtype=float)
-    valid = ranges[np.isfinite(ranges) & (ranges >= msg.range_min) & (ranges <= msg.range_max)]
+    valid = ranges[(ranges >= msg.range_min) & (ranges <= msg.range_max)]
+    if np.any(ranges == -np.inf):
+        return (float(msg.range_min),)
     return (float(valid.min()) if valid.size else float('inf'),)
 
 
 # The topics the report reads: suffix -> the row of a message (None: no row).
 _ROWS: dict[str, Callable[[object], tuple[float, ...] | None]] = {
-    'odom': _pose_row, 'formation/target': lambda msg: target_pose(msg),
+    'odom': _pose_row, 'formation/target': target_pose,
     'wheel_torques': _torque_row, 'scan': _clearance_row}
 
 
@@ -167,6 +178,8 @@ def _rows(reader: Reader, wanted: dict[int, tuple[str, str]]) -> dict[tuple[str,
     rows: dict[tuple[str, str], list] = {key: [] for key in wanted.values()}
     counts = dict.fromkeys(wanted, 0)
     connections = [c for c in reader.connections if c.id in wanted]
+    if not connections:
+        return rows  # (messages() of no connections would be those of all)
     for connection, _, raw in reader.messages(connections=connections):
         msg = TYPESTORE.deserialize_cdr(raw, connection.msgtype)
         counts[connection.id] += 1

@@ -1,0 +1,613 @@
+"""Obstacles of Paper 1 §IV / §V-B: shapes, constant-velocity motion, ray casting and clearance.
+
+Shapes (world frame, [m]) are immutable: `Circle` (a filled disc), `Segment` (a wall of zero
+thickness) and `Polygon` (a filled simple polygon; the edge from the last vertex back to the first
+is implied). An `Obstacle` is a shape with a `Motion`: at rest, or translating at a constant
+velocity from a start time, which may be "when first detected by any robot" (the thesis' dynamic
+scenario, Figs. 15-20). The position is then a deterministic function of the sim time once that
+detection time is known; the detection times are the only state, kept by an `ObstacleField`.
+
+Ray casting (`ray_cast`) gives what a planar lidar at the robot's FRONT point sees (SPEC `scan`):
+beam angles are relative to the robot heading (CCW positive, REP 103), ranges follow REP 117:
+
+    hit at distance r, range_min <= r <= range_max   -> r
+    hit nearer than range_min (also: origin inside)  -> -inf   ("too close")
+    no hit within range_max                          -> +inf
+
+A beam that grazes a circle or hits a segment or polygon corner exactly counts as a hit (the tests
+pin tangents). The origin inside a filled shape, or on its boundary, is a hit at distance 0 for
+every beam, so with range_min = 0 the scan reads all zeros and with range_min > 0 all -inf. A
+segment seen exactly edge-on hits at its nearer end.
+
+`clearance` is the signed distance from a point to the nearest obstacle surface (negative inside a
+circle or polygon). A robot body (`RobotBody`) is the capsule swept by a disc of `radius` along the
+segment from base_link (rear-axle midpoint) to the front point: with the default radius 0.25 m it
+covers both wheels (half track R = 0.175 m plus the tyre) and the front point. `body_clearance` is
+the distance between that capsule and the nearest obstacle (<= 0 means contact).
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Iterable, Mapping, Sequence
+import zlib
+
+import numpy as np
+
+from formation_ros.core.geometry import RobotState
+
+Point = tuple[float, float]
+
+
+def _finite_point(value: Sequence[float], name: str) -> Point:
+    if len(value) != 2:
+        raise ValueError(f'{name}: must be a point (x, y), got {value!r}')
+    x, y = (float(c) for c in value)
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise ValueError(f'{name}: must be finite, got ({x}, {y})')
+    return (x, y)
+
+
+def _cross(ax: float, ay: float, bx: float, by: float) -> float:
+    return ax * by - ay * bx
+
+
+def point_segment_distance(p: Point, a: Point, b: Point) -> float:
+    """Distance from point p to segment ab."""
+    ex, ey = b[0] - a[0], b[1] - a[1]
+    length_sq = ex * ex + ey * ey
+    u = 0.0 if length_sq == 0.0 else ((p[0] - a[0]) * ex + (p[1] - a[1]) * ey) / length_sq
+    u = min(max(u, 0.0), 1.0)
+    return math.hypot(p[0] - a[0] - u * ex, p[1] - a[1] - u * ey)
+
+
+def _orientation(a: Point, b: Point, c: Point) -> float:
+    return _cross(b[0] - a[0], b[1] - a[1], c[0] - a[0], c[1] - a[1])
+
+
+def _on_segment(p: Point, a: Point, b: Point) -> bool:
+    return (min(a[0], b[0]) <= p[0] <= max(a[0], b[0])
+            and min(a[1], b[1]) <= p[1] <= max(a[1], b[1]))
+
+
+def segments_intersect(a: Point, b: Point, c: Point, d: Point) -> bool:
+    """True when the closed segments ab and cd share a point."""
+    o1, o2 = _orientation(a, b, c), _orientation(a, b, d)
+    o3, o4 = _orientation(c, d, a), _orientation(c, d, b)
+    if ((o1 > 0.0 > o2) or (o1 < 0.0 < o2)) and ((o3 > 0.0 > o4) or (o3 < 0.0 < o4)):
+        return True
+    return ((o1 == 0.0 and _on_segment(c, a, b)) or (o2 == 0.0 and _on_segment(d, a, b))
+            or (o3 == 0.0 and _on_segment(a, c, d)) or (o4 == 0.0 and _on_segment(b, c, d)))
+
+
+def segment_segment_distance(a: Point, b: Point, c: Point, d: Point) -> float:
+    """Distance between the closed segments ab and cd (0 when they touch or cross)."""
+    if segments_intersect(a, b, c, d):
+        return 0.0
+    return min(point_segment_distance(a, c, d), point_segment_distance(b, c, d),
+               point_segment_distance(c, a, b), point_segment_distance(d, a, b))
+
+
+# ---- shapes
+
+@dataclass(frozen=True)
+class Circle:
+    """A filled disc."""
+
+    center: Point  # [m]
+    radius: float  # [m] > 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'center', _finite_point(self.center, 'center'))
+        if not (math.isfinite(self.radius) and self.radius > 0.0):
+            raise ValueError(f'radius: must be > 0, got {self.radius}')
+
+    def translated(self, dx: float, dy: float) -> 'Circle':
+        return Circle((self.center[0] + dx, self.center[1] + dy), self.radius)
+
+    def signed_distance(self, p: Point) -> float:
+        return math.hypot(p[0] - self.center[0], p[1] - self.center[1]) - self.radius
+
+    def contains(self, p: Point) -> bool:
+        """True inside or on the boundary."""
+        return self.signed_distance(p) <= 0.0
+
+    def segment_distance(self, a: Point, b: Point) -> float:
+        """Signed distance from segment ab to the disc (minus the depth of its deepest point)."""
+        return point_segment_distance(self.center, a, b) - self.radius
+
+    def ray_distances(self, origin: Point, directions: np.ndarray) -> np.ndarray:
+        """Distance along each unit direction (N, 2) to the first hit, inf when it misses."""
+        ox, oy = origin[0] - self.center[0], origin[1] - self.center[1]
+        c = ox * ox + oy * oy - self.radius * self.radius
+        if c <= 0.0:  # inside or on the circle
+            return np.zeros(len(directions))
+        b = directions[:, 0] * ox + directions[:, 1] * oy  # D·(o - c)
+        disc = b * b - c
+        with np.errstate(invalid='ignore'):
+            t = -b - np.sqrt(disc)  # the nearer root; both roots share its sign since c > 0
+        return np.where((disc >= 0.0) & (b <= 0.0), t, np.inf)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A wall of zero thickness from a to b."""
+
+    a: Point  # [m]
+    b: Point  # [m]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'a', _finite_point(self.a, 'a'))
+        object.__setattr__(self, 'b', _finite_point(self.b, 'b'))
+        if self.a == self.b:
+            raise ValueError(f'b: segment has zero length (a = b = {self.a})')
+
+    def translated(self, dx: float, dy: float) -> 'Segment':
+        return Segment((self.a[0] + dx, self.a[1] + dy), (self.b[0] + dx, self.b[1] + dy))
+
+    def signed_distance(self, p: Point) -> float:
+        return point_segment_distance(p, self.a, self.b)
+
+    def contains(self, p: Point) -> bool:
+        return self.signed_distance(p) == 0.0
+
+    def segment_distance(self, a: Point, b: Point) -> float:
+        return segment_segment_distance(a, b, self.a, self.b)
+
+    def ray_distances(self, origin: Point, directions: np.ndarray) -> np.ndarray:
+        return _ray_segments(origin, directions, np.array([self.a]), np.array([self.b]))
+
+
+@dataclass(frozen=True)
+class Polygon:
+    """A filled simple polygon; the last vertex joins the first (a repeated first vertex is
+    dropped)."""
+
+    vertices: tuple[Point, ...]  # [m], either winding
+
+    def __post_init__(self) -> None:
+        points = [_finite_point(v, f'vertices[{i}]') for i, v in enumerate(self.vertices)]
+        if len(points) > 1 and points[-1] == points[0]:
+            points.pop()
+        distinct = {p for p in points}
+        if len(distinct) < 3:
+            raise ValueError(f'vertices: a polygon needs >= 3 distinct vertices, got '
+                             f'{len(distinct)}')
+        for i, p in enumerate(points):
+            if p == points[(i + 1) % len(points)]:
+                raise ValueError(f'vertices[{(i + 1) % len(points)}]: repeats vertex {i}')
+        area = _shoelace(points)
+        scale = max(max(abs(x), abs(y)) for x, y in points) or 1.0
+        if abs(area) <= 1e-12 * scale * scale:
+            raise ValueError(f'vertices: polygon has zero area (collinear vertices {points})')
+        n = len(points)
+        for i in range(n):
+            for j in range(i + 1, n):
+                if j == i + 1 or (i == 0 and j == n - 1):
+                    continue  # adjacent edges share a vertex
+                if segments_intersect(points[i], points[(i + 1) % n], points[j],
+                                      points[(j + 1) % n]):
+                    raise ValueError(f'vertices: polygon is self-intersecting (edge {i} meets '
+                                     f'edge {j})')
+        object.__setattr__(self, 'vertices', tuple(points))
+        object.__setattr__(self, '_edges', tuple((points[i], points[(i + 1) % n])
+                                                 for i in range(n)))
+        object.__setattr__(self, '_starts', np.array(points))
+
+    @property
+    def edges(self) -> tuple[tuple[Point, Point], ...]:
+        """(start, end) of every edge, the closing one last."""
+        return self._edges
+
+    @property
+    def area(self) -> float:
+        return abs(_shoelace(self.vertices))
+
+    def translated(self, dx: float, dy: float) -> 'Polygon':
+        return Polygon(tuple((x + dx, y + dy) for x, y in self.vertices))
+
+    def _odd_crossings(self, p: Point) -> bool:
+        """Even-odd rule: True when a ray from p crosses the boundary an odd number of times."""
+        inside = False
+        for a, b in self._edges:
+            if (a[1] > p[1]) != (b[1] > p[1]):
+                x = a[0] + (p[1] - a[1]) * (b[0] - a[0]) / (b[1] - a[1])
+                if x > p[0]:
+                    inside = not inside
+        return inside
+
+    def contains(self, p: Point) -> bool:
+        """True inside or on the boundary."""
+        return self.boundary_distance(p) == 0.0 or self._odd_crossings(p)
+
+    def boundary_distance(self, p: Point) -> float:
+        return min(point_segment_distance(p, a, b) for a, b in self._edges)
+
+    def signed_distance(self, p: Point) -> float:
+        distance = self.boundary_distance(p)
+        return -distance if distance > 0.0 and self._odd_crossings(p) else distance
+
+    def segment_distance(self, a: Point, b: Point) -> float:
+        """Distance from segment ab to the polygon; when they overlap, minus the depth of the
+        deeper end inside (0 when neither end is): <= 0, a lower bound on the overlap."""
+        signed_a, signed_b = self.signed_distance(a), self.signed_distance(b)
+        depth = max(-signed_a, -signed_b, 0.0)
+        if depth > 0.0 or signed_a == 0.0 or signed_b == 0.0:
+            return -depth
+        if any(segments_intersect(a, b, c, d) for c, d in self._edges):
+            return 0.0
+        # no contact: the nearest pair involves an end of ab or a vertex
+        return min(signed_a, signed_b, *(point_segment_distance(c, a, b) for c in self.vertices))
+
+    def ray_distances(self, origin: Point, directions: np.ndarray) -> np.ndarray:
+        if self.contains(origin):
+            return np.zeros(len(directions))
+        return _ray_segments(origin, directions, self._starts, np.roll(self._starts, -1, axis=0))
+
+
+Shape = Circle | Segment | Polygon
+
+
+def _shoelace(points: Sequence[Point]) -> float:
+    n = len(points)
+    return 0.5 * sum(_cross(*points[i], *points[(i + 1) % n]) for i in range(n))
+
+
+def _ray_segments(origin: Point, directions: np.ndarray, starts: np.ndarray,
+                  ends: np.ndarray) -> np.ndarray:
+    """Nearest hit of every ray (N directions) on any of M segments; inf when none."""
+    dx, dy = directions[:, 0:1], directions[:, 1:2]  # (N, 1)
+    ex, ey = (ends - starts)[:, 0][None, :], (ends - starts)[:, 1][None, :]  # (1, M)
+    wx, wy = (starts[:, 0] - origin[0])[None, :], (starts[:, 1] - origin[1])[None, :]
+    den = dx * ey - dy * ex  # D × e
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t = (wx * ey - wy * ex) / den  # w × e / D × e
+        u = (wx * dy - wy * dx) / den  # w × D / D × e
+    hit = (den != 0.0) & (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
+    distances = np.where(hit, t, np.inf)
+    # a segment on the ray's own line (D × e = 0 and w × D = 0): its nearer end ahead, or 0
+    collinear = (den == 0.0) & (wx * dy - wy * dx == 0.0)
+    if np.any(collinear):
+        t_a = wx * dx + wy * dy  # projections of both ends on the ray
+        t_b = (wx + ex) * dx + (wy + ey) * dy
+        near = np.where((t_a <= 0.0) != (t_b <= 0.0), 0.0, np.minimum(t_a, t_b))
+        near = np.where(near >= 0.0, near, np.inf)
+        distances = np.where(collinear, near, distances)
+    return distances.min(axis=1)
+
+
+# ---- motion
+
+DETECTION = 'detection'  # Motion.start: start moving when first detected by any robot
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Constant-velocity translation from a start time, for `duration` seconds.
+
+    start is a time [s] >= 0, or DETECTION: the first instant at which any robot's scan returns
+    a range from this obstacle. Before the start the obstacle is at rest; after start + duration
+    it stops where it is.
+    """
+
+    velocity: Point = (0.0, 0.0)  # [m/s] world frame
+    start: float | str = 0.0  # [s] or DETECTION
+    duration: float = math.inf  # [s] > 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'velocity', _finite_point(self.velocity, 'velocity'))
+        if isinstance(self.start, str):
+            if self.start != DETECTION:
+                raise ValueError(f'start: must be a time >= 0 or {DETECTION!r}, '
+                                 f'got {self.start!r}')
+        elif not (math.isfinite(self.start) and self.start >= 0.0):
+            raise ValueError(f'start: must be >= 0, got {self.start}')
+        if not (self.duration > 0.0 and not math.isnan(self.duration)):
+            raise ValueError(f'duration: must be > 0, got {self.duration}')
+
+    @property
+    def moves(self) -> bool:
+        return self.velocity != (0.0, 0.0)
+
+    def start_time(self, detected_at: float | None) -> float | None:
+        """When it starts moving (None: not yet, it waits for a detection)."""
+        return detected_at if self.start == DETECTION else float(self.start)
+
+    def displacement(self, t: float, detected_at: float | None = None) -> Point:
+        """Offset [m] from the initial position at time t."""
+        start = self.start_time(detected_at)
+        if start is None or not self.moves:
+            return (0.0, 0.0)
+        moving = min(max(t - start, 0.0), self.duration)
+        return (self.velocity[0] * moving, self.velocity[1] * moving)
+
+    def velocity_at(self, t: float, detected_at: float | None = None) -> Point:
+        """Velocity [m/s] at time t (that of the interval [t, t+) at the start and stop)."""
+        start = self.start_time(detected_at)
+        if start is None or not (start <= t < start + self.duration):
+            return (0.0, 0.0)
+        return self.velocity
+
+
+STATIC = Motion()
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A shape (its pose at t = 0) and its motion."""
+
+    shape: Shape
+    motion: Motion = STATIC
+    name: str = ''
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.shape, (Circle, Segment, Polygon)):
+            raise ValueError(f'shape: must be a Circle, Segment or Polygon, got '
+                             f'{type(self.shape).__name__}')
+        if not isinstance(self.motion, Motion):
+            raise ValueError(f'motion: must be a Motion, got {type(self.motion).__name__}')
+
+    def at(self, t: float, detected_at: float | None = None) -> Shape:
+        """The shape where it is at time t."""
+        dx, dy = self.motion.displacement(t, detected_at)
+        if dx == 0.0 and dy == 0.0:
+            return self.shape
+        return self.shape.translated(dx, dy)
+
+
+def _as_obstacle(item: 'Obstacle | Shape') -> Obstacle:
+    return item if isinstance(item, Obstacle) else Obstacle(item)
+
+
+def shapes_at(obstacles: Iterable['Obstacle | Shape'], t: float = 0.0,
+              detected_at: Sequence[float | None] | None = None) -> list[Shape]:
+    """Every obstacle's shape at time t (detected_at[k]: obstacle k's first detection)."""
+    items = [_as_obstacle(item) for item in obstacles]
+    times = detected_at if detected_at is not None else [None] * len(items)
+    return [item.at(t, when) for item, when in zip(items, times)]
+
+
+# ---- ray casting and clearance
+
+def beam_directions(heading: float, angles: np.ndarray) -> np.ndarray:
+    """World-frame unit vectors (N, 2) of beams at `angles` [rad] relative to `heading`."""
+    world = heading + np.asarray(angles, dtype=float)
+    return np.stack((np.cos(world), np.sin(world)), axis=1)
+
+
+def ray_cast_hits(origin: Point, heading: float, angles: Sequence[float] | np.ndarray,
+                  obstacles: Sequence['Obstacle | Shape'], t: float = 0.0,
+                  range_min: float = 0.0, range_max: float = math.inf,
+                  detected_at: Sequence[float | None] | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(ranges, index): `ray_cast` and, per beam, the obstacle it returns from (-1: none)."""
+    if not (range_min >= 0.0 and range_max > range_min):
+        raise ValueError(f'range_max: need 0 <= range_min < range_max, got '
+                         f'[{range_min}, {range_max}]')
+    directions = beam_directions(heading, np.asarray(angles, dtype=float))
+    shapes = shapes_at(obstacles, t, detected_at)
+    if not shapes:
+        return np.full(len(directions), np.inf), np.full(len(directions), -1)
+    all_hits = np.stack([shape.ray_distances(origin, directions) for shape in shapes])
+    index = np.argmin(all_hits, axis=0)
+    distances = all_hits[index, np.arange(len(directions))]
+    index = np.where(distances <= range_max, index, -1)
+    ranges = np.where(distances <= range_max, distances, np.inf)
+    ranges = np.where(ranges < range_min, -np.inf, ranges)
+    return ranges, index
+
+
+def ray_cast(origin: Point, heading: float, angles: Sequence[float] | np.ndarray,
+             obstacles: Sequence['Obstacle | Shape'], t: float = 0.0, range_min: float = 0.0,
+             range_max: float = math.inf,
+             detected_at: Sequence[float | None] | None = None) -> np.ndarray:
+    """Ranges [m] of beams from `origin` at `angles` relative to `heading` (REP 117 coding)."""
+    return ray_cast_hits(origin, heading, angles, obstacles, t, range_min, range_max,
+                         detected_at)[0]
+
+
+def clearance(point: Point, obstacles: Sequence['Obstacle | Shape'], t: float = 0.0,
+              detected_at: Sequence[float | None] | None = None) -> float:
+    """Signed distance [m] from `point` to the nearest obstacle surface (< 0 inside; inf: none)."""
+    return min((shape.signed_distance(point) for shape in shapes_at(obstacles, t, detected_at)),
+               default=math.inf)
+
+
+@dataclass(frozen=True)
+class RobotBody:
+    """The capsule a robot occupies: radius around the segment base_link -> front point."""
+
+    front_offset: float = 0.45  # d [m]
+    radius: float = 0.25  # [m] covers the wheels (R = 0.175 m) and the front point
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.front_offset) and self.front_offset >= 0.0):
+            raise ValueError(f'front_offset: must be >= 0, got {self.front_offset}')
+        if not (math.isfinite(self.radius) and self.radius > 0.0):
+            raise ValueError(f'radius: must be > 0, got {self.radius}')
+
+    def core(self, state: RobotState) -> tuple[Point, Point]:
+        """The capsule's core segment: base_link to the front point."""
+        return ((state.x, state.y), state.front_point(self.front_offset))
+
+
+def body_clearance(state: RobotState, body: RobotBody, obstacles: Sequence['Obstacle | Shape'],
+                   t: float = 0.0, detected_at: Sequence[float | None] | None = None) -> float:
+    """Gap [m] between the robot's capsule and the nearest obstacle (<= 0: contact; inf: none)."""
+    a, b = body.core(state)
+    return min((shape.segment_distance(a, b) - body.radius
+                for shape in shapes_at(obstacles, t, detected_at)), default=math.inf)
+
+
+def check_initial_poses(poses: Mapping[str, RobotState], obstacles: Sequence['Obstacle | Shape'],
+                        bodies: RobotBody | Mapping[str, RobotBody] = RobotBody(),
+                        t: float = 0.0) -> None:
+    """Raise ValueError naming the first robot whose body touches an obstacle at time t."""
+    items = [_as_obstacle(item) for item in obstacles]
+    for name, state in poses.items():
+        body = bodies if isinstance(bodies, RobotBody) else bodies[name]
+        a, b = body.core(state)
+        for k, item in enumerate(items):
+            gap = item.at(t).segment_distance(a, b) - body.radius
+            if gap <= 0.0:
+                label = item.name or f'obstacles[{k}]'
+                raise ValueError(f'{name}: starts touching obstacle {label} (body clearance '
+                                 f'{gap:.3f} m, body radius {body.radius:g} m)')
+
+
+# ---- the field: obstacles plus their first-detection times
+
+@dataclass
+class ObstacleField:
+    """The obstacles of a run and the only state they carry: when each was first detected.
+
+    Deterministic in lockstep: positions at t depend only on detections recorded at instants
+    <= t, and `record_detections` is called with the scans of instant t after every robot's
+    scan of t has been cast (an obstacle detected at t starts moving over (t, t+dt]).
+    """
+
+    obstacles: tuple[Obstacle, ...]
+    detected_at: list[float | None] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.obstacles = tuple(_as_obstacle(item) for item in self.obstacles)
+        if not self.detected_at:
+            self.detected_at = [None] * len(self.obstacles)
+        if len(self.detected_at) != len(self.obstacles):
+            raise ValueError(f'detected_at: needs one entry per obstacle '
+                             f'({len(self.obstacles)}), got {len(self.detected_at)}')
+
+    def reset(self) -> None:
+        """Forget every detection (a new run)."""
+        self.detected_at = [None] * len(self.obstacles)
+
+    def shapes(self, t: float) -> list[Shape]:
+        """Every obstacle where it is at time t."""
+        return shapes_at(self.obstacles, t, self.detected_at)
+
+    def velocities(self, t: float) -> list[Point]:
+        return [item.motion.velocity_at(t, when)
+                for item, when in zip(self.obstacles, self.detected_at)]
+
+    def scan(self, origin: Point, heading: float, angles: np.ndarray, t: float,
+             range_min: float = 0.0, range_max: float = math.inf
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """(ranges, obstacle index per beam) at time t; does not record detections."""
+        return ray_cast_hits(origin, heading, angles, self.shapes(t), 0.0, range_min, range_max)
+
+    def record_detections(self, t: float, indices: Iterable[int]) -> None:
+        """Obstacles `indices` (-1 ignored) were seen at t: the first time is kept."""
+        if all(when is not None for when in self.detected_at):
+            return
+        for k in np.unique(np.asarray(indices, dtype=int)).tolist():
+            if k >= 0 and self.detected_at[k] is None:
+                self.detected_at[k] = t
+
+    def clearance(self, point: Point, t: float) -> float:
+        return clearance(point, self.shapes(t))
+
+    def body_clearance(self, state: RobotState, body: RobotBody, t: float) -> float:
+        return body_clearance(state, body, self.shapes(t))
+
+
+# ---- scans (what sensor_msgs/LaserScan carries) and the simulated sensor
+
+@dataclass(frozen=True)
+class Scan:
+    """A planar scan from the robot's front point: beam k at angle_min + k angle_increment [rad]
+    relative to the heading (CCW positive), ranges [m] coded as in REP 117 (see module doc)."""
+
+    angle_min: float  # [rad]
+    angle_increment: float  # [rad]
+    ranges: tuple[float, ...]  # [m]
+    range_min: float = 0.0  # [m]
+    range_max: float = math.inf  # [m]
+
+    def __post_init__(self) -> None:
+        for name in ('angle_min', 'angle_increment'):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f'{name}: must be finite, got {getattr(self, name)}')
+        if not (self.range_min >= 0.0 and self.range_max > self.range_min):
+            raise ValueError(f'range_max: need 0 <= range_min < range_max, got '
+                             f'[{self.range_min}, {self.range_max}]')
+        if not isinstance(self.ranges, tuple):
+            object.__setattr__(self, 'ranges', tuple(np.asarray(self.ranges, dtype=float).tolist()))
+
+    @property
+    def angles(self) -> np.ndarray:
+        """Beam angles [rad] relative to the heading."""
+        return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
+
+
+def _stable_key(name: str) -> int:
+    """A robot name as a seed component that is the same in every process (no hash salt)."""
+    return zlib.crc32(name.encode('utf-8'))
+
+
+@dataclass(frozen=True)
+class ScanSensor:
+    """A simulated lidar at the front point: field of view, beams, range limits, seeded noise.
+
+    A full circle (fov = 2π) has beams at -π + k 2π/beams (no beam twice); a smaller fov spreads
+    `beams` beams evenly over [-fov/2, fov/2]. Gaussian range noise of `noise_std` is drawn from
+    numpy's default_rng([seed, crc32(robot name), stamp_ns]): the same for the same robot and
+    instant in every run and process, independent of the order robots are scanned in.
+    """
+
+    fov: float = 2.0 * math.pi  # [rad] in (0, 2π]
+    beams: int = 180
+    range_min: float = 0.0  # [m]
+    range_max: float = 5.0  # [m]
+    noise_std: float = 0.0  # [m]
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.fov) and 0.0 < self.fov <= 2.0 * math.pi + 1e-12):
+            raise ValueError(f'fov: must be in (0, 2π], got {self.fov}')
+        if isinstance(self.beams, bool) or not isinstance(self.beams, int) or self.beams < 1:
+            raise ValueError(f'beams: must be an integer >= 1, got {self.beams!r}')
+        if not (math.isfinite(self.range_min) and self.range_min >= 0.0):
+            raise ValueError(f'range_min: must be >= 0, got {self.range_min}')
+        if not (self.range_max > self.range_min and not math.isnan(self.range_max)):
+            raise ValueError(f'range_max: must be > range_min = {self.range_min}, '
+                             f'got {self.range_max}')
+        if not (math.isfinite(self.noise_std) and self.noise_std >= 0.0):
+            raise ValueError(f'noise_std: must be >= 0, got {self.noise_std}')
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f'seed: must be an integer >= 0, got {self.seed!r}')
+
+    @property
+    def full_circle(self) -> bool:
+        return self.fov >= 2.0 * math.pi - 1e-12
+
+    @property
+    def angle_min(self) -> float:
+        if self.full_circle:
+            return -math.pi
+        return 0.0 if self.beams == 1 else -0.5 * self.fov
+
+    @property
+    def angle_increment(self) -> float:
+        if self.full_circle:
+            return 2.0 * math.pi / self.beams
+        return 0.0 if self.beams == 1 else self.fov / (self.beams - 1)
+
+    @property
+    def angles(self) -> np.ndarray:
+        return self.angle_min + self.angle_increment * np.arange(self.beams)
+
+    def sense(self, shapes: Sequence[Shape], state: RobotState, front_offset: float,
+              robot: str = '', stamp_ns: int = 0) -> tuple[Scan, np.ndarray]:
+        """(the scan, the obstacle index each beam returns from or -1) of a robot at `state`."""
+        origin = state.front_point(front_offset)
+        distances, index = ray_cast_hits(origin, state.yaw, self.angles, shapes)
+        if self.noise_std > 0.0:
+            rng = np.random.default_rng([self.seed, _stable_key(robot), int(stamp_ns)])
+            noise = rng.normal(0.0, self.noise_std, len(distances))
+            distances = np.where(np.isfinite(distances),
+                                 np.maximum(distances + noise, 0.0), distances)
+        seen = distances <= self.range_max
+        index = np.where(seen, index, -1)
+        ranges = np.where(seen, distances, np.inf)
+        ranges = np.where(ranges < self.range_min, -np.inf, ranges)
+        return Scan(self.angle_min, self.angle_increment, tuple(ranges.tolist()), self.range_min,
+                    self.range_max), index

@@ -1,0 +1,302 @@
+"""`formation report`: metrics and figures from a recorded lockstep wedge, and its errors."""
+
+from collections import Counter
+import contextlib
+import io
+import json
+import math
+import os
+from pathlib import Path
+import shutil
+from typing import Callable
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+import pytest
+from rclpy.serialization import serialize_message
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import String
+
+from formation_ros.conversions import Frames, odometry_message, time_from_ns
+from formation_ros.core.geometry import RobotState, yaw_from_quaternion
+from formation_ros.nodes.recorder import message_type_name
+from formation_ros.orchestrator.cli import main
+from run_support import CONFIG, Isolated, kill_domain, ros_environment
+
+pytestmark = pytest.mark.ros
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+ROBOTS = ('robot1', 'robot2', 'robot3', 'robot4', 'robot5')
+WEDGE_LEADERS = ('robot2=robot1', 'robot3=robot2', 'robot4=robot1', 'robot5=robot4')
+PER_STEP = ('odom', 'wheel_torques', 'formation/state')  # exactly one per robot per step
+FIGURES = ('trajectories.png', 'separation_errors.png', 'bearing_errors.png',
+           'desired_robot3.png')  # robot3 = F2, the first follower of a follower
+TOLERANCE = 1e-9
+
+
+class Recorded:
+    """Lockstep runs recorded once for the module: the wedge (with --report), a kinematic twin."""
+
+    def __init__(self, iso: Isolated) -> None:
+        self.iso = iso
+        self.wedge = iso.tmp / 'wedge'
+        self.kinematic = iso.tmp / 'kinematic'
+        self.wedge_run = iso.formation('run', str(CONFIG / 'wedge.yaml'), '--duration', '4',
+                                       '--run-dir', str(self.wedge), '--quiet', '--report',
+                                       timeout=120.0)
+        self.kinematic_run = iso.formation('run', str(CONFIG / 'wedge_kinematic.yaml'),
+                                           '--duration', '2', '--clock', 'lockstep',
+                                           '--run-dir', str(self.kinematic), '--quiet',
+                                           timeout=120.0)
+        for run in (self.wedge_run, self.kinematic_run):
+            assert run.returncode == 0, run.stderr
+
+    def summary(self, run_dir: Path | None = None) -> dict:
+        return json.loads(((run_dir or self.wedge) / 'summary.json').read_text())
+
+
+@pytest.fixture(scope='module')
+def recorded(tmp_path_factory: pytest.TempPathFactory):
+    domain = 141 + os.getpid() % 9
+    try:
+        yield Recorded(Isolated(domain, ros_environment(domain), tmp_path_factory.mktemp('runs')))
+    finally:
+        left = kill_domain(domain)
+        assert not left, f'processes left running in ROS domain {domain}: {left}'
+
+
+def report(*args: str) -> tuple[int, str, str]:
+    """`formation report ARGS` in this process: (exit code, stdout, stderr)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(['report', *args])
+    return code, out.getvalue(), err.getvalue()
+
+
+def assert_same_metrics(ours: dict, theirs: dict) -> None:
+    """The same robots, statistics within TOLERANCE and the same sample counts."""
+    assert ours['transient_s'] == theirs['transient_s']
+    for kind in ('followers', 'leaders'):
+        assert list(ours[kind]) == list(theirs[kind]), kind
+        for name, quantities in theirs[kind].items():
+            assert list(ours[kind][name]) == list(quantities), name
+            for quantity, stats in quantities.items():
+                mine = ours[kind][name][quantity]
+                assert mine['samples'] == stats['samples'] > 0, (name, quantity)
+                for key in ('final', 'rms', 'max'):
+                    assert mine[key] == pytest.approx(stats[key], rel=0.0, abs=TOLERANCE), (
+                        name, quantity, key)
+
+
+def test_run_report_metrics_equal_the_orchestrators_table(recorded: Recorded) -> None:
+    out = recorded.wedge / 'report'
+    assert f'report: {out}' in recorded.wedge_run.stdout
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert_same_metrics(metrics, recorded.summary()['metrics'])
+    assert list(metrics['followers']) == list(ROBOTS[1:])
+    assert list(metrics['leaders']) == ['robot1']
+    assert set(metrics['settle_s']) == set(ROBOTS[1:])
+    assert all(0.0 <= t < 2.0 for t in metrics['settle_s'].values()), metrics['settle_s']
+    assert metrics['clearance'] is None  # no scans in this scenario
+    assert metrics['bag']['scenario'] == 'wedge' and metrics['compare'] == []
+
+
+def decode_with_rosbags(bag: Path) -> dict[str, list]:
+    """topic -> messages, strictly deserialised with the Jazzy typestore."""
+    messages: dict[str, list] = {}
+    with Reader(bag) as reader:
+        for connection, _, raw in reader.messages():
+            messages.setdefault(connection.topic, []).append(
+                TYPESTORE.deserialize_cdr(raw, connection.msgtype))
+    return messages
+
+
+def decode_with_mcap(bag: Path) -> dict[str, list]:
+    """topic -> messages, decoded through the schemas embedded in the MCAP file."""
+    messages: dict[str, list] = {}
+    with open(bag / 'bag.mcap', 'rb') as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for _, channel, _, decoded in reader.iter_decoded_messages():
+            messages.setdefault(channel.topic, []).append(decoded)
+    return messages
+
+
+def pose(msg: object) -> tuple[float, ...]:
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    return (p.x, p.y, p.z, q.x, q.y, q.z, q.w, msg.twist.twist.linear.x, msg.twist.twist.angular.z)
+
+
+def test_both_readers_decode_every_message_with_exact_counts(recorded: Recorded) -> None:
+    bag = recorded.wedge / 'bag'
+    steps = recorded.summary()['steps']
+    by_rosbags, by_mcap = decode_with_rosbags(bag), decode_with_mcap(bag)
+    counts = Counter({topic: len(messages) for topic, messages in by_rosbags.items()})
+    assert counts == Counter({topic: len(messages) for topic, messages in by_mcap.items()})
+    with Reader(bag) as reader:
+        assert sum(counts.values()) == reader.message_count
+    for robot in ROBOTS:
+        for topic in PER_STEP:
+            assert counts[f'/{robot}/{topic}'] == steps, (robot, topic)
+        ours, theirs = by_rosbags[f'/{robot}/odom'], by_mcap[f'/{robot}/odom']
+        assert [pose(msg) for msg in ours] == [pose(msg) for msg in theirs], robot
+        x, y, yaw, v, w = recorded.summary()['final_states'][robot]
+        last = pose(ours[-1])
+        assert (last[0], last[1], last[7], last[8]) == (x, y, v, w), robot
+        assert yaw_from_quaternion(*last[3:7]) == pytest.approx(yaw, abs=1e-12), robot
+    assert counts['/clock'] == steps
+
+
+def test_figures_are_written_with_fixed_names(recorded: Recorded) -> None:
+    out = recorded.wedge / 'report'
+    for name in FIGURES:
+        data = (out / name).read_bytes()
+        assert data.startswith(b'\x89PNG') and len(data) > 20_000, name
+    assert sorted(p.name for p in out.iterdir()) == sorted([*FIGURES, 'metrics.json'])
+
+
+def test_comparison_overlays_a_kinematic_run(recorded: Recorded) -> None:
+    out = recorded.kinematic / 'comparison'
+    result = recorded.iso.formation('report', str(recorded.wedge / 'bag'), '--compare',
+                                    str(recorded.kinematic / 'bag'), '--out', str(out),
+                                    timeout=60.0)
+    assert result.returncode == 0, result.stderr
+    assert 'wedge_kinematic' in result.stdout and result.stdout.count('after the transient') == 2
+    for name in ('comparison_trajectories.png', 'comparison_separation_errors.png', *FIGURES):
+        assert (out / name).stat().st_size > 20_000, name
+    compared = json.loads((out / 'metrics.json').read_text())['compare']
+    assert [entry['bag']['scenario'] for entry in compared] == ['wedge_kinematic']
+    assert_same_metrics(compared[0], recorded.summary(recorded.kinematic)['metrics'])
+
+
+def without_scenario(recorded: Recorded, tmp_path: Path) -> Path:
+    bag = tmp_path / 'bag'
+    shutil.copytree(recorded.wedge / 'bag', bag)
+    (bag / 'scenario.yaml').unlink()
+    return bag
+
+
+def test_bag_without_scenario_takes_the_team_from_the_options(recorded: Recorded,
+                                                              tmp_path: Path) -> None:
+    bag = without_scenario(recorded, tmp_path)
+    theirs = recorded.summary()['metrics']
+    leaders = [arg for pair in WEDGE_LEADERS for arg in ('--leader', pair)]
+    code, stdout, stderr = report(str(bag), *leaders, '--transient', repr(theirs['transient_s']))
+    assert code == 0, stderr
+    assert f'report: {tmp_path / "report"}' in stdout
+    assert_same_metrics(json.loads((tmp_path / 'report' / 'metrics.json').read_text()), theirs)
+
+
+def write_bag(path: Path, messages: list[tuple[str, object]]) -> Path:
+    """A bag of (topic, rclpy message) pairs, one instant of 10 ms each."""
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connections = {}
+        for index, (topic, msg) in enumerate(messages):
+            if topic not in connections:
+                connections[topic] = writer.add_connection(topic, message_type_name(type(msg)),
+                                                           typestore=TYPESTORE)
+            writer.write(connections[topic], index * 10_000_000, serialize_message(msg))
+    return path
+
+
+CLEARANCE_CASES = {  # scans (range_min 0.1 m, range_max 20 m) -> nearest return, t, stdout
+    'valid returns only': (([math.inf, 3.0, 0.05, 1.25], [2.0, math.nan, 30.0]), 1.25, 0.0,
+                           '1.250 m (/ at t = 0.00 s; 2 scans)'),
+    '-inf is too close': (([5.0], [-math.inf, 4.0]), pytest.approx(0.1), 0.01,
+                          '0.100 m (/ at t = 0.01 s; 2 scans)'),
+    'no return': (([math.inf], [math.nan, 25.0]), None, 0.0, 'no return in any of 2 scans'),
+}
+
+
+@pytest.mark.parametrize('case', CLEARANCE_CASES)
+def test_clearance_is_the_nearest_scan_return_of_a_root_namespace_robot(
+        tmp_path: Path, case: str) -> None:
+    scans, nearest, t, line = CLEARANCE_CASES[case]
+    frames = Frames('world', 'base_link')
+    messages = []
+    for index, ranges in enumerate(scans):
+        stamp = index * 10_000_000
+        messages.append(('/odom', odometry_message(RobotState(index * 0.01, 0.0, 0.0, 1.0),
+                                                   stamp, frames)))
+        msg = LaserScan(ranges=ranges, range_min=0.1, range_max=20.0)
+        msg.header.stamp = time_from_ns(stamp)
+        messages.append(('/scan', msg))
+    code, stdout, stderr = report(str(write_bag(tmp_path / 'bag', messages)))
+    assert code == 0, stderr
+    clearance = json.loads((tmp_path / 'report' / 'metrics.json').read_text())['clearance']
+    assert clearance == {'min_m': nearest, 'robot': '/', 't_s': t, 'scans': 2}
+    assert f'minimum clearance to obstacles: {line}' in stdout
+
+
+def _truncated(recorded: Recorded, tmp_path: Path) -> list[str]:
+    bag = tmp_path / 'bag'
+    shutil.copytree(recorded.wedge / 'bag', bag)
+    mcap = bag / 'bag.mcap'
+    os.truncate(mcap, mcap.stat().st_size // 2)
+    return [str(bag)]
+
+
+def _unrelated(recorded: Recorded, tmp_path: Path) -> list[str]:
+    return [str(write_bag(tmp_path / 'bag', [('/chatter', String(data='hello'))]))]
+
+
+def _no_metadata(recorded: Recorded, tmp_path: Path) -> list[str]:
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    shutil.copy(recorded.wedge / 'bag' / 'bag.mcap', bag)
+    return [str(bag)]
+
+
+def _out_not_empty(recorded: Recorded, tmp_path: Path) -> list[str]:
+    (tmp_path / 'out').mkdir()
+    (tmp_path / 'out' / 'notes.txt').write_text('mine')
+    return [str(recorded.wedge / 'bag'), '--out', str(tmp_path / 'out')]
+
+
+def _leader_missing(recorded: Recorded, tmp_path: Path) -> list[str]:
+    leaders = [arg for pair in WEDGE_LEADERS[:3] for arg in ('--leader', pair)]  # not robot5
+    return [str(without_scenario(recorded, tmp_path)), *leaders]
+
+
+ERROR_CASES: dict[str, tuple[Callable[[Recorded, Path], list[str]], tuple[str, ...]]] = {
+    'missing bag directory': (lambda r, tmp: [str(tmp / 'nothing')],
+                              ('nothing', 'no such bag directory')),
+    'no metadata.yaml': (_no_metadata, ('no metadata.yaml', 'not a rosbag2 bag')),
+    'truncated mcap': (_truncated, ('cannot read the bag', 'truncated or corrupt')),
+    'no needed topics': (_unrelated, ('no robot odometry', '/<robot>/odom', '/chatter')),
+    'output not empty': (_out_not_empty, ('out: exists and is not empty',)),
+    'no scenario, no --leader': (lambda r, tmp: [str(without_scenario(r, tmp))],
+                                 ('robot2', 'robot5', 'no known leader', '--leader')),
+    'no scenario, a leader missing': (_leader_missing,
+                                      ('robot5: formation/target', '--leader robot5=LEADER')),
+    'unknown follower': (lambda r, tmp: [str(r.wedge / 'bag'), '--out', str(tmp / 'o'),
+                                         '--follower', 'robot9'],
+                         ('--follower robot9', 'followers: robot2, robot3, robot4, robot5')),
+    '--leader with a scenario': (lambda r, tmp: [str(r.wedge / 'bag'), '--out', str(tmp / 'o'),
+                                                 '--leader', 'robot2=robot1'],
+                                 ('--leader', 'only for a bag without scenario.yaml')),
+}
+
+
+@pytest.mark.parametrize('case', ERROR_CASES)
+def test_errors_exit_2_with_a_message_naming_the_problem(recorded: Recorded, tmp_path: Path,
+                                                         case: str) -> None:
+    build, expected = ERROR_CASES[case]
+    code, stdout, stderr = report(*build(recorded, tmp_path))
+    assert code == 2, (stdout, stderr)
+    assert stderr.startswith('formation report: ') and 'Traceback' not in stderr, stderr
+    for fragment in expected:
+        assert fragment in stderr, (fragment, stderr)
+    assert not (tmp_path / 'report').exists() and not (tmp_path / 'o').exists()
+
+
+def test_a_truncated_bag_fails_cleanly_as_a_process(recorded: Recorded, tmp_path: Path) -> None:
+    result = recorded.iso.formation('report', *_truncated(recorded, tmp_path), timeout=60.0)
+    assert result.returncode == 2
+    assert result.stderr.startswith('formation report: ') and 'Traceback' not in result.stderr
+
+
+def test_run_refuses_report_without_a_bag(capsys: pytest.CaptureFixture) -> None:
+    assert main(['run', str(CONFIG / 'wedge.yaml'), '--no-record', '--report']) == 2
+    assert '--report needs the bag' in capsys.readouterr().err
