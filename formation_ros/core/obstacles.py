@@ -175,10 +175,6 @@ class Polygon:
         for i, p in enumerate(points):
             if p == points[(i + 1) % len(points)]:
                 raise ValueError(f'vertices[{(i + 1) % len(points)}]: repeats vertex {i}')
-        area = _shoelace(points)
-        scale = max(max(abs(x), abs(y)) for x, y in points) or 1.0
-        if abs(area) <= 1e-12 * scale * scale:
-            raise ValueError(f'vertices: polygon has zero area (collinear vertices {points})')
         n = len(points)
         for i in range(n):
             for j in range(i + 1, n):
@@ -188,6 +184,10 @@ class Polygon:
                                       points[(j + 1) % n]):
                     raise ValueError(f'vertices: polygon is self-intersecting (edge {i} meets '
                                      f'edge {j})')
+        area = _shoelace(points)
+        scale = max(max(abs(x), abs(y)) for x, y in points) or 1.0
+        if abs(area) <= 1e-12 * scale * scale:
+            raise ValueError(f'vertices: polygon has zero area (collinear vertices {points})')
         object.__setattr__(self, 'vertices', tuple(points))
         object.__setattr__(self, '_edges', tuple((points[i], points[(i + 1) % n])
                                                  for i in range(n)))
@@ -203,7 +203,15 @@ class Polygon:
         return abs(_shoelace(self.vertices))
 
     def translated(self, dx: float, dy: float) -> 'Polygon':
-        return Polygon(tuple((x + dx, y + dy) for x, y in self.vertices))
+        """The polygon moved by (dx, dy) (a translation keeps it valid: not re-checked)."""
+        moved = object.__new__(Polygon)
+        points = tuple((x + dx, y + dy) for x, y in self.vertices)
+        n = len(points)
+        object.__setattr__(moved, 'vertices', points)
+        object.__setattr__(moved, '_edges', tuple((points[i], points[(i + 1) % n])
+                                                  for i in range(n)))
+        object.__setattr__(moved, '_starts', np.array(points))
+        return moved
 
     def _odd_crossings(self, p: Point) -> bool:
         """Even-odd rule: True when a ray from p crosses the boundary an odd number of times."""
