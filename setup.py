@@ -28,6 +28,8 @@ setup(
             'leader = formation_ros.nodes.leader:main',
             'follower = formation_ros.nodes.follower:main',
             'recorder = formation_ros.nodes.recorder:main',
+            'obstacle_sensor = formation_ros.nodes.obstacle_sensor:main',
+            'obstacles = formation_ros.nodes.obstacles:main',
             'formation = formation_ros.orchestrator.cli:main',
         ],
     },

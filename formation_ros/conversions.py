@@ -2,16 +2,19 @@
 
 from dataclasses import dataclass
 import math
+from typing import Sequence
 
 from builtin_interfaces.msg import Time
 import numpy as np
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import Odometry
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, LaserScan
 from std_msgs.msg import Float64MultiArray, Header
+from visualization_msgs.msg import Marker, MarkerArray
 
 from formation_ros.core.geometry import quaternion_from_yaw, RobotState, yaw_from_quaternion
 from formation_ros.core.model import Command, RobotModel, TorqueCommand, VelocityCommand
+from formation_ros.core.obstacles import Circle, Polygon, Scan, Segment, Shape
 from formation_ros.core.timing import NS_PER_S
 
 
@@ -204,3 +207,75 @@ def target_pose(msg: PoseStamped) -> tuple[float, float, float]:
 def _require_finite(field: str, *values: float) -> None:
     if not all(math.isfinite(value) for value in values):
         raise CommandError(f'{field} {list(values)} is not finite')
+
+
+def fill_scan(msg: LaserScan, scan: Scan, stamp_ns: int) -> LaserScan:
+    """sensor_msgs/LaserScan of a core Scan (beam angles relative to the heading, REP 117)."""
+    set_stamp(msg.header, stamp_ns)
+    msg.angle_min = scan.angle_min
+    msg.angle_increment = scan.angle_increment
+    msg.angle_max = scan.angle_min + scan.angle_increment * max(len(scan.ranges) - 1, 0)
+    msg.range_min, msg.range_max = scan.range_min, scan.range_max
+    msg.ranges = scan.ranges
+    return msg
+
+
+def scan_from_message(msg: LaserScan) -> Scan:
+    """The core Scan of a LaserScan (any lidar's: only angles and ranges are used).
+
+    Raises ValueError when its geometry is not finite or its range limits are inconsistent.
+    """
+    return Scan(msg.angle_min, msg.angle_increment, tuple(msg.ranges), msg.range_min,
+                msg.range_max)
+
+
+MARKER_KINDS = {Circle: 'circle', Segment: 'segment', Polygon: 'polygon'}
+_OBSTACLE_HEIGHT = 0.5  # [m] drawn height of the obstacles (they are planar)
+
+
+def fill_obstacles(msg: MarkerArray, shapes: Sequence[Shape], stamp_ns: int,
+                   frame: str) -> MarkerArray:
+    """/formation/obstacles: marker k is obstacle k where it is at the stamp.
+
+    Circles are CYLINDERs (diameter in scale.x), segments and polygons LINE_STRIPs (a polygon's
+    strip is closed); `ns` names the kind, so that obstacles_from_message reads them back exactly.
+    """
+    if len(msg.markers) != len(shapes):
+        msg.markers = [Marker(id=k, action=Marker.ADD) for k in range(len(shapes))]
+    for marker, shape in zip(msg.markers, shapes):
+        set_stamp(marker.header, stamp_ns)
+        marker.header.frame_id = frame
+        marker.ns = MARKER_KINDS[type(shape)]
+        marker.pose.orientation.w = 1.0
+        marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.5, 0.5, 0.5, 1.0
+        if isinstance(shape, Circle):
+            marker.type = Marker.CYLINDER
+            marker.pose.position.x, marker.pose.position.y = shape.center
+            marker.scale.x = marker.scale.y = 2.0 * shape.radius
+            marker.scale.z = _OBSTACLE_HEIGHT
+            marker.points = []
+        else:
+            marker.type = Marker.LINE_STRIP
+            marker.pose.position.x = marker.pose.position.y = 0.0
+            marker.scale.x = 0.05
+            corners = ((shape.a, shape.b) if isinstance(shape, Segment)
+                       else shape.vertices + shape.vertices[:1])
+            marker.points = [Point(x=x, y=y) for x, y in corners]
+    return msg
+
+
+def obstacles_from_message(msg: MarkerArray) -> list[Shape]:
+    """The obstacle shapes of a /formation/obstacles message (see fill_obstacles)."""
+    shapes: list[Shape] = []
+    for marker in msg.markers:
+        if marker.ns == 'circle':
+            shapes.append(Circle((marker.pose.position.x, marker.pose.position.y),
+                                 0.5 * marker.scale.x))
+        elif marker.ns == 'segment':
+            a, b = marker.points[0], marker.points[1]
+            shapes.append(Segment((a.x, a.y), (b.x, b.y)))
+        elif marker.ns == 'polygon':
+            shapes.append(Polygon(tuple((p.x, p.y) for p in marker.points[:-1])))
+        else:
+            raise ValueError(f'markers[{marker.id}]: unknown obstacle kind {marker.ns!r}')
+    return shapes

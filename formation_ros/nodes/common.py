@@ -127,25 +127,32 @@ def spin_forever(executor: Executor, context: Context | None = None) -> None:
         executor.spin_once(timeout_sec=_SPIN_TIMEOUT)
 
 
-def _interrupt_once(signum: int, frame: object) -> None:
-    """Python's part of the first SIGINT: nothing to raise.
+def _quiet_sigint(spinning: Callable[[], bool]) -> None:
+    """While spinning, make the first SIGINT end the node through rclpy alone.
 
-    rclpy's own handler, which runs first, has shut the context down and so ends spin_forever; a
-    KeyboardInterrupt would instead be raised inside whatever callback runs at that moment, which
-    EventsExecutor reports as a FATAL exception. A second SIGINT raises as usual.
+    rclpy's handler (installed by rclpy.init, chaining to this one) shuts the context down, which
+    ends spin_forever; Python's default KeyboardInterrupt would instead be raised inside whatever
+    callback runs at that moment, which EventsExecutor reports as a FATAL exception. Before the
+    node spins, and from the second SIGINT on, SIGINT raises KeyboardInterrupt as usual.
     """
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    def handler(signum: int, frame: object) -> None:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        if not spinning():
+            raise KeyboardInterrupt
+    signal.signal(signal.SIGINT, handler)
 
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Initialise rclpy, spin one node, clean up; 2 when a parameter is refused."""
-    signal.signal(signal.SIGINT, _interrupt_once)  # before rclpy.init, which chains to it
+    spinning = False
+    _quiet_sigint(lambda: spinning)  # before rclpy.init, whose handler chains to it
     rclpy.init(args=args)
     node = executor = None
     try:
         executor = make_executor()
         node = factory()
         executor.add_node(node)
+        spinning = True
         spin_forever(executor)
     except (ParameterError, ParameterException) as error:
         print(f'{Path(sys.argv[0]).name}: refused: {error}', file=sys.stderr)

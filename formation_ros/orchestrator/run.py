@@ -23,6 +23,8 @@ from formation_ros.core.timing import seconds
 from formation_ros.nodes.common import make_executor
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.leader import LeaderNode
+from formation_ros.nodes.obstacle_sensor import ObstacleSensorNode
+from formation_ros.nodes.obstacles import ObstacleWorldNode
 from formation_ros.nodes.plant import PlantNode
 from formation_ros.nodes.recorder import RecorderNode
 from formation_ros.orchestrator.driver import Driver, RunFailure, Timeouts
@@ -34,7 +36,8 @@ from formation_ros.orchestrator.processes import (Child, executable_command,
 from formation_ros.orchestrator.scenario import Scenario
 
 NODE_CLASSES: dict[str, Callable[..., Node]] = {
-    'plant': PlantNode, 'leader': LeaderNode, 'follower': FollowerNode, 'recorder': RecorderNode}
+    'plant': PlantNode, 'leader': LeaderNode, 'follower': FollowerNode, 'recorder': RecorderNode,
+    'obstacle_sensor': ObstacleSensorNode, 'obstacles': ObstacleWorldNode}
 SCENARIO_FILE = 'scenario.yaml'  # the scenario of a run, kept in its bag directory
 _CHECK_PERIOD = 0.05  # [s] wall time between checks of timeouts and children
 _PROGRESS_PERIOD = 0.5  # [s] on a terminal; 10x that otherwise

@@ -75,6 +75,8 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.leader import LeaderController, LeaderGains
 from formation_ros.core.model import Disturbance, Plant, PlantState, RobotModel
 from formation_ros.core.nn import NNParams
+from formation_ros.core.obstacles import (Circle, DETECTION, Motion, Obstacle, Polygon, Segment,
+                                          Shape)
 from formation_ros.core.team import Controller, TeamMember
 from formation_ros.core.timing import period_ns
 from formation_ros.core.trajectory import (reference_trajectory, REFERENCE_TYPES,
@@ -386,6 +388,54 @@ def _reference(value: object, path: str) -> ReferenceSpec:
         return spec
     first = trajectory.sample(0.0)
     return replace(spec, start=(first.x, first.y, first.yaw))
+
+
+OBSTACLE_SHAPES = ('circle', 'segment', 'polygon')
+_SHAPE_KEYS = {'circle': ('center', 'radius'), 'segment': ('a', 'b'), 'polygon': ('vertices',)}
+
+
+def _shape(data: Mapping[str, object], kind: str, path: str) -> Shape:
+    if kind == 'circle':
+        center = _numbers(data['center'], f'{path}.center', 2)
+        radius = _number(data['radius'], f'{path}.radius')
+        return _built(lambda: Circle(center, radius), path)
+    if kind == 'segment':
+        a, b = (_numbers(data[key], f'{path}.{key}', 2) for key in ('a', 'b'))
+        return _built(lambda: Segment(a, b), path)
+    vertices = tuple(_numbers(item, f'{path}.vertices[{index}]', 2)
+                     for index, item in enumerate(_list(data['vertices'], f'{path}.vertices')))
+    return _built(lambda: Polygon(vertices), path)
+
+
+def _motion(data: Mapping[str, object], path: str) -> Motion:
+    velocity = _numbers(data.get('velocity', [0.0, 0.0]), f'{path}.velocity', 2)
+    start = data.get('start', 0.0)
+    if start != DETECTION:
+        start = _number(start, f'{path}.start', _NON_NEGATIVE)
+    duration = data.get('duration', math.inf)
+    if duration != math.inf:
+        duration = _number(duration, f'{path}.duration', _POSITIVE)
+    return _built(lambda: Motion(velocity, start, duration), path)
+
+
+def _obstacle(value: object, path: str) -> Obstacle:
+    data = _mapping(value, path)
+    _require(data, path, ('type',))
+    kind = _choice(data['type'], f'{path}.type', OBSTACLE_SHAPES)
+    _known(data, path, ('type', 'name', *_SHAPE_KEYS[kind], 'velocity', 'start', 'duration'))
+    _require(data, path, _SHAPE_KEYS[kind])
+    name = data.get('name', path)
+    if not isinstance(name, str) or not name:
+        _fail(f'{path}.name', f'must be a non-empty string, got {_describe(name)}')
+    return Obstacle(_shape(data, kind, path), _motion(data, path), name)
+
+
+def parse_obstacles(value: object, path: str = 'obstacles') -> tuple[Obstacle, ...]:
+    """Validate an `obstacles:` list: circles {center, radius}, segments {a, b} and polygons
+    {vertices}, each optionally moving: velocity [vx, vy] m/s from `start` (a time [s], or
+    'detection': when any robot's lidar first returns from it) for `duration` [s]."""
+    return tuple(_obstacle(item, f'{path}[{index}]')
+                 for index, item in enumerate(_list(value, path)))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,116 @@
+"""obstacle_sensor: a simulated planar lidar at the robot's front point, publishing `scan`.
+
+It ray-casts the obstacles the `obstacles` node publishes on /formation/obstacles (other robots
+are not obstacles) from the robot's front point at each odometry sample, and publishes a
+sensor_msgs/LaserScan stamped like that sample (REP 117 ranges: +inf nothing within range_max,
+-inf nearer than range_min). lockstep: the scan of t_k is cast once both odom and obstacles of t_k
+are in. A real lidar publishing LaserScan on `scan` replaces this node: controllers use only
+`scan`.
+"""
+
+import math
+from typing import Sequence
+
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from sensor_msgs.msg import LaserScan
+from visualization_msgs.msg import MarkerArray
+
+from formation_ros.conversions import fill_scan, obstacles_from_message, robot_state
+from formation_ros.core.obstacles import Scan, ScanSensor
+from formation_ros.nodes.common import declare_common, finish_setup, robot_name, run_node
+from formation_ros.nodes.common import STATE_QOS
+from formation_ros.nodes.controller import stamp_of, WARN_PERIOD
+from formation_ros.params import build, declare_float, declare_int
+
+OBSTACLES_TOPIC = '/formation/obstacles'
+
+
+def declare_sensor(node: Node, prefix: str = '') -> ScanSensor:
+    """The lidar's parameters (core.obstacles.ScanSensor) under `prefix`."""
+    d = ScanSensor()
+    return build(prefix, ScanSensor, fov=declare_float(
+        node, f'{prefix}fov', d.fov, 'Field of view [rad], centred on the heading; 2 pi: all '
+        'around.', 1e-6, 2.0 * math.pi), beams=declare_int(
+        node, f'{prefix}beams', d.beams, 'Number of beams.', 1, 100000), range_min=declare_float(
+        node, f'{prefix}range_min', d.range_min, 'Minimum range [m].', 0.0, 1e6),
+        range_max=declare_float(node, f'{prefix}range_max', d.range_max, 'Maximum range [m].',
+                                1e-6, 1e6),
+        noise_std=declare_float(node, f'{prefix}noise_std', d.noise_std,
+                                'Standard deviation of Gaussian range noise [m] (seeded).',
+                                0.0, 1e3),
+        seed=declare_int(node, f'{prefix}seed', d.seed, 'Seed of the range noise.', 0,
+                         2 ** 31 - 1))
+
+
+class ObstacleSensorNode(Node):
+    """Simulated lidar of one robot."""
+
+    def __init__(self, **node_options: object) -> None:
+        super().__init__('obstacle_sensor', **node_options)
+        self.lockstep, self.frames, _ = declare_common(self)
+        self.sensor = declare_sensor(self)
+        self.front_offset = declare_float(self, 'front_offset', 0.45, 'Distance d from base_link '
+                                          'to the front point, where the lidar sits [m].',
+                                          0.0, 10.0)
+        self.robot = robot_name(self)
+        self.msg = LaserScan()
+        self.msg.header.frame_id = f'{self.robot}/front_point' if self.robot else 'front_point'
+        self.scan_pub = self.create_publisher(LaserScan, 'scan', STATE_QOS)
+        self.pending: dict[int, list] = {}  # lockstep: stamp -> [odom, obstacles]
+        self.obstacles: MarkerArray | None = None  # realtime: the latest
+        self.sent_stamp: int | None = None
+        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
+        self.create_subscription(MarkerArray, OBSTACLES_TOPIC, self.on_obstacles, STATE_QOS)
+        finish_setup(self)
+
+    def on_odom(self, msg: Odometry) -> None:
+        if self.lockstep:
+            self.join(stamp_of(msg), 0, msg)
+        elif self.obstacles is not None:
+            self.cast(stamp_of(msg), msg, self.obstacles)
+
+    def on_obstacles(self, msg: MarkerArray) -> None:
+        if not self.lockstep:
+            self.obstacles = msg
+        elif msg.markers:
+            self.join(stamp_of(msg.markers[0]), 1, msg)
+        else:
+            self.get_logger().error(f'{OBSTACLES_TOPIC} carries no marker: no stamp to join by',
+                                    throttle_duration_sec=WARN_PERIOD)
+
+    def join(self, stamp: int, slot: int, msg: object) -> None:
+        """lockstep: cast the scan of t_k once its odometry and obstacles are both in."""
+        if self.sent_stamp is not None and stamp <= self.sent_stamp:
+            if stamp == self.sent_stamp and slot == 0:
+                self.scan_pub.publish(self.msg)  # the orchestrator re-sent this instant
+            return
+        inputs = self.pending.setdefault(stamp, [None, None])
+        inputs[slot] = msg
+        if inputs[0] is not None and inputs[1] is not None:
+            for old in [key for key in self.pending if key <= stamp]:
+                del self.pending[old]
+            self.cast(stamp, *inputs)
+
+    def cast(self, stamp: int, odom: Odometry, obstacles: MarkerArray) -> None:
+        state = robot_state(odom)
+        if state.is_finite():
+            scan, _ = self.sensor.sense(obstacles_from_message(obstacles), state,
+                                        self.front_offset, self.robot, stamp)
+        else:
+            self.get_logger().warning('odometry is not finite: every beam of this scan is NaN '
+                                      '(invalid)', throttle_duration_sec=WARN_PERIOD)
+            scan = Scan(self.sensor.angle_min, self.sensor.angle_increment,
+                        (math.nan,) * self.sensor.beams, self.sensor.range_min,
+                        self.sensor.range_max)
+        self.scan_pub.publish(fill_scan(self.msg, scan, stamp))
+        self.sent_stamp = stamp
+
+
+def main(args: Sequence[str] | None = None) -> None:
+    """Console script entry point."""
+    raise SystemExit(run_node(ObstacleSensorNode, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,136 @@
+"""obstacles: the simulated world's obstacles, published on /formation/obstacles every instant.
+
+Static or moving at constant velocity, possibly only from when any robot's lidar first returns
+from them (Paper 1 Figs. 15-20). Positions are a function of sim time and of the first-detection
+times, which this node works out from every sensing robot's odometry with the same ray casting as
+the obstacle_sensor nodes (core.obstacles.ScanSensor), so the motion is deterministic in lockstep.
+An obstacle detected at t_k starts moving after t_k, so the obstacles of t_k depend only on the
+detections of earlier instants: lockstep publishes t_k on /clock t_k once every sensing robot's
+odometry of t_k-1 is in. realtime publishes on a timer, with time counted from its first tick.
+The message (visualization_msgs/MarkerArray) is what Foxglove or RViz draw, and what the sensors
+ray-cast against.
+"""
+
+from functools import partial
+from pathlib import Path
+from typing import Sequence
+
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from visualization_msgs.msg import MarkerArray
+import yaml
+
+from formation_ros.conversions import fill_obstacles, ns_from_time, robot_state
+from formation_ros.core.geometry import RobotState
+from formation_ros.core.obstacles import ObstacleField
+from formation_ros.core.timing import period_ns, seconds
+from formation_ros.nodes.common import declare_common, finish_setup, run_node, STATE_QOS
+from formation_ros.nodes.controller import stamp_of
+from formation_ros.nodes.obstacle_sensor import declare_sensor, OBSTACLES_TOPIC
+from formation_ros.orchestrator.scenario import parse_obstacles, ScenarioError
+from formation_ros.params import declare_float, declare_floats, declare_string, declare_strings
+from formation_ros.params import ParameterError
+
+
+def load_field(path: str) -> ObstacleField:
+    """The obstacles of a YAML file with an `obstacles:` list (the scenario format)."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+        return ObstacleField(parse_obstacles(data.get('obstacles', []) if isinstance(
+            data, dict) else data, f'{path}: obstacles'))
+    except (OSError, yaml.YAMLError, ScenarioError) as error:
+        raise ParameterError(f'obstacles_file: {error}') from None
+
+
+class ObstacleWorldNode(Node):
+    """The obstacles of a simulated run."""
+
+    def __init__(self, **node_options: object) -> None:
+        super().__init__('obstacles', **node_options)
+        self.lockstep, self.frames, _ = declare_common(self)
+        self.field = load_field(declare_string(
+            self, 'obstacles_file', '', 'YAML file with the obstacles (scenario format).'))
+        self.robots = declare_strings(self, 'robots', 'Robots with a lidar: their detections '
+                                      'start the obstacles that wait for one.')
+        offsets = declare_floats(self, 'front_offsets', (), 'Front offset d [m] of each robot '
+                                 'of `robots`, where its lidar sits.')
+        if len(offsets) != len(self.robots):
+            raise ParameterError(f'front_offsets: needs one value per robot of robots '
+                                 f'({len(self.robots)}), got {len(offsets)}')
+        self.front_offsets = dict(zip(self.robots, offsets))
+        self.sensor = declare_sensor(self, 'sensor.')
+        self.dt_ns = period_ns(declare_float(self, 'dt', 0.01, 'Period of the obstacle '
+                                             'updates [s] (the control period).', 1e-4, 1.0))
+        self.msg = MarkerArray()
+        self.pub = self.create_publisher(MarkerArray, OBSTACLES_TOPIC, STATE_QOS)
+        self.odoms: dict[int, dict[str, RobotState]] = {}  # stamp -> robot -> state
+        self.detected_through: int | None = None  # last instant whose detections are recorded
+        self.published: int | None = None  # last instant published (lockstep)
+        self.pending_clock: int | None = None
+        self.start_ns: int | None = None  # realtime: the first tick
+        for robot in self.robots:
+            self.create_subscription(Odometry, f'/{robot.strip("/")}/odom',
+                                     partial(self.on_odom, robot), STATE_QOS)
+        if self.lockstep:
+            self.create_subscription(ClockMsg, '/clock', self.on_clock, STATE_QOS)
+        else:
+            self.create_timer(seconds(self.dt_ns), self.on_tick)
+        finish_setup(self)
+
+    def on_odom(self, robot: str, msg: Odometry) -> None:
+        stamp = stamp_of(msg)
+        if self.detected_through is not None and stamp <= self.detected_through:
+            return
+        if not self.lockstep:
+            since_start = stamp - (self.start_ns if self.start_ns is not None else stamp)
+            self.detect(seconds(since_start), stamp, {robot: robot_state(msg)})
+            return
+        states = self.odoms.setdefault(stamp, {})
+        states[robot] = robot_state(msg)
+        if len(states) == len(self.robots):
+            del self.odoms[stamp]
+            self.detect(seconds(stamp), stamp, states)
+            self.detected_through = stamp
+            if self.pending_clock == stamp + self.dt_ns:
+                self.publish(self.pending_clock)
+
+    def detect(self, t: float, stamp: int, states: dict[str, RobotState]) -> None:
+        """Record which obstacles the robots' lidars return from at t."""
+        shapes = self.field.shapes(t)
+        for robot, state in states.items():
+            if state.is_finite():
+                _, index = self.sensor.sense(shapes, state, self.front_offsets[robot], robot,
+                                             stamp)
+                self.field.record_detections(t, index)
+
+    def on_clock(self, msg: ClockMsg) -> None:
+        stamp = ns_from_time(msg.clock)
+        if stamp == self.published:
+            self.pub.publish(self.msg)  # the orchestrator re-sent this instant
+        elif (self.published is None or not self.robots
+              or self.detected_through == stamp - self.dt_ns):
+            self.publish(stamp)
+        else:
+            self.pending_clock = stamp  # waiting for the odometry of the instant before
+
+    def publish(self, stamp: int) -> None:
+        self.pub.publish(fill_obstacles(self.msg, self.field.shapes(seconds(stamp)), stamp,
+                                        self.frames.world))
+        self.published, self.pending_clock = stamp, None
+
+    def on_tick(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        if self.start_ns is None:
+            self.start_ns = now
+        self.pub.publish(fill_obstacles(self.msg, self.field.shapes(seconds(now - self.start_ns)),
+                                        now, self.frames.world))
+
+
+def main(args: Sequence[str] | None = None) -> None:
+    """Console script entry point."""
+    raise SystemExit(run_node(ObstacleWorldNode, args))
+
+
+if __name__ == '__main__':
+    main()
