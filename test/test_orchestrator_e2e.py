@@ -136,7 +136,8 @@ def test_sigint_stops_every_child_and_leaves_no_shared_memory(iso: Isolated) -> 
                          str(iso.tmp / 'run')])
     try:
         wait_for(lambda: len(processes_in_domain(iso.domain)) >= 11, 30.0, 'every node process')
-        wait_for(lambda: (iso.tmp / 'run' / 'logs' / 'robot5_follower.log').stat().st_size > 0,
+        last_log = iso.tmp / 'run' / 'logs' / 'robot5_follower.log'
+        wait_for(lambda: last_log.exists() and last_log.stat().st_size > 0,
                  30.0, 'the last node to start')
         process.send_signal(signal.SIGINT)
         result = finish(process, 8.0)

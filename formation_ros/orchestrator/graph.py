@@ -6,7 +6,9 @@ from pathlib import Path
 import yaml
 
 from formation_ros.core.model import RobotModel
+from formation_ros.core.avoidance import AvoidanceParams
 from formation_ros.core.nn import NNParams
+from formation_ros.core.obstacles import ScanSensor
 from formation_ros.orchestrator.scenario import ReferenceSpec, RobotSpec, Scenario
 
 MODEL_FIELDS = tuple(f.name for f in fields(RobotModel))
@@ -50,6 +52,14 @@ def nn_parameters(nn: NNParams) -> dict:
             for name, value in values.items()}
 
 
+def avoidance_parameters(avoidance: AvoidanceParams | None) -> dict:
+    """avoidance.* parameters of a follower; law 'none' when it has no lidar."""
+    if avoidance is None:
+        return {'avoidance.law': 'none'}
+    return {f'avoidance.{f.name}': getattr(avoidance, f.name) if f.name == 'law'
+            else float(getattr(avoidance, f.name)) for f in fields(AvoidanceParams)}
+
+
 def reference_parameters(reference: ReferenceSpec, start: tuple[float, float, float]) -> dict:
     """reference.* parameters of the leader node (see nodes.leader)."""
     values: dict = {'type': reference.type, 'start': [float(c) for c in start]}
@@ -78,6 +88,7 @@ def controller_node(scenario: Scenario, robot: RobotSpec) -> NodeSpec:
         return NodeSpec(robot.name, 'leader', parameters)
     gains = robot.follower_gains
     parameters.update({name: getattr(gains, name) for name in ('k1', 'k2', 'k3', 'k4', 'kv')})
+    parameters.update(avoidance_parameters(robot.avoidance if robot.sensor else None))
     parameters.update({'leader': robot.leader, 'separation': robot.slot.separation,
                        'bearing': robot.slot.bearing,
                        **model_parameters(scenario.robot(robot.leader).model, 'leader_model.')})
@@ -102,11 +113,41 @@ def recorder_node(scenario: Scenario, bag: Path) -> NodeSpec:
                                        'robots': [robot.name for robot in scenario.robots]})
 
 
-def graph_nodes(scenario: Scenario, bag: Path | None = None) -> list[NodeSpec]:
-    """Every node: the recorder (when recording), plants (unless external), controllers."""
+def sensor_parameters(sensor: ScanSensor, prefix: str = '') -> dict:
+    """The lidar's parameters (see nodes.obstacle_sensor.declare_sensor)."""
+    return {f'{prefix}{f.name}': float(getattr(sensor, f.name)) if f.name not in (
+        'beams', 'seed') else int(getattr(sensor, f.name)) for f in fields(ScanSensor)}
+
+
+def sensing(scenario: Scenario) -> list[RobotSpec]:
+    """The robots that carry a simulated lidar."""
+    return [robot for robot in scenario.robots if robot.sensor]
+
+
+def obstacle_nodes(scenario: Scenario, directory: Path) -> list[NodeSpec]:
+    """The obstacle world and one obstacle_sensor per sensing robot (none without obstacles)."""
+    if not scenario.obstacles:
+        return []
+    obstacles_file = directory / 'obstacles.yaml'
+    obstacles_file.write_text(yaml.safe_dump({'obstacles': scenario.data['obstacles']}))
+    robots = sensing(scenario)
+    world = NodeSpec(TEAM, 'obstacles', {
+        **clock_parameters(scenario), 'obstacles_file': str(obstacles_file),
+        'robots': [robot.name for robot in robots],
+        'front_offsets': [float(robot.model.front_offset) for robot in robots],
+        'dt': float(scenario.dt), **sensor_parameters(scenario.sensor, 'sensor.')})
+    return [world] + [NodeSpec(robot.name, 'obstacle_sensor', {
+        **clock_parameters(scenario), 'front_offset': float(robot.model.front_offset),
+        **sensor_parameters(scenario.sensor)}) for robot in robots]
+
+
+def graph_nodes(scenario: Scenario, directory: Path, bag: Path | None = None) -> list[NodeSpec]:
+    """Every node: the recorder (when recording), the obstacles and sensors, plants (unless
+    external), controllers. `directory` receives the files nodes read (obstacles.yaml)."""
     recorder = [recorder_node(scenario, bag)] if bag is not None else []
     plants = [plant_node(scenario, robot) for robot in scenario.robots if robot.plant == 'sim']
-    return recorder + plants + [controller_node(scenario, robot) for robot in scenario.robots]
+    return (recorder + obstacle_nodes(scenario, directory) + plants
+            + [controller_node(scenario, robot) for robot in scenario.robots])
 
 
 def write_params_file(node: NodeSpec, directory: Path) -> Path:

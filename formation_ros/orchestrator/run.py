@@ -173,7 +173,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         raise RunSetupError(f'{bag}: exists already; a bag is never overwritten')
     (run_dir / 'params').mkdir(parents=True, exist_ok=True)
     (run_dir / 'logs').mkdir(exist_ok=True)
-    nodes = graph_nodes(scenario, bag)
+    nodes = graph_nodes(scenario, run_dir / 'params', bag)
     params = {node.fqn: write_params_file(node, run_dir / 'params') for node in nodes}
     env = isolated_environment(options.domain_id, options.network_discovery, run_dir)
     os.environ.update(env)  # this process hosts the driver (and, composed, every node)
