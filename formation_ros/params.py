@@ -5,12 +5,14 @@ that names the parameter; cross-parameter rules are checked by the core dataclas
 here as ParameterError naming the parameter.
 """
 
+from dataclasses import fields
 from typing import Callable, Sequence, TypeVar
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from formation_ros.core.avoidance import AVOIDANCE_LAWS, AvoidanceParams
 from formation_ros.core.follower import FollowerGains
 from formation_ros.core.leader import LeaderGains
 from formation_ros.core.model import RobotModel
@@ -163,6 +165,33 @@ def declare_nn(node: Node) -> NNParams:
         distance_scale=scale('distance_scale', 'position errors [m]'),
         accel_scale=scale('accel_scale', 'accelerations'),
         weight_bound=bound or None)
+
+
+AVOIDANCE_DESCRIPTIONS = {
+    's_d': 'Avoid when the nearest scan return is nearer than this [m] (eq 66).',
+    'k_l': 'K_L of eq 66 (Table II).',
+    'k_psi': 'K_psi of eq 66 (Table II).',
+    's_floor': 'The range s is taken as at least this in eqs 66, 72 [m] (s -> 0 guard).',
+    'max_range_rate': 'paper: clamp of the estimated ds/dt [m/s] (noise spike guard).',
+    'max_separation_shift': 'bounded: largest shift of the desired separation [m].',
+    'min_separation': 'bounded: smallest desired separation [m].',
+    'max_bearing_shift': 'bounded: largest shift of the desired bearing [rad].',
+    'filter_rate': 'bounded: rate of the set-point filter [rad/s].',
+    'side_deadband': 'bounded: an obstacle this near the leader axis keeps its side [rad].',
+    'max_push_rate': 'bounded: slew limit of the set-point push.',
+}
+
+
+def declare_avoidance(node: Node) -> AvoidanceParams | None:
+    """avoidance.* parameters (Paper 1 §IV, core.avoidance); None for law 'none'."""
+    d = AvoidanceParams()
+    law = declare_string(node, 'avoidance.law', 'none', 'Obstacle avoidance from `scan`: '
+                         'none (no scan is read), bounded (this package\'s law) or paper (eqs '
+                         '66-75).', (*AVOIDANCE_LAWS, 'none'))
+    values = {f.name: declare_float(node, f'avoidance.{f.name}', getattr(d, f.name),
+                                    AVOIDANCE_DESCRIPTIONS[f.name], 0.0, 1e6)
+              for f in fields(AvoidanceParams) if f.name != 'law'}
+    return None if law == 'none' else build('avoidance.', AvoidanceParams, law=law, **values)
 
 
 def reject_unknown_overrides(node: Node) -> None:

@@ -2,58 +2,72 @@
 
 When the nearest obstacle edge is closer than s_d, the desired separation and bearing
 (L_ijd, ψ_ijd) of eq 7 become time varying, L_ijd(t) and ψ_ijd(t), and the follower tracks the
-moved set point. Both laws here write the shift through one scalar "push" q >= 0 (or signed):
+moved set point. Both laws write the shift through one scalar "push" q:
 
-    L_ijd(t) = L_ijd - K_L q,    ψ_ijd(t) = ψ_ijd + sgn(ψ_ijd) K_ψ q        (eq 66 with q = ½φ²)
+    L_ijd(t) = L_ijd - K_L q,    ψ_ijd(t) = ψ_ijd + sgn(ψ_ijd) K_ψ q        (eq 66: q = ½φ²)
     φ = 1/s - 1/s_d  (s < s_d),  0 otherwise
 
-Conventions
-- Scan: beams from the robot's FRONT point, angles β relative to its heading (CCW positive).
-  The nearest valid return gives s and β (`nearest_return`). Ignored beams: NaN, +inf, and finite
-  values outside [range_min, range_max] (REP 117: not a measurement). -inf (REP 117 "too close")
-  counts as a return AT range_min — the conservative reading, not ignored.
-- θ_s (eqs 67-68) is the WORLD-frame angle of the vector from the obstacle point to the front
-  point, θ_s = θ_j + β + π, so that eq 70 holds as printed:
-  ṡ = v_j cos(θ_j - θ_s) - d_j ω_j sin(θ_j - θ_s) - v_o cos(θ_o - θ_s).
-- sgn(0) = 0 (a follower straight ahead of its leader gets no bearing shift from eq 66).
+At the wedge slot (L = 2 m, ψ = ±120°) Table II's K_L = 5, K_ψ = 1.5 move the set point 5.83 m
+per unit q, almost purely sideways (towards the leader's axis for q > 0).
 
-`paper` — faithful, with only the misprints fixed (ERRATA.md):
+Conventions
+- Scan (core.obstacles.Scan, = sensor_msgs/LaserScan): beams from the robot's FRONT point,
+  angles β relative to its heading (CCW positive). The nearest valid return gives s and β
+  (`nearest_return`). Ignored beams: NaN, +inf, and finite values outside [range_min,
+  range_max] (REP 117: not a measurement). -inf (REP 117 "too close") counts as a return AT
+  range_min - the conservative reading, not ignored.
+- θ_s (eqs 67-68) is the WORLD-frame angle of the vector from the obstacle point to the front
+  point, θ_s = θ_j + β + π (`obstacle_angle`), so that eq 70 holds as printed:
+  ṡ = v_j cos(θ_j - θ_s) - d_j ω_j sin(θ_j - θ_s) - v_o cos(θ_o - θ_s)   (`range_rate`).
+- sgn(0) = 0 (a follower straight ahead of its leader gets no bearing shift from eq 66).
+- s_d is a parameter (AvoidanceParams.s_d, default 1.5 m), measured from the front point.
+
+`paper` - faithful, with only the misprints fixed (ERRATA.md):
 - set point eq 66 (q = ½φ², always "inward": L shrinks, |ψ| grows, whatever θ_s is; L_ijd(t) may
   go negative, as printed);
-- ṡ by the backward difference of eq 71 DIVIDED by Δt; 0 at the first return of an encounter;
+- ṡ by the backward difference of eq 71 DIVIDED by Δt (0 at the first return of an encounter);
 - L̇, ψ̇ eq 72, ē̇_jo1, ē̇_jo2 eqs 73-74, velocity eq 75 with e_jo1, e_jo2, L_ijd(t), ψ_ijd(t) and
   the feed-forward [ē̇_jo1, ē̇_jo2 / d_j];
-- v̇_jco for the computed torque (eq 42) is analytic (chain rule through eq 75 along eq 63) except
-  for s̈, which nothing measures: it is taken as 0 (ṡ̂ is held over the period);
-- eq 26 again as soon as s >= s_d (exactly at s = s_d φ = 0, so the set point is continuous; the
-  law switch eq 75 <-> eq 26 is not: see `law_switch_jump`).
-Guards (documented departures needed to keep numbers finite): s is floored at s_floor in eqs
-66/72; |ṡ̂| is clamped to max_range_rate (a nearest return jumping between obstacles or noise
-would otherwise spike it). Fragility (ERRATA): ṡ̂ contains the follower's own velocity (eq 70),
-so eq 75 feeds v_j back into v_jco with loop gain `paper_loop_gain` ≈ 5.8 φ/s² in the wedge;
-above 1 the zero-order-hold loop diverges (every wedge run at s_d = 1 m).
+- v̇_jco for the computed torque (eq 42) is analytic (chain rule through eq 75 along eq 63),
+  except for s̈, which nothing measures: it is taken as 0 (ṡ̂ is held over the period);
+- eq 26 again as soon as s >= s_d. At s = s_d φ = 0, so the set point is continuous; the law
+  switch eq 75 <-> eq 26 is not (eq 75 has no k3/kv/γ_ω terms and gain k2/d_j on e2): several
+  N·m of torque step at entry and exit.
+Guards (departures needed to keep numbers finite): s is floored at s_floor in eqs 66/72; |ṡ̂| is
+clamped to max_range_rate (a nearest return jumping between obstacles, or range noise: 1 cm of
+noise is ±1.4 m/s of ṡ̂ at 10 ms). Fragility (ERRATA): ṡ̂ contains the follower's own velocity
+(eq 70), so eq 75 feeds v_j, ω_j back into v_jco with `paper_loop_gain` ≈ ∓5.8 φ/s² for an
+obstacle abeam in the wedge; beyond 1 the zero-order-hold loop oscillates period by period at
+the torque limit.
 
-`bounded` (the default) — same potential, made safe:
-1. no ṡ at all: the raw push u = σ p_max tanh(½φ² / p_max) drives a critically damped
-   third-order filter (rate ω_f), whose state gives q, q̇, q̈ exactly. The feed-forward uses q̇
-   (the true rate of the set point it tracks, so ε_j = 0 in eq 79 w.r.t. that set point) and
-   v̇_jc uses q̈ - the follower's own velocity never enters its command through a difference
-   quotient, and range noise is low-passed three times before it reaches a torque;
-2. direction from θ_s: σ = ±1 pushes the set point laterally AWAY from the side of the leader's
-   axis the obstacle is on (the paper always pushes inward, into an obstacle that lies between
-   the follower and the formation axis). The side is re-evaluated only while the return is more
-   than side_deadband off the leader's heading axis (ahead/behind), else kept (latched); a new
-   encounter dead ahead starts inward, as the paper;
-3. bounded shift: |q| <= p_max = min(max_separation_shift / K_L, max_bearing_shift / K_ψ,
-   (L_ijd - min_separation) / K_L), and since the filter's impulse response is >= 0 with unit
-   gain (also sampled), |q(t)| <= p_max: L_ijd(t) >= min_separation > 0 and
-   |ψ_ijd(t) - ψ_ijd| <= max_bearing_shift always;
-4. one law throughout: eqs 26-28 evaluated at the moved slot (L_ijd(t), ψ_ijd(t)) plus the
-   feed-forward [ē̇_jo1, ē̇_jo2/d_j] (eqs 64-65), and the exact extra v̇_jc terms of the moving
-   slot. With q = 0 this is eq 26 to the bit. The command is a continuous function of (robot
-   states, filter state), so entering or leaving s < s_d switches nothing: after the last
-   obstacle q decays smoothly to 0 (and is snapped to exactly 0 below 1e-12) - the torque
-   changes only as much per period as the state does (tests bound it).
+`bounded` (the default) - the same potential, made safe:
+1. no ṡ at all: the raw push u = σ p_max tanh(½φ²/p_max), slew-limited to max_push_rate (ρ),
+   drives a critically damped third-order filter (s + ω_f)³ whose state is (q, q̇, q̈), exactly
+   discretised. The feed-forward uses q̇ (the true rate of the set point it tracks, so ε_j = 0 in
+   eq 79 w.r.t. that set point) and v̇_jc uses q̈. The follower's own velocity never enters its
+   command through a difference quotient, and range noise is slew-limited and low-passed three
+   times before it reaches a torque;
+2. direction from the scan: σ = ±1 moves the set point sideways AWAY from the side of the
+   leader's axis the obstacle is on (the paper always pushes inward, into an obstacle between
+   the follower and the formation's axis). The side is that of the middle of the obstacle's
+   angular extent (`obstacle_extent`: for a round obstacle the nearest return's side, for a flat
+   face met head-on the side where more of it is, so the follower takes the shorter way). It is
+   re-evaluated while that middle is more than side_deadband off the leader's heading axis and
+   kept otherwise; an encounter that starts dead ahead goes inward, as the paper's;
+3. bounded shift: |u| <= p_max = min(max_separation_shift / K_L, max_bearing_shift / K_ψ,
+   (L_ijd - min_separation) / K_L); the filter's impulse response is >= 0 with unit gain (also
+   sampled), so |q(t)| <= p_max: L_ijd(t) >= min_separation > 0 and |ψ_ijd(t) - ψ_ijd| <=
+   max_bearing_shift at all times (defaults: 1 m, 0.5 m, 30°; p_max = 0.2, 1.17 m sideways);
+4. one law throughout: eqs 26-28 at the moved slot (L_ijd(t), ψ_ijd(t)) plus the feed-forward
+   [ē̇_jo1, ē̇_jo2 / d_j] (eqs 64-65) and the exact extra v̇_jc terms of the moving slot; with
+   q = 0 it is eq 26 to the bit. Entering or leaving s < s_d switches nothing: after the last
+   obstacle u slews to 0, q decays smoothly and is snapped to exactly 0 once |q|, |q̇|, |q̈| <
+   1e-9 (~3 s after the exit), where the command is eq 26's.
+Torque bound: q̈ = h' * u̇ with |u̇| <= ρ, so per control period q̈ changes by at most
+ρ ω_f² c dt (c = ∫|h''| / ω_f³ = 0.620; 0.062 with the defaults at dt = 10 ms), the set point's
+acceleration by 5.83 times that, and the wheel torques of eq 42 by at most (r/2)(m + Ī/(d R))
+× 0.36 m/s² ≈ 0.44 N·m for the paper robot, whatever the scan does (flicker, jumps between
+obstacles, a side change). At the exit itself the measured steps are < 0.05 N·m (tests: < 0.5).
 """
 
 from dataclasses import dataclass
@@ -67,7 +81,7 @@ from formation_ros.core.geometry import RobotState, wrap_angle
 from formation_ros.core.obstacles import Scan
 
 AVOIDANCE_LAWS = ('bounded', 'paper')
-_SNAP = 1e-12  # |q|, |q̇|, |q̈| below this with no obstacle in range: back to exactly eq 26
+_SNAP = 1e-9  # |q|, |q̇|, |q̈| below this with no obstacle in range: back to exactly eq 26
 
 
 def _sign(x: float) -> float:
@@ -79,7 +93,7 @@ class AvoidanceParams:
     """Avoidance law and its gains (Table II) and guards."""
 
     law: str = 'bounded'  # one of AVOIDANCE_LAWS
-    s_d: float = 1.0  # [m] avoid when the nearest return (from the front point) is nearer
+    s_d: float = 1.5  # [m] avoid when the nearest return (from the front point) is nearer
     k_l: float = 5.0  # K_L [m³] (Table II)
     k_psi: float = 1.5  # K_ψ [rad·m²] (Table II)
     s_floor: float = 0.02  # [m] s is taken as >= this in eqs 66, 72 (s -> 0 guard)
@@ -88,6 +102,7 @@ class AvoidanceParams:
     min_separation: float = 0.5  # [m] bounded: L_ijd(t) >= this
     max_bearing_shift: float = math.radians(30.0)  # [rad] bounded: |ψ_ijd(t) - ψ_ijd| <= this
     filter_rate: float = 10.0  # [rad/s] bounded: ω_f of the set-point filter (s + ω_f)³
+    max_push_rate: float = 1.0  # [1/s] bounded: slew limit of the push before the filter
     side_deadband: float = math.radians(2.0)  # [rad] bounded: side kept within this of the axis
 
     def __post_init__(self) -> None:
@@ -95,7 +110,7 @@ class AvoidanceParams:
             raise ValueError(f'law: must be one of {", ".join(AVOIDANCE_LAWS)}, '
                              f'got {self.law!r}')
         for name in ('s_d', 'k_l', 'k_psi', 's_floor', 'max_range_rate', 'max_separation_shift',
-                     'min_separation', 'max_bearing_shift', 'filter_rate'):
+                     'min_separation', 'max_bearing_shift', 'filter_rate', 'max_push_rate'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name}: must be > 0, got {value!r}')
@@ -232,11 +247,6 @@ class SetPoint:
     push: float = 0.0  # q
     law_active: bool = False  # paper: eq 75 in use (s < s_d); bounded: q != 0
 
-    @property
-    def shifted(self) -> bool:
-        """True when the slot differs from the constant one."""
-        return self.law_active
-
 
 def _push_derivatives(slot: Slot, params: AvoidanceParams, q: float, q_dot: float,
                       q_ddot: float, **extra) -> SetPoint:
@@ -359,8 +369,11 @@ def bounded_velocity_command_rate(e: tuple[float, float, float],
                                   e_dot: tuple[float, float, float], sp: SetPoint, v_i: float,
                                   w_i: float, v_i_dot: float, w_i_dot: float,
                                   gains: FollowerGains, d_j: float) -> tuple[float, float]:
-    """d/dt of `bounded_velocity_command`: eq 26-28's rate with ė_jo of eq 63, the terms of the
-    moving slot (∂/∂L_ijd, ∂/∂ψ_ijd) and the feed-forward's rate."""
+    """d/dt of `bounded_velocity_command`.
+
+    Eq 26-28's rate with ė_jo of eq 63, plus the terms of the moving slot (∂/∂L_ijd, ∂/∂ψ_ijd)
+    and the feed-forward's rate.
+    """
     slot = Slot(sp.separation, sp.bearing)
     v_dot, w_dot = velocity_command_rate(e, e_dot, slot, v_i, w_i, v_i_dot, w_i_dot, gains, d_j)
     _, e2, e3 = e
@@ -401,7 +414,9 @@ class Avoidance:
     def reset(self) -> None:
         self._previous: tuple[float, float] | None = None  # (t, s) of the last return
         self._t: float | None = None
+        self._last: SetPoint | None = None  # the set point of instant _t
         self._filter = np.zeros(3)  # q, q̇, q̈
+        self._u = 0.0  # the slew-limited push, the filter's input
         self._side = 0.0  # σ, 0 until the first encounter
         self._matrices: dict[float, np.ndarray] = {}
 
@@ -418,16 +433,23 @@ class Avoidance:
 
     def step(self, t: float, scan: Scan | None, own: RobotState, leader: RobotState,
              slot: Slot) -> SetPoint:
-        """The set point of instant t [s] from this instant's scan (None: nothing seen)."""
+        """The set point of instant t [s] from this instant's scan (None: nothing seen).
+
+        Instants must not go back; the same instant again (a re-sent lockstep step) returns
+        the set point already computed for it, without advancing the state.
+        """
+        if self._t is not None and t == self._t and self._last is not None:
+            return self._last
         if self._t is not None and not t > self._t:
-            raise ValueError(f't: must increase from one instant to the next, got {t} after '
-                             f'{self._t}')
+            raise ValueError(f't: must not go back, got {t} after {self._t}')
         dt = None if self._t is None else t - self._t
         self._t = t
         found = nearest_return(scan) if scan is not None else None
         if self.params.law == 'paper':
-            return self._paper(t, found, own, slot)
-        return self._bounded(dt, scan, found, own, leader, slot)
+            self._last = self._paper(t, found, own, slot)
+        else:
+            self._last = self._bounded(dt, scan, found, own, leader, slot)
+        return self._last
 
     def _paper(self, t: float, found: tuple[float, float] | None, own: RobotState,
                slot: Slot) -> SetPoint:
@@ -473,7 +495,7 @@ class Avoidance:
     def _bounded(self, dt: float | None, scan: Scan | None, found: tuple[float, float] | None,
                  own: RobotState, leader: RobotState, slot: Slot) -> SetPoint:
         p = self.params
-        u = 0.0
+        target = 0.0  # the raw push of this instant
         extra = {}
         if found is not None:
             s, beam = found
@@ -481,26 +503,29 @@ class Avoidance:
             if s < p.s_d:
                 self._side = self._side_of(scan, own, leader, slot)
                 p_max = p.push_limit(slot)
-                u = self._side * p_max * math.tanh(0.5 * potential(s, p) ** 2 / p_max)
-        if u == 0.0 and not np.any(self._filter):
+                target = self._side * p_max * math.tanh(0.5 * potential(s, p) ** 2 / p_max)
+        if target == 0.0 and self._u == 0.0 and not np.any(self._filter):
             self._side = 0.0
             return SetPoint(slot.separation, slot.bearing, **extra)
         if dt is not None:
+            # the push slews at <= max_push_rate: a return that flickers, jumps between
+            # obstacles or changes side moves the filter input continuously
+            step = p.max_push_rate * dt
+            self._u = self._u + min(max(target - self._u, -step), step)
             key = round(dt, 12)  # stamps k dt in seconds differ in their last bits
             matrix = self._matrices.get(key)
             if matrix is None:
                 if len(self._matrices) > 16:
                     self._matrices.clear()
                 matrix = self._matrices.setdefault(key, _filter_matrix(p.filter_rate, key))
-            offset = self._filter - np.array([u, 0.0, 0.0])
-            self._filter = matrix @ offset + np.array([u, 0.0, 0.0])
-        if u == 0.0 and np.all(np.abs(self._filter) < _SNAP):
+            held = np.array([self._u, 0.0, 0.0])
+            self._filter = matrix @ (self._filter - held) + held
+        if target == 0.0 and self._u == 0.0 and np.all(np.abs(self._filter) < _SNAP):
             self._filter = np.zeros(3)
             self._side = 0.0
             return SetPoint(slot.separation, slot.bearing, **extra)
         q, q_dot, q_ddot = (float(x) for x in self._filter)
         return _push_derivatives(slot, p, q, q_dot, q_ddot, law_active=True, **extra)
-
 
     def control(self, sp: SetPoint, separation: float, bearing: float, own: RobotState,
                 leader: RobotState, leader_accel: tuple[float, float], gains: FollowerGains,
@@ -524,4 +549,3 @@ def avoidance_velocity(law: str, e: tuple[float, float, float],
                                              d_j))
     return (*bounded_velocity_command(e, sp, v_i, w_i, gains, d_j),
             *bounded_velocity_command_rate(e, e_dot, sp, v_i, w_i, v_i_dot, w_i_dot, gains, d_j))
-

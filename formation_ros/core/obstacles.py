@@ -19,6 +19,9 @@ pin tangents). The origin inside a filled shape, or on its boundary, is a hit at
 every beam, so with range_min = 0 the scan reads all zeros and with range_min > 0 all -inf. A
 segment seen exactly edge-on hits at its nearer end.
 
+`Scan` is what sensor_msgs/LaserScan carries; `ScanSensor` is the simulated lidar (field of view,
+beams, range limits, seeded Gaussian range noise) that makes one from a robot's pose.
+
 `clearance` is the signed distance from a point to the nearest obstacle surface (negative inside a
 circle or polygon). A robot body (`RobotBody`) is the capsule swept by a disc of `radius` along the
 segment from base_link (rear-axle midpoint) to the front point: with the default radius 0.25 m it
@@ -159,8 +162,7 @@ class Segment:
 
 @dataclass(frozen=True)
 class Polygon:
-    """A filled simple polygon; the last vertex joins the first (a repeated first vertex is
-    dropped)."""
+    """A filled simple polygon; the last vertex joins the first (a repeated one is dropped)."""
 
     vertices: tuple[Point, ...]  # [m], either winding
 
@@ -168,7 +170,7 @@ class Polygon:
         points = [_finite_point(v, f'vertices[{i}]') for i, v in enumerate(self.vertices)]
         if len(points) > 1 and points[-1] == points[0]:
             points.pop()
-        distinct = {p for p in points}
+        distinct = set(points)
         if len(distinct) < 3:
             raise ValueError(f'vertices: a polygon needs >= 3 distinct vertices, got '
                              f'{len(distinct)}')
@@ -235,8 +237,11 @@ class Polygon:
         return -distance if distance > 0.0 and self._odd_crossings(p) else distance
 
     def segment_distance(self, a: Point, b: Point) -> float:
-        """Distance from segment ab to the polygon; when they overlap, minus the depth of the
-        deeper end inside (0 when neither end is): <= 0, a lower bound on the overlap."""
+        """Distance from segment ab to the polygon.
+
+        When they overlap: minus the depth of the deeper end inside (0 when neither end is),
+        so <= 0 and a lower bound on the overlap.
+        """
         signed_a, signed_b = self.signed_distance(a), self.signed_distance(b)
         depth = max(-signed_a, -signed_b, 0.0)
         if depth > 0.0 or signed_a == 0.0 or signed_b == 0.0:
@@ -258,6 +263,26 @@ Shape = Circle | Segment | Polygon
 def _shoelace(points: Sequence[Point]) -> float:
     n = len(points)
     return 0.5 * sum(_cross(*points[i], *points[(i + 1) % n]) for i in range(n))
+
+
+def bounding_circle(shape: Shape) -> tuple[Point, float]:
+    """(centre, radius) of a circle that contains the shape."""
+    if isinstance(shape, Circle):
+        return shape.center, shape.radius
+    cached = shape.__dict__.get('_bounds')
+    if cached is None:
+        points = (shape.a, shape.b) if isinstance(shape, Segment) else shape.vertices
+        cx = sum(p[0] for p in points) / len(points)
+        cy = sum(p[1] for p in points) / len(points)
+        cached = ((cx, cy), max(math.hypot(p[0] - cx, p[1] - cy) for p in points))
+        shape.__dict__['_bounds'] = cached  # a cache on a frozen shape, not a field
+    return cached
+
+
+def _bound_distance(shape: Shape, point: Point) -> float:
+    """A lower bound of the distance from point to the shape (<= 0 near or inside it)."""
+    centre, radius = bounding_circle(shape)
+    return math.hypot(point[0] - centre[0], point[1] - centre[1]) - radius
 
 
 def _ray_segments(origin: Point, directions: np.ndarray, starts: np.ndarray,
@@ -385,19 +410,26 @@ def beam_directions(heading: float, angles: np.ndarray) -> np.ndarray:
 def ray_cast_hits(origin: Point, heading: float, angles: Sequence[float] | np.ndarray,
                   obstacles: Sequence['Obstacle | Shape'], t: float = 0.0,
                   range_min: float = 0.0, range_max: float = math.inf,
-                  detected_at: Sequence[float | None] | None = None
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """(ranges, index): `ray_cast` and, per beam, the obstacle it returns from (-1: none)."""
+                  detected_at: Sequence[float | None] | None = None,
+                  cull: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(ranges, index): `ray_cast` and, per beam, the obstacle it returns from (-1: none).
+
+    Shapes whose bounding circle lies wholly beyond `cull` [m] (default: range_max) from the
+    origin are not cast (they could only give misses).
+    """
     if not (range_min >= 0.0 and range_max > range_min):
         raise ValueError(f'range_max: need 0 <= range_min < range_max, got '
                          f'[{range_min}, {range_max}]')
     directions = beam_directions(heading, np.asarray(angles, dtype=float))
-    shapes = shapes_at(obstacles, t, detected_at)
+    reach = range_max if cull is None else cull
+    shapes = [(k, shape) for k, shape in enumerate(shapes_at(obstacles, t, detected_at))
+              if _bound_distance(shape, origin) <= reach]
     if not shapes:
         return np.full(len(directions), np.inf), np.full(len(directions), -1)
-    all_hits = np.stack([shape.ray_distances(origin, directions) for shape in shapes])
-    index = np.argmin(all_hits, axis=0)
-    distances = all_hits[index, np.arange(len(directions))]
+    all_hits = np.stack([shape.ray_distances(origin, directions) for _, shape in shapes])
+    nearest = np.argmin(all_hits, axis=0)
+    distances = all_hits[nearest, np.arange(len(directions))]
+    index = np.array([k for k, _ in shapes])[nearest]
     index = np.where(distances <= range_max, index, -1)
     ranges = np.where(distances <= range_max, distances, np.inf)
     ranges = np.where(ranges < range_min, -np.inf, ranges)
@@ -442,8 +474,16 @@ def body_clearance(state: RobotState, body: RobotBody, obstacles: Sequence['Obst
                    t: float = 0.0, detected_at: Sequence[float | None] | None = None) -> float:
     """Gap [m] between the robot's capsule and the nearest obstacle (<= 0: contact; inf: none)."""
     a, b = body.core(state)
-    return min((shape.segment_distance(a, b) - body.radius
-                for shape in shapes_at(obstacles, t, detected_at)), default=math.inf)
+    shapes = shapes_at(obstacles, t, detected_at)
+    # bounding circles give lower bounds: only shapes that could be the nearest are measured
+    bounds = sorted((point_segment_distance(centre, a, b) - radius, k)
+                    for k, (centre, radius) in enumerate(map(bounding_circle, shapes)))
+    best = math.inf
+    for bound, k in bounds:
+        if bound >= best:
+            break
+        best = min(best, shapes[k].segment_distance(a, b))
+    return best - body.radius
 
 
 def check_initial_poses(poses: Mapping[str, RobotState], obstacles: Sequence['Obstacle | Shape'],
@@ -521,8 +561,11 @@ class ObstacleField:
 
 @dataclass(frozen=True)
 class Scan:
-    """A planar scan from the robot's front point: beam k at angle_min + k angle_increment [rad]
-    relative to the heading (CCW positive), ranges [m] coded as in REP 117 (see module doc)."""
+    """A planar scan from the robot's front point (what sensor_msgs/LaserScan carries).
+
+    Beam k is at angle_min + k angle_increment [rad] relative to the heading (CCW positive);
+    ranges [m] are coded as in REP 117 (see the module doc).
+    """
 
     angle_min: float  # [rad]
     angle_increment: float  # [rad]
@@ -538,12 +581,28 @@ class Scan:
             raise ValueError(f'range_max: need 0 <= range_min < range_max, got '
                              f'[{self.range_min}, {self.range_max}]')
         if not isinstance(self.ranges, tuple):
-            object.__setattr__(self, 'ranges', tuple(np.asarray(self.ranges, dtype=float).tolist()))
+            ranges = np.asarray(self.ranges, dtype=float)
+            object.__setattr__(self, 'ranges', tuple(ranges.tolist()))
 
     @property
     def angles(self) -> np.ndarray:
         """Beam angles [rad] relative to the heading."""
         return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
+
+
+def _float32(value: float) -> float:
+    return float(np.float32(value))
+
+
+def as_laser_scan(scan: Scan) -> Scan:
+    """The scan as sensor_msgs/LaserScan carries it: every field rounded to float32.
+
+    The simulated lidar reports this, so that a controller fed by the pure core sees exactly
+    what one fed over ROS topics sees.
+    """
+    return Scan(_float32(scan.angle_min), _float32(scan.angle_increment),
+                tuple(np.asarray(scan.ranges, dtype=np.float32).astype(float).tolist()),
+                _float32(scan.range_min), _float32(scan.range_max))
 
 
 def _stable_key(name: str) -> int:
@@ -607,7 +666,9 @@ class ScanSensor:
               robot: str = '', stamp_ns: int = 0) -> tuple[Scan, np.ndarray]:
         """(the scan, the obstacle index each beam returns from or -1) of a robot at `state`."""
         origin = state.front_point(front_offset)
-        distances, index = ray_cast_hits(origin, state.yaw, self.angles, shapes)
+        # noise can bring a return from just beyond range_max into it: cull 10 σ further out
+        distances, index = ray_cast_hits(origin, state.yaw, self.angles, shapes,
+                                         cull=self.range_max + 10.0 * self.noise_std)
         if self.noise_std > 0.0:
             rng = np.random.default_rng([self.seed, _stable_key(robot), int(stamp_ns)])
             noise = rng.normal(0.0, self.noise_std, len(distances))
@@ -617,5 +678,5 @@ class ScanSensor:
         index = np.where(seen, index, -1)
         ranges = np.where(seen, distances, np.inf)
         ranges = np.where(ranges < self.range_min, -np.inf, ranges)
-        return Scan(self.angle_min, self.angle_increment, tuple(ranges.tolist()), self.range_min,
-                    self.range_max), index
+        return as_laser_scan(Scan(self.angle_min, self.angle_increment, tuple(ranges.tolist()),
+                                  self.range_min, self.range_max)), index

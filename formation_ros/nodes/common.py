@@ -14,7 +14,8 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
+                       ReliabilityPolicy)
 from std_msgs.msg import String
 
 from formation_ros.conversions import Frames, WheelJoints
@@ -34,12 +35,20 @@ READY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 READY_LISTENER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                                 reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# The obstacles node publishes the obstacles here (visualization_msgs/MarkerArray).
+OBSTACLES_TOPIC = '/formation/obstacles'
 # The recorder reports here the stamp up to which it has written every topic.
 PROGRESS_TOPIC = '/formation/recorded'
 _READY_POLL = 0.02  # [s] steady time between checks of the subscriptions' matches
 _SPIN_TIMEOUT = 0.1  # [s]
 _UNMATCHED_LOG_PERIOD = 2.0  # [s]
 EXECUTOR_ENV = 'FORMATION_EXECUTOR'
+
+
+def scan_qos(lockstep: bool) -> QoSProfile:
+    """QoS of `scan` subscriptions: reliable in lockstep (no scan may be lost), sensor-data (best
+    effort, which also matches a reliable publisher) in realtime, as real lidars publish."""
+    return STATE_QOS if lockstep else qos_profile_sensor_data
 
 
 def robot_name(node: Node) -> str:

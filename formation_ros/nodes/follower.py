@@ -12,15 +12,17 @@ from typing import Sequence
 
 from nav_msgs.msg import Odometry
 from rclpy.time import Time
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, LaserScan
 
-from formation_ros.conversions import CommandError, robot_state
+from formation_ros.conversions import CommandError, robot_state, scan_from_message
 from formation_ros.conversions import torque_from_message
+from formation_ros.core.avoidance import Avoidance
 from formation_ros.core.follower import FollowerController, Slot
-from formation_ros.nodes.common import finish_setup, run_node, STATE_QOS
-from formation_ros.nodes.controller import ControllerNode, stamp_of
-from formation_ros.params import (build, declare_float, declare_follower_gains, declare_model,
-                                  declare_string, ParameterError)
+from formation_ros.core.timing import seconds
+from formation_ros.nodes.common import finish_setup, run_node, scan_qos, STATE_QOS
+from formation_ros.nodes.controller import ControllerNode, stamp_of, WARN_PERIOD
+from formation_ros.params import (build, declare_avoidance, declare_float, declare_follower_gains,
+                                  declare_model, declare_string, ParameterError)
 
 DEFAULT_BEARING = math.pi  # [rad] directly behind the leader: a column
 
@@ -52,20 +54,27 @@ class FollowerNode(ControllerNode):
             'directly behind, +2.094 (120 deg) rear left, -2.094 rear right.', -3.15, 3.15))
         gains = declare_follower_gains(self)
         leader_model = declare_model(self, 'leader_model.', self.model)
+        avoidance = declare_avoidance(self)
         self.controller = FollowerController(self.model, leader_model, gains, slot,
-                                             self.make_law(gains.k4))
+                                             self.make_law(gains.k4),
+                                             Avoidance(avoidance) if avoidance else None)
         self.leader_timeout = declare_float(
             self, 'leader_timeout', 0.5, 'realtime: brake once the leader\'s data is older than '
             'this [s].', 1e-3, 1e3)
-        self.pending: dict[int, list] = {}  # lockstep: stamp -> [odom, leader state, torque]
-        self.latest: list = [None, None]  # realtime: leader state, torque
+        # lockstep: stamp -> [odom, leader state, leader torque(, scan)]
+        self.pending: dict[int, list] = {}
+        self.inputs = 4 if avoidance else 3
+        self.latest: list = [None, None, None]  # realtime: leader state, torque, scan
         self.latest_time: list[Time | None] = [None, None]
         self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
         self.create_subscription(Odometry, f'{self.leader_ns}/formation/state',
                                  lambda msg: self.on_leader(msg, 1), STATE_QOS)
         self.create_subscription(JointState, f'{self.leader_ns}/wheel_torques',
                                  lambda msg: self.on_leader(msg, 2), STATE_QOS)
-        finish_setup(self)
+        if avoidance:
+            self.create_subscription(LaserScan, 'scan', self.on_scan, scan_qos(self.lockstep))
+        self.scan_time: Time | None = None
+        finish_setup(self, optional=() if self.lockstep else (self.resolve_topic_name('scan'),))
 
     def on_odom(self, msg: Odometry) -> None:
         stamp = stamp_of(msg)
@@ -86,7 +95,7 @@ class FollowerNode(ControllerNode):
         if age > self.leader_timeout:
             self.brake(stamp, msg, f'leader {self.leader_ns} silent for {age:.2f} s')
             return
-        self.control(stamp, msg, *self.latest)
+        self.control(stamp, msg, self.latest[0], self.latest[1], self.fresh_scan())
 
     def on_leader(self, msg: Odometry | JointState, slot: int) -> None:
         if not self.lockstep:
@@ -97,17 +106,32 @@ class FollowerNode(ControllerNode):
         if self.sent_stamp is None or stamp > self.sent_stamp:
             self.join(stamp, slot, msg)
 
+    def on_scan(self, msg: LaserScan) -> None:
+        if not self.lockstep:
+            self.latest[2], self.scan_time = msg, self.get_clock().now()
+            return
+        stamp = stamp_of(msg)
+        if self.sent_stamp is None or stamp > self.sent_stamp:
+            self.join(stamp, 3, msg)
+
+    def fresh_scan(self) -> LaserScan | None:
+        """realtime: the latest scan, unless older than leader_timeout (then nothing is seen)."""
+        if self.scan_time is None:
+            return None
+        age = (self.get_clock().now() - self.scan_time).nanoseconds * 1e-9
+        return self.latest[2] if age <= self.leader_timeout else None
+
     def join(self, stamp: int, slot: int, msg: object) -> None:
-        """lockstep: collect the inputs of one instant; control once all three are in."""
-        inputs = self.pending.setdefault(stamp, [None, None, None])
+        """lockstep: collect the inputs of one instant; control once all of them are in."""
+        inputs = self.pending.setdefault(stamp, [None] * self.inputs)
         inputs[slot] = msg
         if all(item is not None for item in inputs):
             for old in [key for key in self.pending if key <= stamp]:
                 del self.pending[old]
             self.control(stamp, *inputs)
 
-    def control(self, stamp: int, odom: Odometry, leader_msg: Odometry,
-                torque_msg: JointState) -> None:
+    def control(self, stamp: int, odom: Odometry, leader_msg: Odometry, torque_msg: JointState,
+                scan_msg: LaserScan | None = None) -> None:
         own, leader = robot_state(odom), robot_state(leader_msg)
         if not own.is_finite():
             self.brake(stamp, odom, 'odometry is not finite')
@@ -120,7 +144,12 @@ class FollowerNode(ControllerNode):
         except CommandError as error:
             self.brake(stamp, odom, f'leader {self.leader_ns} wheel_torques unusable ({error})')
             return
-        output = self.controller.update(own, leader, torque)
+        try:
+            scan = scan_from_message(scan_msg) if scan_msg is not None else None
+        except ValueError as error:
+            self.get_logger().warning(f'scan ignored ({error})', throttle_duration_sec=WARN_PERIOD)
+            scan = None
+        output = self.controller.update(own, leader, torque, scan, seconds(stamp))
         self.publish_outputs(stamp, output.command, odom, [
             self.target(output.target, stamp), *self.learning(self.controller.law, stamp)])
 

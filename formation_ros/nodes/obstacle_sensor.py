@@ -18,12 +18,10 @@ from visualization_msgs.msg import MarkerArray
 
 from formation_ros.conversions import fill_scan, obstacles_from_message, robot_state
 from formation_ros.core.obstacles import Scan, ScanSensor
-from formation_ros.nodes.common import declare_common, finish_setup, robot_name, run_node
-from formation_ros.nodes.common import STATE_QOS
+from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC, robot_name,
+                                        run_node, STATE_QOS)
 from formation_ros.nodes.controller import stamp_of, WARN_PERIOD
 from formation_ros.params import build, declare_float, declare_int
-
-OBSTACLES_TOPIC = '/formation/obstacles'
 
 
 def declare_sensor(node: Node, prefix: str = '') -> ScanSensor:

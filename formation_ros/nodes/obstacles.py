@@ -25,9 +25,10 @@ from formation_ros.conversions import fill_obstacles, ns_from_time, robot_state
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import ObstacleField
 from formation_ros.core.timing import period_ns, seconds
-from formation_ros.nodes.common import declare_common, finish_setup, run_node, STATE_QOS
+from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC, run_node,
+                                        STATE_QOS)
 from formation_ros.nodes.controller import stamp_of
-from formation_ros.nodes.obstacle_sensor import declare_sensor, OBSTACLES_TOPIC
+from formation_ros.nodes.obstacle_sensor import declare_sensor
 from formation_ros.orchestrator.scenario import parse_obstacles, ScenarioError
 from formation_ros.params import declare_float, declare_floats, declare_string, declare_strings
 from formation_ros.params import ParameterError

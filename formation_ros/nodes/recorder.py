@@ -24,9 +24,10 @@ from rosbags.rosbag2.writer import Connection
 from rosbags.typesys import get_typestore, Stores
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, LaserScan
+from visualization_msgs.msg import MarkerArray
 
-from formation_ros.nodes.common import (declare_common, finish_setup, PROGRESS_TOPIC, run_node,
-                                        STATE_QOS)
+from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC,
+                                        PROGRESS_TOPIC, run_node, scan_qos, STATE_QOS)
 from formation_ros.params import declare_string, declare_strings, ParameterError
 
 # The topics of each robot (SPEC.md) and their types; `scan` is recorded where it is published.
@@ -42,11 +43,13 @@ def message_type_name(msg_class: type) -> str:
     return f'{msg_class.__module__.split(".")[0]}/msg/{msg_class.__name__}'
 
 
-def cdr_stamp_ns(data: bytes) -> int:
-    """The header stamp (or builtin_interfaces/Time) that opens a CDR-serialised message."""
+def cdr_stamp_ns(data: bytes, offset: int = 4) -> int:
+    """The stamp at `offset` of a CDR-serialised message: 4 (after the encapsulation header) for
+    a message that opens with a header or builtin_interfaces/Time, 8 for an array of such
+    (MarkerArray: its first marker's header follows the sequence length)."""
     order = 'little' if data[1] == 1 else 'big'
-    return (int.from_bytes(data[4:8], order, signed=True) * 1_000_000_000
-            + int.from_bytes(data[8:12], order))
+    return (int.from_bytes(data[offset:offset + 4], order, signed=True) * 1_000_000_000
+            + int.from_bytes(data[offset + 4:offset + 8], order))
 
 
 def bag_qos(profile: QoSProfile) -> Qos:
@@ -68,6 +71,7 @@ class Channel:
 
     topic: str
     msg_class: type
+    stamp_offset: int = 4  # where cdr_stamp_ns finds the stamp
     connection: Connection | None = None
     latest: int = -1  # stamp of the last message written
     count: int = 0
@@ -97,22 +101,25 @@ class RecorderNode(Node):
         for robot in robots:
             for name, msg_class in ROBOT_TOPICS.items():
                 self.subscribe(f'/{robot.strip("/")}/{name}', msg_class)
+        self.subscribe(OBSTACLES_TOPIC, MarkerArray)
         if self.lockstep:
             self.subscribe('/clock', Clock)
         self.progress_pub = self.create_publisher(Clock, PROGRESS_TOPIC, STATE_QOS)
         self.recorded_through = -1
         self.behind = 0  # channels still at recorded_through (progress is rechecked at 0)
         finish_setup(self, optional=[channel.topic for channel in self.channels
-                                     if channel.topic.endswith(OPTIONAL_TOPICS)])
+                                     if channel.topic.endswith(OPTIONAL_TOPICS)
+                                     or channel.topic == OBSTACLES_TOPIC])
 
     def subscribe(self, topic: str, msg_class: type) -> None:
-        channel = Channel(topic, msg_class)
+        channel = Channel(topic, msg_class, 8 if msg_class is MarkerArray else 4)
         self.channels.append(channel)
-        self.create_subscription(msg_class, topic, lambda data: self.record(channel, data),
-                                 STATE_QOS, raw=True)
+        qos = scan_qos(self.lockstep) if msg_class is LaserScan else STATE_QOS
+        self.create_subscription(msg_class, topic, lambda data: self.record(channel, data), qos,
+                                 raw=True)
 
     def record(self, channel: Channel, data: bytes) -> None:
-        stamp = cdr_stamp_ns(data)
+        stamp = cdr_stamp_ns(data, channel.stamp_offset)
         if self.lockstep:
             if stamp <= channel.latest:
                 return  # an instant re-sent by the orchestrator

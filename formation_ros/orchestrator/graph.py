@@ -88,7 +88,8 @@ def controller_node(scenario: Scenario, robot: RobotSpec) -> NodeSpec:
         return NodeSpec(robot.name, 'leader', parameters)
     gains = robot.follower_gains
     parameters.update({name: getattr(gains, name) for name in ('k1', 'k2', 'k3', 'k4', 'kv')})
-    parameters.update(avoidance_parameters(robot.avoidance if robot.sensor else None))
+    avoids = robot in scenario.lidar_robots()
+    parameters.update(avoidance_parameters(robot.avoidance if avoids else None))
     parameters.update({'leader': robot.leader, 'separation': robot.slot.separation,
                        'bearing': robot.slot.bearing,
                        **model_parameters(scenario.robot(robot.leader).model, 'leader_model.')})
@@ -119,18 +120,13 @@ def sensor_parameters(sensor: ScanSensor, prefix: str = '') -> dict:
         'beams', 'seed') else int(getattr(sensor, f.name)) for f in fields(ScanSensor)}
 
 
-def sensing(scenario: Scenario) -> list[RobotSpec]:
-    """The robots that carry a simulated lidar."""
-    return [robot for robot in scenario.robots if robot.sensor]
-
-
 def obstacle_nodes(scenario: Scenario, directory: Path) -> list[NodeSpec]:
     """The obstacle world and one obstacle_sensor per sensing robot (none without obstacles)."""
     if not scenario.obstacles:
         return []
     obstacles_file = directory / 'obstacles.yaml'
     obstacles_file.write_text(yaml.safe_dump({'obstacles': scenario.data['obstacles']}))
-    robots = sensing(scenario)
+    robots = scenario.lidar_robots()
     world = NodeSpec(TEAM, 'obstacles', {
         **clock_parameters(scenario), 'obstacles_file': str(obstacles_file),
         'robots': [robot.name for robot in robots],

@@ -70,14 +70,15 @@ import numpy as np
 import yaml
 
 from formation_ros.core.control import CONTROL_MODES, torque_law
+from formation_ros.core.avoidance import Avoidance, AvoidanceParams
 from formation_ros.core.follower import FollowerController, FollowerGains, Slot
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.leader import LeaderController, LeaderGains
 from formation_ros.core.model import Disturbance, Plant, PlantState, RobotModel
 from formation_ros.core.nn import NNParams
-from formation_ros.core.obstacles import (Circle, DETECTION, Motion, Obstacle, Polygon, Segment,
-                                          Shape)
-from formation_ros.core.team import Controller, TeamMember
+from formation_ros.core.obstacles import (check_initial_poses, Circle, DETECTION, Motion, Obstacle,
+                                          Polygon, RobotBody, ScanSensor, Segment, Shape)
+from formation_ros.core.team import Controller, TeamMember, TeamSimulation
 from formation_ros.core.timing import period_ns
 from formation_ros.core.trajectory import (reference_trajectory, REFERENCE_TYPES,
                                            ReferenceTrajectory)
@@ -90,16 +91,19 @@ CLOCKS = ('lockstep', 'realtime')
 PLANTS = ('sim', 'external')
 
 _TOP_KEYS = ('name', 'dt', 'duration', 'clock', 'physics_substeps', 'transient',
-             'friction_seed', 'defaults', 'robots')
+             'friction_seed', 'defaults', 'robots', 'obstacles', 'sensor', 'body_radius')
 _CHOICES = {'mode': CONTROL_MODES, 'plant': PLANTS}
 _SECTIONS = {'model': RobotModel, 'plant_model': RobotModel, 'leader_gains': LeaderGains,
-             'follower_gains': FollowerGains, 'disturbance': Disturbance, 'nn': NNParams}
+             'follower_gains': FollowerGains, 'disturbance': Disturbance, 'nn': NNParams,
+             'avoidance': AvoidanceParams}
 _BUILTIN = {'mode': 'computed_torque', 'plant': 'sim'}
 _ROLE_KEYS = {'leader': ('reference', 'leader_gains'),
-              'follower': ('leader', 'separation', 'bearing_deg', 'follower_gains')}
+              'follower': ('leader', 'separation', 'bearing_deg', 'follower_gains',
+                           'avoidance')}
 _REQUIRED = {'leader': ('reference',), 'follower': ('leader', 'separation', 'bearing_deg')}
 _ROBOT_KEYS = ('name', 'role', 'pose', 'mode', 'plant', 'model', 'plant_model', 'disturbance',
-               'nn', *_ROLE_KEYS['leader'], *_ROLE_KEYS['follower'])
+               'nn', 'lidar', *_ROLE_KEYS['leader'], *_ROLE_KEYS['follower'])
+NO_AVOIDANCE = 'none'  # avoidance.law of a follower that ignores its scan
 _REFERENCE_PARAMS = {
     'line': ('speed',),
     'turn': ('speed', 'yaw_rate'),
@@ -456,6 +460,8 @@ class RobotSpec:
     plant: str  # sim | external
     reference: ReferenceSpec | None  # leaders
     nn: NNParams = NNParams()  # the network of mode nn
+    lidar: bool = True  # carries a simulated lidar when there are obstacles (obstacle_sensor)
+    avoidance: AvoidanceParams | None = None  # followers with a lidar: how they avoid
 
 
 def _leader_fields(data: Mapping[str, object], path: str, shared: _Shared) -> dict[str, object]:
@@ -471,7 +477,14 @@ def _follower_fields(data: Mapping[str, object], path: str,
     return {'leader': _name(data['leader'], f'{path}.leader'),
             'slot': _built(lambda: Slot(separation, math.radians(bearing)), path),
             'leader_gains': None, 'follower_gains': shared.build('follower_gains', path),
-            'reference': None}
+            'reference': None, 'avoidance': _avoidance(shared, path)}
+
+
+def _avoidance(shared: _Shared, path: str) -> AvoidanceParams | None:
+    section = shared.sections['avoidance']
+    if section.values.get('law') == NO_AVOIDANCE:
+        return None
+    return shared.build('avoidance', path)
 
 
 _ROLE_FIELDS = {'leader': _leader_fields, 'follower': _follower_fields}
@@ -501,7 +514,15 @@ def _robot(value: object, path: str, inherited: _Shared, index: int,
         plant_model=_built(lambda: replace(model, **plant.values), f'{path}.plant_model',
                            plant.origins),
         disturbance=shared.build('disturbance', path), nn=shared.build('nn', path),
-        plant=shared.choices['plant'], **_ROLE_FIELDS[role](data, path, shared))
+        plant=shared.choices['plant'], lidar=_lidar(data, path),
+        **_ROLE_FIELDS[role](data, path, shared))
+
+
+def _lidar(data: Mapping[str, object], path: str) -> bool:
+    value = data.get('lidar', True)
+    if not isinstance(value, bool):
+        _fail(f'{path}.lidar', f'must be true or false, got {_describe(value)}')
+    return value
 
 
 def _names(robots: Sequence[RobotSpec]) -> str:
@@ -576,6 +597,19 @@ class Scenario:
     robots: tuple[RobotSpec, ...]
     source: str  # the file (or label) it was read from
     data: dict = field(repr=False, compare=False)  # the mapping it was parsed from
+    obstacles: tuple[Obstacle, ...] = ()
+    sensor: ScanSensor = ScanSensor()  # the lidar of every robot with `lidar` (obstacles only)
+    body_radius: float = RobotBody.radius  # [m] robot bodies for clearances (obstacles.RobotBody)
+
+    def lidar_robots(self) -> tuple[RobotSpec, ...]:
+        """The robots that carry a lidar: none without obstacles."""
+        return tuple(robot for robot in self.robots if robot.lidar) if self.obstacles else ()
+
+    def simulation(self) -> TeamSimulation:
+        """The scenario stepped by the pure core, obstacles and lidars included."""
+        return TeamSimulation(self.team_members(), self.dt_ns, self.obstacles or None,
+                              self.sensor if self.obstacles else None,
+                              [robot.name for robot in self.lidar_robots()], self.body_radius)
 
     @property
     def dt_ns(self) -> int:
@@ -623,8 +657,9 @@ class Scenario:
         if robot.role == 'leader':
             return LeaderController(robot.model, gains, robot.reference.build(
                 self.reference_start(robot)), law)
+        avoids = robot.avoidance is not None and robot in self.lidar_robots()
         return FollowerController(robot.model, self.robot(robot.leader).model, gains, robot.slot,
-                                  law)
+                                  law, Avoidance(robot.avoidance) if avoids else None)
 
     def team_members(self) -> list[TeamMember]:
         """The scenario as a core TeamSimulation team (every plant must be 'sim')."""
@@ -663,8 +698,36 @@ def parse_scenario(data: object, source: str = '<scenario>') -> Scenario:
         _fail('transient', f'must be < duration = {duration:g}, got {transient:g}')
     clock = _choice(top.get('clock', 'lockstep'), 'clock', CLOCKS)
     substeps = _integer(top.get('physics_substeps', 10), 'physics_substeps', _Range(1))
-    return Scenario(name, dt, duration, clock, substeps, transient, _team(top), source,
-                    deepcopy(top))
+    robots = _team(top)
+    obstacles = parse_obstacles(top.get('obstacles', []))
+    body_radius = _number(top.get('body_radius', RobotBody.radius), 'body_radius', _POSITIVE)
+    _check_start_clear(robots, obstacles, body_radius)
+    return Scenario(name, dt, duration, clock, substeps, transient, robots, source,
+                    deepcopy(top), obstacles, _sensor(top.get('sensor', {})), body_radius)
+
+
+_SENSOR_KEYS = ('fov_deg', 'beams', 'range_min', 'range_max', 'noise_std', 'seed')
+
+
+def _sensor(value: object) -> ScanSensor:
+    data = _mapping(value, 'sensor')
+    _known(data, 'sensor', _SENSOR_KEYS)
+    d = ScanSensor()
+    fov = math.radians(_number(data.get('fov_deg', math.degrees(d.fov)), 'sensor.fov_deg'))
+    numbers = {key: _number(data.get(key, getattr(d, key)), f'sensor.{key}')
+               for key in ('range_min', 'range_max', 'noise_std')}
+    integers = {key: _integer(data.get(key, getattr(d, key)), f'sensor.{key}', _Range(0))
+                for key in ('beams', 'seed')}
+    return _built(lambda: ScanSensor(fov=fov, **numbers, **integers), 'sensor')
+
+
+def _check_start_clear(robots: Sequence[RobotSpec], obstacles: Sequence[Obstacle],
+                       radius: float) -> None:
+    """No robot may start touching an obstacle."""
+    for index, robot in enumerate(robots):
+        body = RobotBody(robot.model.front_offset, radius)
+        _built(lambda: check_initial_poses({robot.name: robot.pose}, obstacles, body),
+               f'robots[{index}].pose')
 
 
 def load_scenario(path: str | Path) -> Scenario:
