@@ -4,6 +4,11 @@ A robot is a namespace with an `odom` topic: `/robot1/odom` is robot1, `/odom` t
 single-robot bag in the root namespace. Samples are placed at their header stamps [ns] (in lockstep
 every message of one instant carries the same stamp). The scenario is the `scenario.yaml` the
 orchestrator keeps in the bag directory; a real robot's bag has none.
+
+/formation/obstacles (visualization_msgs/MarkerArray, recorded in obstacle runs; optional) gives
+the obstacle shapes at each instant, read by conversions.obstacles_from_message and placed at the
+stamp of their markers (every marker of one message carries the instant; a message without
+markers, i.e. no obstacles, at its log time).
 """
 
 from dataclasses import dataclass
@@ -15,10 +20,14 @@ import numpy as np
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.rosbag2.reader import Connection
 from rosbags.serde import SerdeError
+from visualization_msgs.msg import MarkerArray
 
-from formation_ros.conversions import ns_from_time, robot_state, target_pose, WheelJoints
+from formation_ros.conversions import (ns_from_time, obstacles_from_message, robot_state,
+                                       target_pose, WheelJoints)
 from formation_ros.core.geometry import RobotState
+from formation_ros.core.obstacles import Shape
 from formation_ros.core.timing import seconds
+from formation_ros.nodes.common import OBSTACLES_TOPIC
 from formation_ros.nodes.recorder import message_type_name, ROBOT_TOPICS, TYPESTORE
 from formation_ros.orchestrator.run import SCENARIO_FILE
 from formation_ros.orchestrator.scenario import load_scenario, Scenario, ScenarioError
@@ -61,6 +70,18 @@ class RobotData:
 
 
 @dataclass(frozen=True)
+class ObstacleSeries:
+    """/formation/obstacles: every obstacle's shape at each recorded instant, in stamp order."""
+
+    stamps: np.ndarray  # [ns] int64
+    shapes: tuple[tuple[Shape, ...], ...]  # one tuple per stamp; obstacle k is marker k
+
+    def at(self, stamps: np.ndarray) -> np.ndarray:
+        """Index of the latest obstacles at or before each stamp (-1 before the first)."""
+        return np.searchsorted(self.stamps, stamps, side='right') - 1
+
+
+@dataclass(frozen=True)
 class Bag:
     """A bag read for the report."""
 
@@ -70,6 +91,7 @@ class Bag:
     message_counts: dict[str, int]  # per topic, as the bag lists them
     start: int  # [ns] the first odom stamp
     end: int  # [ns] the last odom stamp
+    obstacles: ObstacleSeries | None = None  # None: no /formation/obstacles in the bag
 
     @property
     def duration(self) -> float:
@@ -120,6 +142,18 @@ def _clearance_row(msg: object) -> tuple[float, ...]:
     return (float(valid.min()) if valid.size else float('inf'),)
 
 
+def _obstacles_row(msg: object, log_time: int) -> tuple[int, tuple[Shape, ...]]:
+    """(stamp, shapes) of a /formation/obstacles message; ReportError when it is not one."""
+    stamp = ns_from_time(msg.markers[0].header.stamp) if msg.markers else log_time
+    try:
+        return stamp, tuple(obstacles_from_message(msg))
+    except (ValueError, IndexError) as error:
+        msg = (f'{OBSTACLES_TOPIC}: the message of t = {seconds(stamp):g} s is not a list of '
+               f'obstacles: {error}')
+        raise ReportError(msg) from None
+
+
+OBSTACLES = ('', 'obstacles')  # the (robot, suffix) key of /formation/obstacles
 # The topics the report reads: suffix -> the row of a message (None: no row).
 _ROWS: dict[str, Callable[[object], tuple[float, ...] | None]] = {
     'odom': _pose_row, 'formation/target': target_pose,
@@ -162,10 +196,12 @@ def _wanted(connections: Iterable[Connection]) -> dict[int, tuple[str, str]]:
     """Connection id -> (robot, suffix) of the topics the report reads; checks their types."""
     wanted = {}
     for connection in connections:
-        split = _split_topic(connection.topic)
+        split = OBSTACLES if connection.topic == OBSTACLES_TOPIC else _split_topic(
+            connection.topic)
         if split is None:
             continue
-        expected = message_type_name(ROBOT_TOPICS[split[1]])
+        expected = message_type_name(
+            MarkerArray if split == OBSTACLES else ROBOT_TOPICS[split[1]])
         if connection.msgtype != expected:
             msg = f'{connection.topic}: has type {connection.msgtype}, expected {expected}'
             raise ReportError(msg)
@@ -180,9 +216,12 @@ def _rows(reader: Reader, wanted: dict[int, tuple[str, str]]) -> dict[tuple[str,
     connections = [c for c in reader.connections if c.id in wanted]
     if not connections:
         return rows  # (messages() of no connections would be those of all)
-    for connection, _, raw in reader.messages(connections=connections):
+    for connection, log_time, raw in reader.messages(connections=connections):
         msg = TYPESTORE.deserialize_cdr(raw, connection.msgtype)
         counts[connection.id] += 1
+        if wanted[connection.id] == OBSTACLES:
+            rows[OBSTACLES].append(_obstacles_row(msg, log_time))
+            continue
         row = _ROWS[wanted[connection.id][1]](msg)
         if row is not None:
             rows[wanted[connection.id]].append((ns_from_time(msg.header.stamp), row))
@@ -202,6 +241,14 @@ def _series(rows: list) -> Series | None:
     return Series(stamps[order], np.array([row for _, row in rows], dtype=float)[order])
 
 
+def _obstacles(rows: list) -> ObstacleSeries | None:
+    if not rows:
+        return None
+    order = sorted(range(len(rows)), key=lambda k: rows[k][0])  # stable
+    return ObstacleSeries(np.array([rows[k][0] for k in order], dtype=np.int64),
+                          tuple(rows[k][1] for k in order))
+
+
 def _robots(rows: dict[tuple[str, str], list]) -> dict[str, RobotData]:
     names = sorted({robot for robot, _ in rows}, key=natural_key)
     series = {key: _series(value) for key, value in rows.items()}
@@ -217,8 +264,8 @@ def _robots(rows: dict[tuple[str, str], list]) -> dict[str, RobotData]:
             for name in names}
 
 
-def _read(path: Path) -> tuple[dict[str, RobotData], dict[str, int]]:
-    """The robots' series and the message count of every topic."""
+def _read(path: Path) -> tuple[dict[str, RobotData], ObstacleSeries | None, dict[str, int]]:
+    """The robots' series, the obstacles and the message count of every topic."""
     try:
         with Reader(path) as reader:
             rows = _rows(reader, _wanted(reader.connections))
@@ -226,13 +273,14 @@ def _read(path: Path) -> tuple[dict[str, RobotData], dict[str, int]]:
     except _DAMAGE as error:
         msg = f'cannot read the bag (truncated or corrupt?): {error}'
         raise ReportError(msg) from None
+    obstacles = _obstacles(rows.pop(OBSTACLES, []))
     robots = _robots(rows)
     if not robots:
         odom = message_type_name(ROBOT_TOPICS['odom'])
         msg = (f'no robot odometry (/<robot>/odom, {odom}) in the bag; its topics: '
                f'{", ".join(sorted(counts)) or "none"}')
         raise ReportError(msg)
-    return robots, counts
+    return robots, obstacles, counts
 
 
 def read_bag(path: Path) -> Bag:
@@ -240,9 +288,9 @@ def read_bag(path: Path) -> Bag:
     _check_layout(path)
     scenario = _scenario(path)
     try:
-        robots, counts = _read(path)
+        robots, obstacles, counts = _read(path)
     except ReportError as error:
         msg = f'{path}: {error}'
         raise ReportError(msg) from None
     starts, ends = zip(*((r.odom.stamps[0], r.odom.stamps[-1]) for r in robots.values()))
-    return Bag(path, robots, scenario, counts, int(min(starts)), int(max(ends)))
+    return Bag(path, robots, scenario, counts, int(min(starts)), int(max(ends)), obstacles)

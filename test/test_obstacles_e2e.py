@@ -1,0 +1,64 @@
+"""End to end, through real nodes: the wedge among static and moving obstacles (Paper 1 §V-B).
+
+The node graph (obstacles world, obstacle_sensor per robot, avoiding followers) must compute what
+the pure core computes, bit for bit; the core's record of the same run then gives the clearances
+and errors at every instant.
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from formation_ros.core.metrics import slot_errors
+from formation_ros.orchestrator.scenario import load_scenario
+from run_support import CONFIG, Isolated, isolated_environment, summary
+
+pytestmark = pytest.mark.ros
+RETURN_BOUND = (0.05, math.radians(2.0))  # [m, rad] within the slot after the last obstacle
+BACK_BY = 25.5  # [s] every follower is back in its slot from here to the end (27 s)
+MANEUVER_BOUND = {'bounded': (1.2, math.radians(25.0)),  # [m, rad] worst error while avoiding
+                  'paper': (2.5, math.radians(120.0))}  # the paper's set point is unbounded
+
+
+@pytest.fixture
+def iso(tmp_path: Path):
+    yield from isolated_environment(tmp_path)
+
+
+def with_avoidance(iso: Isolated, config: str, law: str, s_d: float) -> Path:
+    data = yaml.safe_load((CONFIG / config).read_text())
+    data['defaults']['avoidance'] = {'law': law, 's_d': s_d}
+    path = iso.tmp / f'{law}_{config}'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize('config', ['wedge_obstacles.yaml', 'wedge_moving_obstacles.yaml'])
+@pytest.mark.parametrize('law, s_d', [('bounded', 1.5), ('paper', 2.0)])
+def test_followers_avoid_every_obstacle_and_return_to_their_slots(
+        iso: Isolated, config: str, law: str, s_d: float) -> None:
+    scenario_path = with_avoidance(iso, config, law, s_d)
+    run_dir = iso.tmp / 'run'
+    result = iso.formation('run', str(scenario_path), '--composed', '--quiet', '--run-dir',
+                           str(run_dir), timeout=600)
+    assert result.returncode == 0, result.stderr
+
+    scenario = load_scenario(scenario_path)
+    records = scenario.simulation().run(scenario.steps)
+    final = {name: [s.x, s.y, s.yaw, s.v, s.w] for name, s in records[-1].states.items()}
+    assert summary(run_dir)['final_states'] == final, 'the node graph differs from the core'
+
+    for robot in scenario.robots:
+        assert min(r.clearances[robot.name] for r in records) > 0.0, robot.name
+    for robot in scenario.followers():
+        errors = np.abs([slot_errors(r.states[robot.leader], r.states[robot.name], robot.slot,
+                                     robot.model.front_offset) for r in records])
+        back = errors[round(BACK_BY / scenario.dt):]
+        assert np.all(back < RETURN_BOUND), (robot.name, back.max(axis=0))
+        maneuver = errors[round(scenario.transient / scenario.dt):].max(axis=0)  # start-up over
+        assert np.all(maneuver < MANEUVER_BOUND[law]), (robot.name, maneuver)
+    shifted = [r.outputs['robot2'].avoiding for r in records]
+    assert any(shifted), 'F1 never bent its set point: the obstacles missed the formation'
