@@ -4,6 +4,14 @@ Both are seen from the leader's odometry through follower.separation_bearing, th
 controllers use: the measured ones of the follower's front point, the desired ones L_ijd(t),
 ψ_ijd(t) of the target point q_jr it steered that point to (eq 17; they vary during avoidance,
 eq 66). The statistics go into a core FormationMetrics, so the table is the orchestrator's.
+
+Two clearances, which measure different things:
+- scan clearance: the nearest valid lidar return of any robot's `scan` (from its front point);
+- body clearance (only when /formation/obstacles is recorded): per robot, the smallest gap between
+  its body (core.obstacles.RobotBody: a capsule of body_radius around base_link -> front point)
+  and the obstacles where they were at the same instant, core.obstacles.body_clearance of each
+  odom sample and the latest obstacles at or before it; <= 0 means contact. In lockstep it equals
+  the `clearances` the pure core records for the scenario.
 """
 
 from dataclasses import dataclass
@@ -15,12 +23,17 @@ from formation_ros.core.follower import separation_bearing
 from formation_ros.core.geometry import wrap_angle
 from formation_ros.core.metrics import ErrorStats, FollowerMetrics, FormationMetrics
 from formation_ros.core.metrics import leader_tracking_error
+from formation_ros.core.obstacles import body_clearance, RobotBody
 from formation_ros.core.timing import seconds
 from formation_ros.report.bag import Bag, ReportError, RobotData, topic_name
 
 SETTLE_SEPARATION = 0.05  # [m] the band a follower must enter and stay in
 SETTLE_BEARING = math.radians(2.0)  # [rad]
 DEFAULT_FRONT_OFFSET = 0.45  # [m] the paper's d
+DEFAULT_BODY_RADIUS = RobotBody.radius  # [m] 0.25, as scenarios default to
+# A desired separation / bearing further than this from the slot is "bent" (avoidance, eq 66).
+BENT_SEPARATION = 1e-3  # [m]
+BENT_BEARING = math.radians(0.05)  # [rad]
 
 
 @dataclass(frozen=True)
@@ -30,6 +43,7 @@ class Member:
     name: str
     leader: str | None  # the robot it follows; None for a formation leader
     front_offset: float  # d [m]
+    slot: tuple[float, float] | None = None  # (L_ijd [m], ψ_ijd [rad]) from the scenario
 
 
 @dataclass(frozen=True)
@@ -38,6 +52,7 @@ class Team:
 
     members: tuple[Member, ...]
     transient: float  # [s]
+    body_radius: float = DEFAULT_BODY_RADIUS  # [m] of every robot's body (body clearance)
 
     def member(self, name: str) -> Member:
         """The member called `name`."""
@@ -62,16 +77,19 @@ class TeamOptions:
     leaders: tuple[tuple[str, str], ...] = ()  # (follower, leader) pairs
     front_offset: float | None = None  # [m] d of every robot (default DEFAULT_FRONT_OFFSET)
     transient: float | None = None  # [s] (default the scenario's, else a third of the bag)
+    body_radius: float | None = None  # [m] of every robot (default DEFAULT_BODY_RADIUS)
 
 
 def _scenario_team(bag: Bag, options: TeamOptions) -> tuple[Member, ...]:
     given = [flag for flag, value in (('--leader', options.leaders),
-                                      ('--front-offset', options.front_offset)) if value]
+                                      ('--front-offset', options.front_offset),
+                                      ('--body-radius', options.body_radius)) if value]
     if given:
         msg = (f'{" and ".join(given)}: only for a bag without scenario.yaml; '
-               f'{bag.path} has one, which says who follows whom and each d')
+               f'{bag.path} has one, which says who follows whom, each d and the body radius')
         raise ReportError(msg)
-    return tuple(Member(robot.name, robot.leader, robot.model.front_offset)
+    return tuple(Member(robot.name, robot.leader, robot.model.front_offset,
+                        (robot.slot.separation, robot.slot.bearing) if robot.slot else None)
                  for robot in bag.scenario.robots)
 
 
@@ -132,7 +150,9 @@ def team_of(bag: Bag, options: TeamOptions = TeamOptions()) -> Team:
     """The team of a bag: from its scenario.yaml when present, else from the options."""
     members = _scenario_team(bag, options) if bag.scenario else _option_team(bag, options)
     _check_topics(bag, members)
-    return Team(members, _transient(bag, options))
+    radius = bag.scenario.body_radius if bag.scenario else (
+        options.body_radius or DEFAULT_BODY_RADIUS)
+    return Team(members, _transient(bag, options), radius)
 
 
 @dataclass(frozen=True)
@@ -146,6 +166,20 @@ class FollowerSeries:
     bearing_error: np.ndarray  # wrap(ψ_ij - ψ_ijd) [rad]
     desired_separation: np.ndarray  # L_ijd(t) [m]
     desired_bearing: np.ndarray  # ψ_ijd(t) [rad]
+    slot: tuple[float, float]  # (L_ijd [m], ψ_ijd [rad]) without avoidance
+
+    def bent(self) -> np.ndarray:
+        """Per sample: the desired separation or bearing is off the slot (avoidance, eq 66)."""
+        separation = np.abs(self.desired_separation - self.slot[0]) > BENT_SEPARATION
+        bearing = np.abs(np.angle(np.exp(1j * (self.desired_bearing - self.slot[1]))))
+        return separation | (bearing > BENT_BEARING)
+
+    def bent_intervals(self) -> list[tuple[float, float]]:
+        """[s] (first, last) sample time of each run of bent samples: the bends and returns."""
+        bent = np.concatenate(([False], self.bent(), [False])).astype(np.int8)
+        edges = np.flatnonzero(np.diff(bent))
+        return [(float(self.t[start]), float(self.t[stop - 1]))
+                for start, stop in zip(edges[::2], edges[1::2])]
 
     def settle_time(self) -> float | None:
         """When it entered the 0.05 m / 2° band for good [s]; None when it ends outside."""
@@ -180,7 +214,21 @@ def follower_series(bag: Bag, member: Member) -> FollowerSeries:
     t, separation, bearing, desired_separation, desired_bearing = np.array(
         columns, dtype=float).reshape(-1, 5).T
     return FollowerSeries(member.name, member.leader, t, separation, bearing,
-                          desired_separation, desired_bearing)
+                          desired_separation, desired_bearing,
+                          member.slot or _estimated_slot(desired_separation, desired_bearing))
+
+
+def _estimated_slot(separation: np.ndarray, bearing: np.ndarray) -> tuple[float, float]:
+    """The slot of a follower of a bag without scenario: its median desired set-point.
+
+    A follower holds its slot except while avoiding, so the median is the slot when it avoided
+    less than half of the run (the bearing's median is taken around its circular mean).
+    """
+    if not separation.size:
+        return (math.nan, math.nan)
+    mean = float(np.angle(np.mean(np.exp(1j * bearing))))
+    offsets = np.angle(np.exp(1j * (bearing - mean)))
+    return (float(np.median(separation)), wrap_angle(mean + float(np.median(offsets))))
 
 
 def _add_leader(metrics: FormationMetrics, bag: Bag, member: Member) -> None:
@@ -194,7 +242,7 @@ def _add_leader(metrics: FormationMetrics, bag: Bag, member: Member) -> None:
 
 @dataclass(frozen=True)
 class Clearance:
-    """The nearest obstacle any scan saw."""
+    """Scan clearance: the nearest obstacle return any robot's lidar saw (from its front point)."""
 
     scans: int
     distance: float  # [m] inf when no scan had a return
@@ -215,6 +263,44 @@ def clearance(bag: Bag) -> Clearance | None:
                      seconds(int(series.stamps[index]) - bag.start))
 
 
+@dataclass(frozen=True)
+class BodyClearance:
+    """Body clearance of one robot: the smallest gap between its body and any obstacle."""
+
+    distance: float  # [m] <= 0: contact; inf when no instant had obstacles
+    t: float | None  # [s] when it was smallest
+    instants: int  # odom samples measured (those at or after the first obstacles message)
+
+    @property
+    def contact(self) -> bool:
+        return self.distance <= 0.0
+
+
+def body_clearances(bag: Bag, team: Team) -> dict[str, BodyClearance] | None:
+    """Per robot in team order, min over its odom samples of core body_clearance against the
+    obstacles at that instant (the latest /formation/obstacles at or before the sample); None
+    when the bag has no /formation/obstacles."""
+    obstacles = bag.obstacles
+    if obstacles is None:
+        return None
+    result = {}
+    for member in team.members:
+        robot = bag.robots.get(member.name)
+        if robot is None:
+            continue
+        body = RobotBody(member.front_offset, team.body_radius)
+        best, when, count = math.inf, None, 0
+        for row, index in enumerate(obstacles.at(robot.odom.stamps)):
+            if index < 0:
+                continue
+            count += 1
+            gap = body_clearance(robot.pose(row), body, obstacles.shapes[index])
+            if gap < best:
+                best, when = gap, seconds(int(robot.odom.stamps[row]) - bag.start)
+        result[member.name] = BodyClearance(best, when, count)
+    return result
+
+
 def peak_torques(bag: Bag) -> dict[str, float]:
     """Largest |τ| [N·m] of either wheel per robot that commanded torques."""
     return {name: float(np.abs(robot.torques.values).max())
@@ -233,8 +319,9 @@ class Analysis:
     team: Team
     metrics: FormationMetrics
     followers: dict[str, FollowerSeries]
-    clearance: Clearance | None
+    clearance: Clearance | None  # scan clearance
     peak_torques: dict[str, float]
+    body_clearances: dict[str, BodyClearance] | None = None  # None: no obstacles recorded
 
     @property
     def label(self) -> str:
@@ -245,14 +332,44 @@ class Analysis:
         """Per follower, when it entered the 0.05 m / 2° band for good [s]."""
         return {name: series.settle_time() for name, series in self.followers.items()}
 
+    def bent_intervals(self) -> dict[str, list[tuple[float, float]]]:
+        """Per follower, when its desired separation/bearing was off the slot [s]."""
+        return {name: series.bent_intervals() for name, series in self.followers.items()}
+
     def _clearance_line(self) -> str:
         found = self.clearance
+        label = 'scan clearance (nearest lidar return, from the front point)'
         if found is None:
-            return 'minimum clearance to obstacles: no scans in the bag'
+            return f'{label}: no scans in the bag'
         if math.isinf(found.distance):
-            return f'minimum clearance to obstacles: no return in any of {found.scans} scans'
-        return (f'minimum clearance to obstacles: {found.distance:.3f} m ({found.robot} at '
+            return f'{label}: no return in any of {found.scans} scans'
+        return (f'{label}: {found.distance:.3f} m ({found.robot} at '
                 f't = {found.t:.2f} s; {found.scans} scans)')
+
+    def _body_lines(self) -> list[str]:
+        bodies = self.body_clearances
+        label = 'body clearance (gap between robot body and obstacles'
+        if bodies is None:
+            return [f'{label}): no /formation/obstacles in the bag']
+        lines = [f'{label}; body: {self.team.body_radius:g} m around base_link -> front point; '
+                 '<= 0: contact):']
+        for name, found in bodies.items():
+            if math.isinf(found.distance):
+                lines.append(f'  {name:<12}no obstacles ({found.instants} instants)')
+                continue
+            lines.append(f'  {name:<12}{found.distance:.3f} m at t = {found.t:.2f} s'
+                         f'{"  CONTACT" if found.contact else ""}')
+        return lines
+
+    def _bent_lines(self) -> list[str]:
+        intervals = {name: spans for name, spans in self.bent_intervals().items() if spans}
+        if not intervals:
+            return []
+        lines = [f'desired separation/bearing off the slot (> {BENT_SEPARATION:g} m / '
+                 f'{math.degrees(BENT_BEARING):g}°; avoidance):']
+        lines += [f'  {name:<12}' + ', '.join(f'{a:.2f}-{b:.2f} s' for a, b in spans)
+                  for name, spans in intervals.items()]
+        return lines
 
     def table(self) -> str:
         """The orchestrator's table, then settle times, peak torques and clearance."""
@@ -263,19 +380,34 @@ class Analysis:
             lines.append('peak wheel torque |τ| [N·m]: ' + '  '.join(
                 f'{name} {value:.2f}' for name, value in self.peak_torques.items()))
         lines.append(self._clearance_line())
+        lines += self._body_lines()
+        lines += self._bent_lines()
         return '\n'.join(lines)
 
+    def _body_dict(self) -> dict | None:
+        if self.body_clearances is None:
+            return None
+        return {'meaning': 'gap between robot body and obstacles [m], <= 0: contact',
+                'body_radius_m': self.team.body_radius,
+                'robots': {name: {'min_m': None if math.isinf(found.distance) else found.distance,
+                                  't_s': found.t, 'instants': found.instants}
+                           for name, found in self.body_clearances.items()}}
+
     def as_dict(self) -> dict:
-        """JSON-ready: the metrics table, settle times, torques, clearance, team and bag."""
+        """JSON-ready: the metrics table, settle times, torques, clearances, team and bag."""
         found = self.clearance
         return {**self.metrics.as_dict(),
                 'settle_s': self.settle_times(),
                 'settle_band': {'separation_m': SETTLE_SEPARATION,
                                 'bearing_deg': math.degrees(SETTLE_BEARING)},
                 'peak_wheel_torque_nm': self.peak_torques,
-                'clearance': None if found is None else {
+                'scan_clearance': None if found is None else {
+                    'meaning': 'nearest valid lidar return of any scan [m]',
                     'min_m': None if math.isinf(found.distance) else found.distance,
                     'robot': found.robot, 't_s': found.t, 'scans': found.scans},
+                'body_clearance': self._body_dict(),
+                'setpoint_off_slot_s': {name: [list(span) for span in spans]
+                                        for name, spans in self.bent_intervals().items()},
                 'team': {m.name: {'leader': m.leader, 'front_offset_m': m.front_offset}
                          for m in self.team.members},
                 'bag': self.bag.info()}
@@ -294,4 +426,5 @@ def analyse(bag: Bag, team: Team) -> Analysis:
         elif member.name in bag.robots and bag.robots[member.name].target is not None:
             metrics.leaders[member.name] = ErrorStats()
             _add_leader(metrics, bag, member)
-    return Analysis(bag, team, metrics, followers, clearance(bag), peak_torques(bag))
+    return Analysis(bag, team, metrics, followers, clearance(bag), peak_torques(bag),
+                    body_clearances(bag, team))
