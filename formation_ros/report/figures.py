@@ -1,8 +1,11 @@
 """PNG figures like Paper 1's, drawn on matplotlib's Agg canvas (no display needed).
 
-trajectories.png: paths with robot outlines at regular times (Fig. 5/6, 9/10);
+trajectories.png: paths with robot outlines at regular times (Fig. 5/6, 9/10), and the recorded
+  obstacles (/formation/obstacles) faint: a static one where it stands, a moving one where it was
+  at each outline time, its path dotted and its final position outlined (Fig. 15/16);
 separation_errors.png and bearing_errors.png: all followers vs time (Fig. 7/8, 13/14);
-desired_<follower>.png: L_ijd(t) and ψ_ijd(t) of one follower (Fig. 11/12);
+desired_<follower>.png: L_ijd(t) and ψ_ijd(t) of one follower (Fig. 11/12), with the slot dashed
+  and the intervals where the set-point is off the slot (the avoidance bend and return) shaded;
 comparison_trajectories.png and comparison_separation_errors.png: several bags overlaid (Fig. 6).
 """
 
@@ -14,14 +17,15 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Polygon
+from matplotlib.patches import Circle as Disc, Patch, Polygon
 import numpy as np
 
-from formation_ros.core.geometry import RobotState
+from formation_ros.core.geometry import RobotState, wrap_angle
+from formation_ros.core.obstacles import Circle, Segment, Shape
 from formation_ros.core.timing import NS_PER_S
-from formation_ros.report.analysis import (Analysis, FollowerSeries, SETTLE_BEARING,
-                                           SETTLE_SEPARATION)
-from formation_ros.report.bag import RobotData
+from formation_ros.report.analysis import (Analysis, BENT_BEARING, BENT_SEPARATION,
+                                           FollowerSeries, SETTLE_BEARING, SETTLE_SEPARATION)
+from formation_ros.report.bag import ObstacleSeries, RobotData
 
 DPI = 150
 BAG_STYLES = ('-', '--', ':', '-.')  # one line style per bag in comparisons
@@ -29,6 +33,10 @@ SNAPSHOTS = 8  # about this many outlines along a trajectory
 # Robot outline in the body frame [m]: a triangle from behind the rear axle (base_link) to the
 # front point d ahead, as wide as the wheel track.
 _REAR, _HALF_WIDTH = 0.12, 0.2
+_OBSTACLE_COLOR, _OBSTACLE_EDGE = '0.55', '0.3'
+_OBSTACLE_ALPHA = 0.35  # a static obstacle, and a moving one's final position
+_OBSTACLE_TRACE_ALPHA = 0.12  # a moving obstacle at the outline times
+_MOVED = 1e-9  # [m] an obstacle whose anchor moves further than this is drawn as moving
 
 
 def _colors(analyses: Sequence[Analysis]) -> dict[str, str]:
@@ -95,6 +103,78 @@ def _draw_snapshots(ax: Axes, analysis: Analysis, colors: dict[str, str], style:
                               'edgecolor': 'none', 'alpha': 0.7}, zorder=4)
 
 
+def _anchor(shape: Shape) -> tuple[float, float]:
+    """A point that moves with the shape: a circle's centre, else the mean of its corners."""
+    if isinstance(shape, Circle):
+        return shape.center
+    corners = (shape.a, shape.b) if isinstance(shape, Segment) else shape.vertices
+    return tuple(np.mean(np.array(corners), axis=0).tolist())
+
+
+def _shape_patch(shape: Shape, alpha: float, style: str, edge: bool) -> Patch:
+    """A matplotlib patch of an obstacle (a segment as a thick open line)."""
+    common = {'linestyle': style, 'zorder': 0.5}
+    if isinstance(shape, Segment):
+        return Polygon(np.array((shape.a, shape.b)), closed=False, fill=False, linewidth=2.5,
+                       edgecolor=_OBSTACLE_EDGE, alpha=max(alpha, 0.3), **common)
+    edges = {'edgecolor': _OBSTACLE_EDGE if edge else 'none', 'linewidth': 0.8}
+    if isinstance(shape, Circle):
+        return Disc(shape.center, shape.radius, facecolor=(*_rgb(_OBSTACLE_COLOR), alpha),
+                    **edges, **common)
+    return Polygon(np.array(shape.vertices), closed=True,
+                   facecolor=(*_rgb(_OBSTACLE_COLOR), alpha), **edges, **common)
+
+
+def _rgb(grey: str) -> tuple[float, float, float]:
+    return (float(grey),) * 3
+
+
+def _tracks(series: ObstacleSeries) -> list[list[tuple[int, Shape]]]:
+    """Per obstacle (marker index), its (row, shape) in every message that has it."""
+    count = max(map(len, series.shapes), default=0)
+    return [[(row, shapes[k]) for row, shapes in enumerate(series.shapes) if k < len(shapes)]
+            for k in range(count)]
+
+
+def _draw_obstacles(ax: Axes, analysis: Analysis, style: str, period: float,
+                    drawn: set[Shape]) -> bool:
+    """The bag's obstacles (static ones in `drawn` are skipped); True when one moved."""
+    series, bag = analysis.bag.obstacles, analysis.bag
+    if series is None:
+        return False
+    stamps = np.arange(bag.start, bag.end + 1, round(period * NS_PER_S), dtype=np.int64)
+    snapshots = {int(row) for row in series.at(stamps) if row >= 0}
+    any_moving = False
+    for track in _tracks(series):
+        anchors = np.array([_anchor(shape) for _, shape in track])
+        if np.ptp(anchors, axis=0).max() <= _MOVED:
+            if track[-1][1] not in drawn:
+                drawn.add(track[-1][1])
+                ax.add_patch(_shape_patch(track[-1][1], _OBSTACLE_ALPHA, style, edge=True))
+            continue
+        any_moving = True
+        for row, shape in track:
+            if row in snapshots:
+                ax.add_patch(_shape_patch(shape, _OBSTACLE_TRACE_ALPHA, style, edge=False))
+        ax.plot(anchors[:, 0], anchors[:, 1], color=_OBSTACLE_EDGE, linestyle=':',
+                linewidth=1.0, zorder=0.6)
+        ax.add_patch(_shape_patch(track[-1][1], _OBSTACLE_ALPHA, style, edge=True))
+    return any_moving
+
+
+def _obstacle_legend(figure: Figure, moving: bool) -> None:
+    """A legend of the obstacle drawing (its artists carry no labels: the robot legend)."""
+    colour = (*_rgb(_OBSTACLE_COLOR), _OBSTACLE_ALPHA)
+    handles = [Patch(facecolor=colour, edgecolor=_OBSTACLE_EDGE,
+                     label='obstacle' + (' (moving: final position)' if moving else ''))]
+    if moving:
+        handles += [Patch(facecolor=(*_rgb(_OBSTACLE_COLOR), _OBSTACLE_TRACE_ALPHA),
+                          edgecolor='none', label='moving obstacle at outline times'),
+                    Line2D([], [], color=_OBSTACLE_EDGE, linestyle=':',
+                           label='moving obstacle path')]
+    figure.legend(handles=handles, loc='outside right center', fontsize=8, title='obstacles')
+
+
 def _draw_paths(ax: Axes, analysis: Analysis, colors: dict[str, str], style: str,
                 labelled: bool) -> None:
     """base_link paths, and each leader's reference cart (its formation/target) thin dashed."""
@@ -135,8 +215,11 @@ def trajectory_figure(analyses: Sequence[Analysis], path: Path) -> Path:
     figure, (ax,) = _new_figure(8.0, 7.0)
     colors = _colors(analyses)
     period = _snapshot_period(analyses[0].bag.duration)
+    drawn: set[Shape] = set()  # static obstacles already drawn (by an earlier bag)
+    moving = False
     for index, analysis in enumerate(analyses):
         style = BAG_STYLES[index % len(BAG_STYLES)]
+        moving |= _draw_obstacles(ax, analysis, style, period, drawn)
         _draw_paths(ax, analysis, colors, style, labelled=index == 0)
         _draw_snapshots(ax, analysis, colors, style, period, labelled=index == 0)
     ax.set_aspect('equal', adjustable='datalim')
@@ -148,6 +231,8 @@ def trajectory_figure(analyses: Sequence[Analysis], path: Path) -> Path:
                  fontsize=10)
     if len(analyses) > 1:
         _bag_legend(figure, analyses)
+    if any(analysis.bag.obstacles is not None for analysis in analyses):
+        _obstacle_legend(figure, moving)
     figure.legend(loc='outside right upper', fontsize=8, title='robot')
     return _save(figure, path)
 
@@ -208,21 +293,49 @@ def _at_least(ax: Axes, values: np.ndarray, span: float) -> None:
     ax.ticklabel_format(axis='y', useOffset=False)
 
 
+def _shade_bends(axes: Sequence[Axes], series: FollowerSeries) -> bool:
+    """Shade where the set-point is off the slot, half a sample wider each side; True if any."""
+    spans = series.bent_intervals()
+    half = 0.5 * float(np.median(np.diff(series.t))) if series.t.size > 1 else 0.0
+    for ax in axes:
+        for start, stop in spans:
+            ax.axvspan(start - half, stop + half, color='tab:orange', alpha=0.15, linewidth=0,
+                       zorder=0)
+    return bool(spans)
+
+
 def desired_figure(analysis: Analysis, follower: str, path: Path) -> Path:
-    """L_ijd(t) and ψ_ijd(t) of one follower (Fig. 11/12)."""
+    """L_ijd(t) and ψ_ijd(t) of one follower (Fig. 11/12), the slot and the bends shaded."""
     series = analysis.followers[follower]
     figure, (top, bottom) = _new_figure(9.0, 6.0, rows=2)
     color = _colors([analysis])[follower]
-    top.plot(series.t, series.desired_separation, color=color)
-    bottom.plot(series.t, np.degrees(series.desired_bearing), color=color)
+    bearing = np.degrees(series.desired_bearing)
+    top.plot(series.t, series.desired_separation, color=color, label='$L_{ijd}(t)$')
+    bottom.plot(series.t, bearing, color=color, label='$\\psi_{ijd}(t)$')
+    separation_slot, bearing_slot = series.slot
+    if series.t.size:  # the slot's bearing on the branch of the plotted values
+        bearing_slot = series.desired_bearing[0] + wrap_angle(
+            bearing_slot - series.desired_bearing[0])
+    top.axhline(separation_slot, color='0.3', linestyle='--', linewidth=0.8, label='slot')
+    bottom.axhline(math.degrees(bearing_slot), color='0.3', linestyle='--', linewidth=0.8,
+                   label='slot')
+    bent = _shade_bends((top, bottom), series)
     top.set_ylabel('desired separation $L_{ijd}$ [m]')
     bottom.set_ylabel('desired bearing $\\psi_{ijd}$ [deg]')
     _at_least(top, series.desired_separation, 0.5)
-    _at_least(bottom, np.degrees(series.desired_bearing), 20.0)
-    top.set_title(f'Desired separation and bearing of {_role(analysis, follower)}', fontsize=10)
+    _at_least(bottom, bearing, 20.0)
+    shaded = (f'\nshaded: off the slot by > {BENT_SEPARATION:g} m or '
+              f'{math.degrees(BENT_BEARING):g}° (obstacle avoidance: bend and return)'
+              if bent else '')
+    top.set_title(f'Desired separation and bearing of {_role(analysis, follower)}{shaded}',
+                  fontsize=10)
     for ax in (top, bottom):
         ax.set_xlabel('t [s]')
         ax.grid(True, linewidth=0.4, alpha=0.5)
+        handles, _ = ax.get_legend_handles_labels()
+        if bent:
+            handles.append(Patch(color='tab:orange', alpha=0.15, label='off the slot'))
+        ax.legend(handles=handles, fontsize=8, loc='best')
     return _save(figure, path)
 
 
