@@ -5,9 +5,9 @@ import math
 from typing import Sequence
 
 from builtin_interfaces.msg import Time
-import numpy as np
 from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import Odometry
+import numpy as np
 from sensor_msgs.msg import JointState, LaserScan
 from std_msgs.msg import Float64MultiArray, Header
 from visualization_msgs.msg import Marker, MarkerArray

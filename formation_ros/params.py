@@ -186,7 +186,7 @@ def declare_avoidance(node: Node) -> AvoidanceParams | None:
     """avoidance.* parameters (Paper 1 §IV, core.avoidance); None for law 'none'."""
     d = AvoidanceParams()
     law = declare_string(node, 'avoidance.law', 'none', 'Obstacle avoidance from `scan`: '
-                         'none (no scan is read), bounded (this package\'s law) or paper (eqs '
+                         "none (no scan is read), bounded (this package's law) or paper (eqs "
                          '66-75).', (*AVOIDANCE_LAWS, 'none'))
     values = {f.name: declare_float(node, f'avoidance.{f.name}', getattr(d, f.name),
                                     AVOIDANCE_DESCRIPTIONS[f.name], 0.0, 1e6)

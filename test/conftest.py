@@ -74,5 +74,5 @@ def _random_path(rng: np.random.Generator, start: tuple[float, float, float] | N
 
 @pytest.fixture
 def random_path():
-    """Factory: random_path(rng, start=None, v0=None) -> SmoothPath with random smooth v, ω."""
+    """Factory: a function (rng, start=None, v0=None) -> SmoothPath with random smooth v, ω."""
     return _random_path

@@ -8,7 +8,7 @@ import pytest
 
 from formation_ros.core.control import ComputedTorque, Demand, PerfectVelocityTracking
 from formation_ros.core.follower import (
-    formation_error, formation_error_rate, FollowerController, FollowerGains, lyapunov,
+    FollowerController, FollowerGains, formation_error, formation_error_rate, lyapunov,
     separation_bearing, Slot, target_point, velocity_command, velocity_command_rate)
 from formation_ros.core.geometry import rear_from_front, RobotState, to_body_frame, wrap_angle
 from formation_ros.core.model import RobotModel, TorqueCommand, VelocityCommand
@@ -52,7 +52,7 @@ def random_states(rng, count, spread=1.0):
 # ---- eq 21 and its geometry
 
 def test_formation_error_is_the_target_seen_from_the_follower_front_point_eq_20():
-    """eq 21 equals eq 13/20: T_e(θ_j) (q_jr - q_j) with q_jr of eq 17."""
+    """Eq 21 equals eq 13/20: T_e(θ_j) (q_jr - q_j) with q_jr of eq 17."""
     rng = np.random.default_rng(0)
     for slot, leader, follower, _ in random_states(rng, 300, spread=3.0):
         front = follower.front_point(MODEL.front_offset)
@@ -270,8 +270,10 @@ def test_lyapunov_is_eq_29():
 
 
 def test_lyapunov_falls_to_zero_on_a_straight_line_from_many_starts():
-    """Theorem 1 along trajectories (not V̇ < 0 at every state: ERRATA found V̇ > 0 in ~0.65 % of
-    near-formation states, where the |e2| bound of eq 33 fails)."""
+    """Theorem 1 along trajectories, not V̇ < 0 at every state.
+
+    ERRATA found V̇ > 0 in ~0.65 % of near-formation states, where the |e2| bound of eq 33 fails.
+    """
     for slot, offset, dyaw, speed in random_starts(7):
         values, e, _, _ = kinematic_run(slot, offset, dyaw, speed, 0.0, seconds=5.0)
         assert values[0] > 1e-3
@@ -282,9 +284,11 @@ def test_lyapunov_falls_to_zero_on_a_straight_line_from_many_starts():
 
 
 def test_separation_and_bearing_converge_in_a_constant_turn_from_many_starts():
-    """In a turn e_j = 0 is no equilibrium: the follower's heading settles off the leader's (e3
-    of tens of degrees), and k3 (a k3 sin e3 in eq 26) leaves e2 ~ 1e-4 m. Separation and
-    bearing still converge."""
+    """In a turn e_j = 0 is no equilibrium, yet separation and bearing still converge.
+
+    The follower's heading settles off the leader's (e3 of tens of degrees), and k3 (a k3 sin e3
+    in eq 26) leaves e2 ~ 1e-4 m.
+    """
     headings = []
     for index, (slot, offset, dyaw, speed) in enumerate(random_starts(8)):
         yaw_rate = (0.1 + 0.2 * (index % 5) / 4.0) * (1.0 if index % 2 else -1.0)

@@ -148,8 +148,11 @@ OFFSETS = [((dx, dy), dyaw) for dx in (-0.5, 0.0, 0.4) for dy in (-0.4, 0.3)
 @pytest.mark.parametrize('index', range(len(OFFSETS)))
 @pytest.mark.parametrize('v0', [0.0, 1.0])
 def test_leader_with_computed_torque_converges_to_the_cart_on_a_line(index, v0):
-    """The slow mode is ~0.94/s: on a line, the linearised front-point loop is
-    v_r [[-d k2, 1 - d k3], [-k2, -k3]] on (e2, e3), eigenvalues -0.94 and -5.3 at v_r = 1."""
+    """The slow mode is ~0.94/s.
+
+    On a line, the linearised front-point loop is
+    v_r [[-d k2, 1 - d k3], [-k2, -k3]] on (e2, e3), eigenvalues -0.94 and -5.3 at v_r = 1.
+    """
     offset, dyaw = OFFSETS[index]
     cart = straight_line((1.0, 2.0, 0.6), 1.0)
     outputs, _ = run_leader(cart, torque_law('computed_torque', MODEL, GAINS.k4), offset, dyaw,
@@ -170,10 +173,12 @@ def test_leader_with_computed_torque_converges_to_the_cart_on_a_line(index, v0):
 
 @pytest.mark.parametrize('speed, yaw_rate', [(1.0, 0.2), (1.0, -0.5), (5.0, 0.2)])
 def test_leader_in_a_constant_turn_settles_off_the_cart_where_eq_50_predicts(speed, yaw_rate):
-    """With the front point, e = 0 is no equilibrium in a turn (ė2 = -d ω_r there), and eq 51 has
-    no term for it. Setting ė = 0, ω = ω_r in eqs 50-51 gives the steady state
+    """With the front point, e = 0 is no equilibrium in a turn (ė2 = -d ω_r there).
+
+    Eq 51 has no term for it. Setting ė = 0, ω = ω_r in eqs 50-51 gives the steady state
     sin e3 = d ω_r / (v_r + ω_r² k3 / (k1 k2)),  e2 = -k3 sin e3 / k2,  e1 = ω_r e2 / k1:
-    7.2 cm and 5.1° at 1 m/s and 0.2 rad/s."""
+    7.2 cm and 5.1° at 1 m/s and 0.2 rad/s.
+    """
     cart = constant_turn((0.0, 0.0, 0.0), speed, yaw_rate)
     outputs, _ = run_leader(cart, torque_law('computed_torque', MODEL, GAINS.k4), (0.2, 0.1),
                             0.1, speed, seconds=15.0)

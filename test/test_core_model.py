@@ -84,7 +84,7 @@ def test_positive_yaw_torque_pushes_the_right_wheel_harder():
 
 @pytest.mark.parametrize('model', MODELS)
 def test_computed_torque_then_accelerations_returns_u(model):
-    """eq 11 applied to eq 10 gives v̇ = u (eq 12)."""
+    """Eq 11 applied to eq 10 gives v̇ = u (eq 12)."""
     rng = np.random.default_rng(3)
     for u_v, u_w, v, w in rng.uniform(-3.0, 3.0, (200, 4)):
         tau = model.computed_torque(u_v, u_w, v, w)
@@ -266,7 +266,7 @@ def test_plant_saturates_each_wheel_at_max_torque(command, saturated):
     assert plant.applied(command) == saturated
     assert plant.step(START, command, 0.0, 0.05) == plant.step(START, saturated, 0.0, 0.05)
     assert plant.step(START, command, 0.0, 0.05) != plant.step(START, TorqueCommand(29.0, 12.0),
-                                                             0.0, 0.05)
+                                                               0.0, 0.05)
 
 
 def test_plant_passes_torques_within_limits_unchanged():

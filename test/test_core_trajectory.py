@@ -157,7 +157,7 @@ def test_straight_line_moves_along_the_start_heading():
                                         2.0 * math.pi])
 @pytest.mark.parametrize('alpha, max_rate', [(0.5, 0.4), (1.0, 5.0), (0.1, 0.2)])
 def test_acceleration_turn_turns_by_exactly_turn_angle_and_ends_straight(turn_angle, alpha,
-                                                                        max_rate):
+                                                                         max_rate):
     start = (0.5, -1.0, 0.2)
     traj = acceleration_turn(start, 1.0, 1.0, turn_angle, alpha, max_rate)
     end_turn = float(joints(traj)[-1])
@@ -177,8 +177,11 @@ def test_acceleration_turn_turns_by_exactly_turn_angle_and_ends_straight(turn_an
 
 
 def test_acceleration_turn_triangle_profiles_never_fail_on_rounding():
-    """Regression: at peak = sqrt(alpha angle) < max rate the hold time rounded to -1e-16 and
-    Segment() raised 'segment duration must be >= 0' for about half of all angles."""
+    """Regression: triangle profiles (peak = sqrt(alpha angle) < max rate) never fail on rounding.
+
+    The hold time rounded to -1e-16 and Segment() raised 'segment duration must be >= 0' for about
+    half of all angles.
+    """
     for angle in np.linspace(0.05, 3.0, 60):
         for sign in (1.0, -1.0):
             traj = acceleration_turn((0.0, 0.0, 0.0), 1.0, 0.5, sign * angle, 1.0, 10.0)
@@ -209,7 +212,7 @@ def test_acceleration_turn_rejects_non_positive_limits(alpha, max_rate):
 
 def dense(traj: ReferenceTrajectory, end: float, step: float = 2e-3) -> np.ndarray:
     return np.array([(s.x, s.y, s.yaw) for s in (traj.sample(float(t))
-                                                  for t in np.arange(0.0, end, step))])
+                                                 for t in np.arange(0.0, end, step))])
 
 
 def distance_to_line(points: np.ndarray, a, b) -> np.ndarray:

@@ -36,8 +36,15 @@ def with_avoidance(iso: Isolated, config: str, law: str, s_d: float) -> Path:
     return path
 
 
-@pytest.mark.parametrize('config', ['wedge_obstacles.yaml', 'wedge_moving_obstacles.yaml'])
-@pytest.mark.parametrize('law, s_d', [('bounded', 1.5), ('paper', 2.0)])
+CASES = [(config, law, s_d)
+         for config in ('wedge_obstacles.yaml', 'wedge_moving_obstacles.yaml')
+         for law, s_d in (('bounded', 1.5), ('paper', 2.0))]
+# unknown dynamics (issue 5): the NN controllers among the same obstacles
+CASES += [('wedge_nn_obstacles.yaml', 'bounded', 1.5),
+          ('wedge_nn_moving_obstacles.yaml', 'bounded', 1.5)]
+
+
+@pytest.mark.parametrize('config, law, s_d', CASES)
 def test_followers_avoid_every_obstacle_and_return_to_their_slots(
         iso: Isolated, config: str, law: str, s_d: float) -> None:
     scenario_path = with_avoidance(iso, config, law, s_d)

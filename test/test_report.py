@@ -1,7 +1,12 @@
-"""`formation report`: metrics and figures from a recorded lockstep wedge, and its errors."""
+"""`formation report`: metrics and figures from a recorded lockstep wedge, and its errors.
+
+Also a recorded run with obstacles (wedge_obstacles.yaml, composed): the body clearance the report
+computes from /formation/obstacles and odom equals what the pure core records for the scenario.
+"""
 
 from collections import Counter
 import contextlib
+import dataclasses
 import io
 import json
 import math
@@ -18,11 +23,17 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
 
-from formation_ros.conversions import Frames, odometry_message, time_from_ns
+from formation_ros.conversions import fill_obstacles, Frames, odometry_message, time_from_ns
 from formation_ros.core.geometry import RobotState, yaw_from_quaternion
+from formation_ros.core.obstacles import Circle, Segment
 from formation_ros.nodes.recorder import message_type_name
 from formation_ros.orchestrator.cli import main
+from formation_ros.orchestrator.scenario import load_scenario
+from formation_ros.report.analysis import analyse, team_of
+from formation_ros.report.bag import read_bag
+from formation_ros.report.figures import trajectory_figure
 from run_support import CONFIG, Isolated, kill_domain, ros_environment
 
 pytestmark = pytest.mark.ros
@@ -99,7 +110,9 @@ def test_run_report_metrics_equal_the_orchestrators_table(recorded: Recorded) ->
     assert list(metrics['leaders']) == ['robot1']
     assert set(metrics['settle_s']) == set(ROBOTS[1:])
     assert all(0.0 <= t < 2.0 for t in metrics['settle_s'].values()), metrics['settle_s']
-    assert metrics['clearance'] is None  # no scans in this scenario
+    assert metrics['scan_clearance'] is None  # no scans in this scenario
+    assert metrics['body_clearance'] is None  # nor obstacles
+    assert metrics['setpoint_off_slot_s'] == {name: [] for name in ROBOTS[1:]}
     assert metrics['bag']['scenario'] == 'wedge' and metrics['compare'] == []
 
 
@@ -224,9 +237,14 @@ def test_clearance_is_the_nearest_scan_return_of_a_root_namespace_robot(
         messages.append(('/scan', msg))
     code, stdout, stderr = report(str(write_bag(tmp_path / 'bag', messages)))
     assert code == 0, stderr
-    clearance = json.loads((tmp_path / 'report' / 'metrics.json').read_text())['clearance']
+    metrics = json.loads((tmp_path / 'report' / 'metrics.json').read_text())
+    clearance = metrics['scan_clearance']
+    assert clearance.pop('meaning').startswith('nearest valid lidar return')
     assert clearance == {'min_m': nearest, 'robot': '/', 't_s': t, 'scans': 2}
-    assert f'minimum clearance to obstacles: {line}' in stdout
+    assert f'scan clearance (nearest lidar return, from the front point): {line}' in stdout
+    assert metrics['body_clearance'] is None  # a lidar but no /formation/obstacles
+    assert 'body clearance (gap between robot body and obstacles): no /formation/obstacles' in (
+        stdout)
 
 
 def _truncated(recorded: Recorded, tmp_path: Path) -> list[str]:
@@ -259,6 +277,15 @@ def _leader_missing(recorded: Recorded, tmp_path: Path) -> list[str]:
     return [str(without_scenario(recorded, tmp_path)), *leaders]
 
 
+def _bad_obstacles(recorded: Recorded, tmp_path: Path) -> list[str]:
+    frames = Frames('world', 'base_link')
+    obstacles = fill_obstacles(MarkerArray(), [Circle((2.0, 0.0), 0.5)], 10_000_000, 'world')
+    obstacles.markers[0].ns = 'cube'
+    return [str(write_bag(tmp_path / 'bag', [
+        ('/odom', odometry_message(RobotState(0.0, 0.0, 0.0), 0, frames)),
+        ('/formation/obstacles', obstacles)]))]
+
+
 ERROR_CASES: dict[str, tuple[Callable[[Recorded, Path], list[str]], tuple[str, ...]]] = {
     'missing bag directory': (lambda r, tmp: [str(tmp / 'nothing')],
                               ('nothing', 'no such bag directory')),
@@ -276,6 +303,12 @@ ERROR_CASES: dict[str, tuple[Callable[[Recorded, Path], list[str]], tuple[str, .
     '--leader with a scenario': (lambda r, tmp: [str(r.wedge / 'bag'), '--out', str(tmp / 'o'),
                                                  '--leader', 'robot2=robot1'],
                                  ('--leader', 'only for a bag without scenario.yaml')),
+    '--body-radius with a scenario': (lambda r, tmp: [str(r.wedge / 'bag'), '--out',
+                                                      str(tmp / 'o'), '--body-radius', '0.3'],
+                                      ('--body-radius', 'only for a bag without scenario.yaml')),
+    'not obstacles on /formation/obstacles': (_bad_obstacles, (
+        '/formation/obstacles: the message of t = 0.01 s is not a list of obstacles',
+        "unknown obstacle kind 'cube'")),
 }
 
 
@@ -300,3 +333,127 @@ def test_a_truncated_bag_fails_cleanly_as_a_process(recorded: Recorded, tmp_path
 def test_run_refuses_report_without_a_bag(capsys: pytest.CaptureFixture) -> None:
     assert main(['run', str(CONFIG / 'wedge.yaml'), '--no-record', '--report']) == 2
     assert '--report needs the bag' in capsys.readouterr().err
+
+
+# ---- obstacles: body clearance, obstacle drawing and the avoidance bends
+
+class ObstacleRun:
+    """wedge_obstacles.yaml recorded once for the module (composed, lockstep, with --report)."""
+
+    def __init__(self, iso: Isolated) -> None:
+        self.iso = iso
+        self.run_dir = iso.tmp / 'obstacles'
+        self.bag = self.run_dir / 'bag'
+        self.out = self.run_dir / 'report'
+        self.run = iso.formation('run', str(CONFIG / 'wedge_obstacles.yaml'), '--composed',
+                                 '--quiet', '--run-dir', str(self.run_dir), '--report',
+                                 timeout=150.0)
+        assert self.run.returncode == 0, self.run.stderr
+        self.metrics = json.loads((self.out / 'metrics.json').read_text())
+        self.steps = json.loads((self.run_dir / 'summary.json').read_text())['steps']
+        bag = read_bag(self.bag)
+        self.analysis = analyse(bag, team_of(bag))  # what the report of the run drew
+
+
+@pytest.fixture(scope='module')
+def obstacle_run(tmp_path_factory: pytest.TempPathFactory):
+    domain = 141 + (os.getpid() + 4) % 9  # not the domain of `recorded`
+    try:
+        yield ObstacleRun(Isolated(domain, ros_environment(domain),
+                                   tmp_path_factory.mktemp('obstacles')))
+    finally:
+        left = kill_domain(domain)
+        assert not left, f'processes left running in ROS domain {domain}: {left}'
+
+
+def test_body_clearance_of_every_robot_is_positive_and_the_pure_cores(
+        obstacle_run: ObstacleRun) -> None:
+    body = obstacle_run.metrics['body_clearance']
+    assert body['body_radius_m'] == 0.25 and 'gap between robot body' in body['meaning']
+    records = load_scenario(obstacle_run.bag / 'scenario.yaml').simulation().run(
+        obstacle_run.steps)
+    assert list(body['robots']) == list(ROBOTS)
+    for name, found in body['robots'].items():
+        core = [record.clearances[name] for record in records]
+        assert found['min_m'] > 0.0, name  # no contact
+        assert found['min_m'] == pytest.approx(min(core), rel=0.0, abs=1e-12), name
+        assert found['t_s'] == pytest.approx(core.index(min(core)) * 0.01, abs=1e-9), name
+        assert found['instants'] == obstacle_run.steps, name
+        assert f'{found["min_m"]:.3f} m at t = {found["t_s"]:.2f} s' in (
+            obstacle_run.analysis.table())
+    assert body['robots']['robot1']['min_m'] > 1.0  # nothing in the leader's path
+    scan = obstacle_run.metrics['scan_clearance']
+    assert scan['scans'] == len(ROBOTS) * obstacle_run.steps and 0.0 < scan['min_m'] < 4.0
+
+
+def test_followers_bend_off_their_slots_and_return(obstacle_run: ObstacleRun) -> None:
+    bends = obstacle_run.metrics['setpoint_off_slot_s']
+    end = obstacle_run.metrics['bag']['duration_s']
+    for name in ROBOTS[1:]:  # every follower meets an obstacle on the north leg ...
+        assert bends[name], name
+        for start, stop in bends[name]:
+            assert 15.0 < start < stop < end - 1.0, (name, bends[name])  # ... and is back
+
+
+def test_figures_show_the_obstacles(obstacle_run: ObstacleRun, tmp_path: Path) -> None:
+    for name in FIGURES:
+        data = (obstacle_run.out / name).read_bytes()
+        assert data.startswith(b'\x89PNG') and len(data) > 20_000, name
+    analysis = obstacle_run.analysis
+    bag = analysis.bag
+    assert len(bag.obstacles.stamps) == obstacle_run.steps
+    assert bag.obstacles.shapes[0][2] == Segment((4.62, 14.0), (5.32, 14.4))
+    bare = dataclasses.replace(analysis, bag=dataclasses.replace(bag, obstacles=None))
+    drawn = trajectory_figure([analysis], tmp_path / 'with.png').read_bytes()
+    assert drawn == (obstacle_run.out / 'trajectories.png').read_bytes()
+    assert drawn != trajectory_figure([bare], tmp_path / 'without.png').read_bytes()
+
+
+def without_obstacles(bag: Path, path: Path) -> Path:
+    """A copy of the bag (and its scenario.yaml) without /formation/obstacles."""
+    with Reader(bag) as reader, Writer(path, version=9,
+                                       storage_plugin=StoragePlugin.MCAP) as writer:
+        kept = [c for c in reader.connections if c.topic != '/formation/obstacles']
+        copies = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=TYPESTORE)
+                  for c in kept}
+        for connection, stamp, raw in reader.messages(connections=kept):
+            writer.write(copies[connection.id], stamp, raw)
+    shutil.copy(bag / 'scenario.yaml', path)
+    return path
+
+
+def test_a_bag_without_obstacles_reports_no_body_clearance(obstacle_run: ObstacleRun,
+                                                           tmp_path: Path) -> None:
+    bag = without_obstacles(obstacle_run.bag, tmp_path / 'bag')
+    code, stdout, stderr = report(str(bag))
+    assert code == 0, stderr
+    metrics = json.loads((tmp_path / 'report' / 'metrics.json').read_text())
+    assert metrics['body_clearance'] is None
+    assert metrics['scan_clearance'] == obstacle_run.metrics['scan_clearance']
+    assert metrics['setpoint_off_slot_s'] == obstacle_run.metrics['setpoint_off_slot_s']
+    assert 'no /formation/obstacles in the bag' in stdout
+    trajectories = (tmp_path / 'report' / 'trajectories.png').read_bytes()
+    assert trajectories != (obstacle_run.out / 'trajectories.png').read_bytes()
+
+
+def test_body_clearance_pairs_each_pose_with_the_obstacles_of_its_instant(tmp_path: Path) -> None:
+    """A robot in the root namespace, a circle moving towards it then away; no scenario."""
+    frames = Frames('world', 'base_link')
+    centres = (3.0, 2.0, 2.5)  # the circle's x at the three instants (radius 0.5)
+    messages = []
+    for index, centre in enumerate(centres):
+        stamp = index * 10_000_000
+        messages.append(('/odom', odometry_message(RobotState(index * 0.01, 0.0, 0.0, 1.0),
+                                                   stamp, frames)))
+        messages.append(('/formation/obstacles', fill_obstacles(
+            MarkerArray(), [Circle((centre, 0.0), 0.5)], stamp, 'world')))
+    bag = write_bag(tmp_path / 'bag', messages)
+    code, stdout, stderr = report(str(bag), '--body-radius', '0.1')
+    assert code == 0, stderr
+    body = json.loads((tmp_path / 'report' / 'metrics.json').read_text())['body_clearance']
+    gap = 2.0 - (0.01 + 0.45) - 0.5 - 0.1  # instant 1: front point 0.46 m, circle edge 1.5 m
+    assert body['body_radius_m'] == 0.1
+    assert body['robots'] == {'/': {'min_m': pytest.approx(gap, abs=1e-12), 't_s': 0.01,
+                                    'instants': 3}}
+    assert f'  {"/":<12}{gap:.3f} m at t = 0.01 s' in stdout
+    assert (tmp_path / 'report' / 'trajectories.png').stat().st_size > 20_000  # moving: drawn

@@ -181,7 +181,10 @@ class FollowerController:
     def nn_input(self, e: tuple[float, float, float], e_dot: tuple[float, float, float],
                  own: RobotState, leader: RobotState, leader_torque: TorqueCommand | None,
                  v_c: tuple[float, float]) -> tuple[float, ...]:
-        """P2 eq 32: [v_jr, θ_i, τ_i, e_j, ė_j, v_j, v_jc, v̇_jc with the leader's acceleration 0]."""
+        """P2 eq 32: [v_jr, θ_i, τ_i, e_j, ė_j, v_j, v_jc, v̇_jc].
+
+        v̇_jc is taken with the leader's acceleration 0.
+        """
         tau = (leader_torque.left, leader_torque.right) if leader_torque else (0.0, 0.0)
         v_c_dot_0 = velocity_command_rate(e, e_dot, self.slot, leader.v, leader.w, 0.0, 0.0,
                                           self.gains, self.model.front_offset)

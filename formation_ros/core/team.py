@@ -1,8 +1,9 @@
 """The whole team stepped in one loop by the pure core: the reference the node graph must match.
 
 At each sampling instant t_k every plant reports its state (yaw passed through a quaternion, as a
-message carries it), controllers run leaders first, each follower with its leader's state and torque
-of t_k (Assumption 5), then every plant integrates over [t_k, t_k+1) with the command of t_k held.
+message carries it), controllers run leaders first, each follower with its leader's state and
+torque of t_k (Assumption 5), then every plant integrates over [t_k, t_k+1) with the command of t_k
+held.
 
 With obstacles, at t_k every scanned robot gets the scan of its sensor from its front point at its
 reported pose, against the obstacles where they are at t_k; obstacles first seen in any of these

@@ -1,9 +1,9 @@
 """Reference trajectories for the formation leader's virtual cart (Paper 1 §III-D).
 
-The cart moves by eq 14 with the misprint fixed (ẋ_r = v_r cos θ_r, not sin). A trajectory is a chain
-of segments along which the reference speed and yaw rate change linearly in time (constant linear
-and angular acceleration), so v_r, ω_r, v̇_r, ω̇_r are exact and the pose is a pure function of time:
-closed form on lines and arcs, 8-point Gauss-Legendre panels of at most 0.25 s on ramps.
+The cart moves by eq 14 with the misprint fixed (ẋ_r = v_r cos θ_r, not sin). A trajectory is a
+chain of segments along which the reference speed and yaw rate change linearly in time (constant
+linear and angular acceleration), so v_r, ω_r, v̇_r, ω̇_r are exact and the pose is a pure function
+of time: closed form on lines and arcs, 8-point Gauss-Legendre panels of at most 0.25 s on ramps.
 """
 
 from dataclasses import dataclass
@@ -129,7 +129,7 @@ def _turn_segments(speed: float, angle: float, alpha: float, max_rate: float) ->
 def acceleration_turn(start: tuple[float, float, float], speed: float, turn_start: float,
                       turn_angle: float, angular_acceleration: float,
                       max_yaw_rate: float) -> ReferenceTrajectory:
-    """Thesis Scenario I: straight, then a turn commanded by an angular acceleration, then straight.
+    """Thesis Scenario I: straight, a turn commanded by an angular acceleration, then straight.
 
     The yaw rate ramps at `angular_acceleration` [rad/s²] to `max_yaw_rate` [rad/s], holds, and
     ramps back to 0 so that the heading has changed by `turn_angle` [rad].

@@ -1,7 +1,7 @@
 """What every formation_ros node shares: QoS, the start-up barrier and the main() shape."""
 
-from pathlib import Path
 import os
+from pathlib import Path
 import signal
 import sys
 import time
@@ -46,8 +46,11 @@ EXECUTOR_ENV = 'FORMATION_EXECUTOR'
 
 
 def scan_qos(lockstep: bool) -> QoSProfile:
-    """QoS of `scan` subscriptions: reliable in lockstep (no scan may be lost), sensor-data (best
-    effort, which also matches a reliable publisher) in realtime, as real lidars publish."""
+    """The QoS of `scan` subscriptions: reliable in lockstep, sensor-data in realtime.
+
+    Lockstep may lose no scan; realtime takes sensor-data (best effort, which also matches a
+    reliable publisher), as real lidars publish.
+    """
     return STATE_QOS if lockstep else qos_profile_sensor_data
 
 

@@ -20,8 +20,8 @@ from std_msgs.msg import Float64MultiArray
 from formation_ros.conversions import (effort_array_message, fill_command, fill_target,
                                        fill_weights, new_joint_state, ns_from_time)
 from formation_ros.core.control import CONTROL_MODES, torque_law, TorqueLaw
-from formation_ros.core.nn import NNTorque
 from formation_ros.core.model import Command, TorqueCommand, VelocityCommand, ZERO_TORQUE
+from formation_ros.core.nn import NNTorque
 from formation_ros.nodes.common import declare_common, STATE_QOS
 from formation_ros.params import (build, declare_bool, declare_float, declare_model, declare_nn,
                                   declare_string)
@@ -55,7 +55,7 @@ class ControllerNode(Node):
         self.effort_pub: Publisher | None = None
         if declare_bool(self, 'publish_effort_array', False,
                         'Also publish [tau_left, tau_right] as std_msgs/Float64MultiArray on '
-                        'effort_commands (remap to a JointGroupEffortController\'s ~/commands).'):
+                        "effort_commands (remap to a JointGroupEffortController's ~/commands)."):
             self.effort_pub = self.create_publisher(Float64MultiArray, 'effort_commands',
                                                     STATE_QOS)
         self.sent_stamp: int | None = None

@@ -14,7 +14,7 @@ from nav_msgs.msg import Odometry
 from formation_ros.conversions import robot_state
 from formation_ros.core.leader import LeaderController
 from formation_ros.core.timing import seconds
-from formation_ros.core.trajectory import REFERENCE_TYPES, reference_trajectory
+from formation_ros.core.trajectory import reference_trajectory, REFERENCE_TYPES
 from formation_ros.nodes.common import finish_setup, run_node, STATE_QOS
 from formation_ros.nodes.controller import ControllerNode, stamp_of
 from formation_ros.params import (build, declare_float, declare_floats, declare_leader_gains,
@@ -43,14 +43,15 @@ class LeaderNode(ControllerNode):
         finish_setup(self)
 
     def declare_reference(self) -> dict:
-        """reference.* parameters: the keyword arguments of core.trajectory.reference_trajectory."""
+        """reference.* parameters: keyword arguments of core.trajectory.reference_trajectory."""
         def number(name: str, default: float, description: str) -> float:
             return declare_float(self, f'reference.{name}', default, description, -1e6, 1e6)
 
         points = declare_floats(self, 'reference.waypoints', (),
                                 'waypoints: flat list x0, y0, x1, y1, ... [m].')
         if len(points) % 2:
-            raise ParameterError(f'reference.waypoints: needs x, y pairs, got {len(points)} values')
+            raise ParameterError(
+                f'reference.waypoints: needs x, y pairs, got {len(points)} values')
         return {
             'kind': declare_string(self, 'reference.type', 'line', 'Reference trajectory.',
                                    REFERENCE_TYPES),

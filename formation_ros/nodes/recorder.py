@@ -44,9 +44,12 @@ def message_type_name(msg_class: type) -> str:
 
 
 def cdr_stamp_ns(data: bytes, offset: int = 4) -> int:
-    """The stamp at `offset` of a CDR-serialised message: 4 (after the encapsulation header) for
-    a message that opens with a header or builtin_interfaces/Time, 8 for an array of such
-    (MarkerArray: its first marker's header follows the sequence length)."""
+    """The stamp at `offset` of a CDR-serialised message.
+
+    `offset` is 4 (after the encapsulation header) for a message that opens with a header or
+    builtin_interfaces/Time, 8 for an array of such (MarkerArray: its first marker's header
+    follows the sequence length).
+    """
     order = 'little' if data[1] == 1 else 'big'
     return (int.from_bytes(data[offset:offset + 4], order, signed=True) * 1_000_000_000
             + int.from_bytes(data[offset + 4:offset + 8], order))

@@ -10,14 +10,14 @@ import sys
 from typing import Sequence
 
 from formation_ros.orchestrator.driver import RunFailure, Timeouts
-from formation_ros.orchestrator.run import (RunInterrupted, RunOptions, run_scenario,
+from formation_ros.orchestrator.run import (run_scenario, RunInterrupted, RunOptions,
                                             RunSetupError)
 from formation_ros.orchestrator.scenario import load_scenario, ScenarioError
 from formation_ros.report.cli import add_report_parser, report_after_run, report_command
 
 
 def positive_float(text: str) -> float:
-    """argparse type: a finite number > 0."""
+    """An argparse type: a finite number > 0."""
     try:
         value = float(text)
     except ValueError:
@@ -28,7 +28,7 @@ def positive_float(text: str) -> float:
 
 
 def domain_id(text: str) -> int:
-    """argparse type: a ROS domain id."""
+    """An argparse type: a ROS domain id."""
     try:
         value = int(text)
     except ValueError:

@@ -5,8 +5,8 @@ from pathlib import Path
 
 import yaml
 
-from formation_ros.core.model import RobotModel
 from formation_ros.core.avoidance import AvoidanceParams
+from formation_ros.core.model import RobotModel
 from formation_ros.core.nn import NNParams
 from formation_ros.core.obstacles import ScanSensor
 from formation_ros.orchestrator.scenario import ReferenceSpec, RobotSpec, Scenario
@@ -138,8 +138,11 @@ def obstacle_nodes(scenario: Scenario, directory: Path) -> list[NodeSpec]:
 
 
 def graph_nodes(scenario: Scenario, directory: Path, bag: Path | None = None) -> list[NodeSpec]:
-    """Every node: the recorder (when recording), the obstacles and sensors, plants (unless
-    external), controllers. `directory` receives the files nodes read (obstacles.yaml)."""
+    """Every node: the recorder (when recording), obstacles and sensors, plants, controllers.
+
+    Plants only of robots whose plant is not external. `directory` receives the files nodes read
+    (obstacles.yaml).
+    """
     recorder = [recorder_node(scenario, bag)] if bag is not None else []
     plants = [plant_node(scenario, robot) for robot in scenario.robots if robot.plant == 'sim']
     return (recorder + obstacle_nodes(scenario, directory) + plants

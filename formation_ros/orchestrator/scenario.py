@@ -69,8 +69,8 @@ from typing import Callable, Mapping, NoReturn, Sequence, TypeVar
 import numpy as np
 import yaml
 
-from formation_ros.core.control import CONTROL_MODES, torque_law
 from formation_ros.core.avoidance import Avoidance, AvoidanceParams
+from formation_ros.core.control import CONTROL_MODES, torque_law
 from formation_ros.core.follower import FollowerController, FollowerGains, Slot
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.leader import LeaderController, LeaderGains
@@ -435,9 +435,12 @@ def _obstacle(value: object, path: str) -> Obstacle:
 
 
 def parse_obstacles(value: object, path: str = 'obstacles') -> tuple[Obstacle, ...]:
-    """Validate an `obstacles:` list: circles {center, radius}, segments {a, b} and polygons
-    {vertices}, each optionally moving: velocity [vx, vy] m/s from `start` (a time [s], or
-    'detection': when any robot's lidar first returns from it) for `duration` [s]."""
+    """Validate an `obstacles:` list of circles, segments and polygons, each optionally moving.
+
+    Circles are {center, radius}, segments {a, b} and polygons {vertices}. A moving one has
+    velocity [vx, vy] m/s from `start` (a time [s], or 'detection': when any robot's lidar
+    first returns from it) for `duration` [s].
+    """
     return tuple(_obstacle(item, f'{path}[{index}]')
                  for index, item in enumerate(_list(value, path)))
 

@@ -277,9 +277,11 @@ class BodyClearance:
 
 
 def body_clearances(bag: Bag, team: Team) -> dict[str, BodyClearance] | None:
-    """Per robot in team order, min over its odom samples of core body_clearance against the
-    obstacles at that instant (the latest /formation/obstacles at or before the sample); None
-    when the bag has no /formation/obstacles."""
+    """Per robot in team order, its smallest body clearance; None without /formation/obstacles.
+
+    The minimum over its odom samples of core body_clearance against the obstacles of that
+    instant (the latest /formation/obstacles at or before the sample).
+    """
     obstacles = bag.obstacles
     if obstacles is None:
         return None

@@ -10,8 +10,8 @@ from pathlib import Path
 import sys
 from typing import Callable, Sequence
 
-from formation_ros.report.analysis import (analyse, Analysis, DEFAULT_FRONT_OFFSET, team_of,
-                                           TeamOptions)
+from formation_ros.report.analysis import (analyse, Analysis, DEFAULT_BODY_RADIUS,
+                                           DEFAULT_FRONT_OFFSET, team_of, TeamOptions)
 from formation_ros.report.bag import read_bag, ReportError
 from formation_ros.report.figures import write_comparison, write_figures
 
@@ -64,6 +64,10 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> None:
     report.add_argument('--front-offset', type=finite_number(0.0, strict=True), metavar='D',
                         help='without scenario.yaml: the front-point offset d of every robot [m] '
                              f'(default {DEFAULT_FRONT_OFFSET:g})')
+    report.add_argument('--body-radius', type=finite_number(0.0, strict=True), metavar='R',
+                        help='without scenario.yaml: the radius of every robot body around '
+                             'base_link -> front point, for the body clearance to the recorded '
+                             f'/formation/obstacles [m] (default {DEFAULT_BODY_RADIUS:g})')
     report.add_argument('--transient', type=finite_number(0.0, strict=False), metavar='S',
                         help="statistics skip t < S [s] (default: the scenario's, else a third "
                              'of the bag)')
@@ -130,7 +134,8 @@ def _report(bags: Sequence[Path], out: Path, options: TeamOptions, follower: str
 
 def report_command(args: argparse.Namespace) -> int:
     """`formation report`: print the tables and write the report."""
-    options = TeamOptions(tuple(args.leader), args.front_offset, args.transient)
+    options = TeamOptions(tuple(args.leader), args.front_offset, args.transient,
+                          args.body_radius)
     return _report([args.bag, *args.compare], args.out or default_out(args.bag), options,
                    args.follower, show=True)
 

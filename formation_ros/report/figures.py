@@ -153,8 +153,10 @@ def _draw_obstacles(ax: Axes, analysis: Analysis, style: str, period: float,
                 ax.add_patch(_shape_patch(track[-1][1], _OBSTACLE_ALPHA, style, edge=True))
             continue
         any_moving = True
+        shown = {track[-1][1]}  # one faint patch per distinct position (it waits until seen)
         for row, shape in track:
-            if row in snapshots:
+            if row in snapshots and shape not in shown:
+                shown.add(shape)
                 ax.add_patch(_shape_patch(shape, _OBSTACLE_TRACE_ALPHA, style, edge=False))
         ax.plot(anchors[:, 0], anchors[:, 1], color=_OBSTACLE_EDGE, linestyle=':',
                 linewidth=1.0, zorder=0.6)
