@@ -515,3 +515,65 @@ def test_config_forms_its_formation(name: str, duration: float | None,
         assert max(abs(out.separation - robot.slot.separation) for out in outputs) < 0.05
         assert max(abs(wrap_angle(out.bearing - robot.slot.bearing))
                    for out in outputs) < math.radians(2.0)
+
+
+# ---- obstacles, lidar and avoidance (issue 4)
+
+ROCK = {'type': 'circle', 'center': [10.0, 0.0], 'radius': 0.5}
+BAD_OBSTACLES = [
+    ([dict(ROCK, radius=0.0)], r'^obstacles\[0\]\.radius: must be > 0'),
+    ([dict(ROCK, radius=-1.0)], r'^obstacles\[0\]\.radius: must be > 0'),
+    ([{'type': 'polygon', 'vertices': [[0, 5], [1, 5], [2, 5]]}],
+     r'^obstacles\[0\]\.vertices: polygon has zero area'),
+    ([{'type': 'polygon', 'vertices': [[0, 5], [1, 5]]}], r'^obstacles\[0\]\.vertices: '),
+    ([{'type': 'segment', 'a': [0, 5], 'b': [0, 5]}], r'^obstacles\[0\]'),
+    ([{'type': 'blob'}], r'^obstacles\[0\]\.type: must be one of circle, segment, polygon'),
+    ([dict(ROCK, start='later')], r'^obstacles\[0\]\.start: must be a number'),
+    ([dict(ROCK, colour='red')], r'^obstacles\[0\]\.colour: unknown key'),
+    ('rock', r'^obstacles: must be a list'),
+]
+
+
+@pytest.mark.parametrize(('obstacles', 'match'), BAD_OBSTACLES)
+def test_bad_obstacles_are_named(obstacles: object, match: str) -> None:
+    with pytest.raises(ScenarioError, match=match):
+        parse((('obstacles',), obstacles))
+
+
+def test_a_robot_starting_inside_an_obstacle_is_refused() -> None:
+    with pytest.raises(ScenarioError, match=r'^robots\[0\]\.pose: robot1: starts touching '
+                                            r'obstacle boulder'):
+        parse((('obstacles',), [{'name': 'boulder', 'type': 'circle', 'center': [0.2, 0.0],
+                                 'radius': 0.3}]))
+
+
+def test_obstacles_give_every_robot_a_lidar_unless_it_opts_out() -> None:
+    plain = parse()
+    assert plain.obstacles == () and plain.lidar_robots() == ()
+    scenario = parse((('obstacles',), [ROCK]), (('robots', 2, 'lidar'), False),
+                     (('sensor',), {'fov_deg': 180.0, 'beams': 90, 'range_max': 3.0}))
+    assert [robot.name for robot in scenario.lidar_robots()] == ['robot1', 'robot2']
+    assert (scenario.sensor.beams, scenario.sensor.range_max) == (90, 3.0)
+    assert scenario.sensor.fov == pytest.approx(math.pi)
+    members = {member.name: member for member in scenario.team_members()}
+    assert members['robot2'].controller.avoidance is not None
+    assert members['robot3'].controller.avoidance is None  # no lidar, nothing to avoid with
+
+
+@pytest.mark.parametrize(('changes', 'match'), [
+    ((('robots', 1, 'avoidance'), {'law': 'swerve'}), r'^robots\[1\]\.avoidance\.law: '),
+    ((('robots', 1, 'avoidance'), {'s_d': -1.0}), r'^robots\[1\]\.avoidance\.s_d: '),
+    ((('robots', 0, 'avoidance'), {'law': 'paper'}), r'^robots\[0\]\.avoidance: not allowed '
+                                                     r'for a leader'),
+    ((('robots', 1, 'lidar'), 'yes'), r'^robots\[1\]\.lidar: must be true or false'),
+    ((('sensor',), {'beams': 0}), r'^sensor'),
+    ((('sensor',), {'range': 4.0}), r'^sensor\.range: unknown key'),
+])
+def test_bad_avoidance_and_sensor_are_named(changes: tuple, match: str) -> None:
+    with pytest.raises(ScenarioError, match=match):
+        parse((('obstacles',), [ROCK]), changes)
+
+
+def test_avoidance_law_none_turns_avoidance_off() -> None:
+    scenario = parse((('obstacles',), [ROCK]), (('robots', 1, 'avoidance'), {'law': 'none'}))
+    assert scenario.robot('robot2').avoidance is None

@@ -728,9 +728,11 @@ def _check_start_clear(robots: Sequence[RobotSpec], obstacles: Sequence[Obstacle
                        radius: float) -> None:
     """No robot may start touching an obstacle."""
     for index, robot in enumerate(robots):
-        body = RobotBody(robot.model.front_offset, radius)
-        _built(lambda: check_initial_poses({robot.name: robot.pose}, obstacles, body),
-               f'robots[{index}].pose')
+        try:
+            check_initial_poses({robot.name: robot.pose}, obstacles,
+                                RobotBody(robot.model.front_offset, radius))
+        except ValueError as error:
+            _fail(f'robots[{index}].pose', str(error))
 
 
 def load_scenario(path: str | Path) -> Scenario:
