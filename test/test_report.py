@@ -31,8 +31,7 @@ from formation_ros.core.obstacles import Circle, Segment
 from formation_ros.nodes.recorder import message_type_name
 from formation_ros.orchestrator.cli import main
 from formation_ros.orchestrator.scenario import load_scenario
-from formation_ros.report.analysis import analyse, team_of
-from formation_ros.report.bag import read_bag
+from formation_ros.report.cli import write_report
 from formation_ros.report.figures import trajectory_figure
 from run_support import CONFIG, Isolated, kill_domain, ros_environment
 
@@ -117,7 +116,7 @@ def test_run_report_metrics_equal_the_orchestrators_table(recorded: Recorded) ->
 
 
 def decode_with_rosbags(bag: Path) -> dict[str, list]:
-    """topic -> messages, strictly deserialised with the Jazzy typestore."""
+    """Map topic -> messages, strictly deserialised with the Jazzy typestore."""
     messages: dict[str, list] = {}
     with Reader(bag) as reader:
         for connection, _, raw in reader.messages():
@@ -127,7 +126,7 @@ def decode_with_rosbags(bag: Path) -> dict[str, list]:
 
 
 def decode_with_mcap(bag: Path) -> dict[str, list]:
-    """topic -> messages, decoded through the schemas embedded in the MCAP file."""
+    """Map topic -> messages, decoded through the schemas embedded in the MCAP file."""
     messages: dict[str, list] = {}
     with open(bag / 'bag.mcap', 'rb') as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
@@ -338,21 +337,19 @@ def test_run_refuses_report_without_a_bag(capsys: pytest.CaptureFixture) -> None
 # ---- obstacles: body clearance, obstacle drawing and the avoidance bends
 
 class ObstacleRun:
-    """wedge_obstacles.yaml recorded once for the module (composed, lockstep, with --report)."""
+    """wedge_obstacles.yaml recorded once for the module (composed, lockstep), and its report."""
 
     def __init__(self, iso: Isolated) -> None:
         self.iso = iso
         self.run_dir = iso.tmp / 'obstacles'
         self.bag = self.run_dir / 'bag'
         self.out = self.run_dir / 'report'
-        self.run = iso.formation('run', str(CONFIG / 'wedge_obstacles.yaml'), '--composed',
-                                 '--quiet', '--run-dir', str(self.run_dir), '--report',
-                                 timeout=150.0)
-        assert self.run.returncode == 0, self.run.stderr
-        self.metrics = json.loads((self.out / 'metrics.json').read_text())
+        run = iso.formation('run', str(CONFIG / 'wedge_obstacles.yaml'), '--composed',
+                            '--quiet', '--run-dir', str(self.run_dir), timeout=150.0)
+        assert run.returncode == 0, run.stderr
         self.steps = json.loads((self.run_dir / 'summary.json').read_text())['steps']
-        bag = read_bag(self.bag)
-        self.analysis = analyse(bag, team_of(bag))  # what the report of the run drew
+        (self.analysis,) = write_report([self.bag], self.out)  # (--report: the wedge's run)
+        self.metrics = json.loads((self.out / 'metrics.json').read_text())
 
 
 @pytest.fixture(scope='module')

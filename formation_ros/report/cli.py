@@ -19,7 +19,7 @@ METRICS_FILE = 'metrics.json'
 
 
 def finite_number(minimum: float, strict: bool) -> Callable[[str], float]:
-    """argparse type: a finite number > minimum (strict) or >= minimum."""
+    """An argparse type: a finite number > minimum (strict) or >= minimum."""
     relation = '>' if strict else '>='
 
     def parse(text: str) -> float:
@@ -35,7 +35,7 @@ def finite_number(minimum: float, strict: bool) -> Callable[[str], float]:
 
 
 def leader_pair(text: str) -> tuple[str, str]:
-    """argparse type: FOLLOWER=LEADER."""
+    """An argparse type: FOLLOWER=LEADER."""
     follower, equals, leader = text.partition('=')
     if not (equals and follower and leader):
         raise argparse.ArgumentTypeError(f'expected FOLLOWER=LEADER, got {text!r}')

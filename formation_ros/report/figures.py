@@ -35,7 +35,7 @@ SNAPSHOTS = 8  # about this many outlines along a trajectory
 _REAR, _HALF_WIDTH = 0.12, 0.2
 _OBSTACLE_COLOR, _OBSTACLE_EDGE = '0.55', '0.3'
 _OBSTACLE_ALPHA = 0.35  # a static obstacle, and a moving one's final position
-_OBSTACLE_TRACE_ALPHA = 0.12  # a moving obstacle at the outline times
+_OBSTACLE_TRACE_ALPHA = 0.18  # a moving obstacle at the outline times
 _MOVED = 1e-9  # [m] an obstacle whose anchor moves further than this is drawn as moving
 
 
@@ -117,7 +117,8 @@ def _shape_patch(shape: Shape, alpha: float, style: str, edge: bool) -> Patch:
     if isinstance(shape, Segment):
         return Polygon(np.array((shape.a, shape.b)), closed=False, fill=False, linewidth=2.5,
                        edgecolor=_OBSTACLE_EDGE, alpha=max(alpha, 0.3), **common)
-    edges = {'edgecolor': _OBSTACLE_EDGE if edge else 'none', 'linewidth': 0.8}
+    edges = {'edgecolor': _OBSTACLE_EDGE if edge else (*_rgb(_OBSTACLE_EDGE), 0.3),
+             'linewidth': 0.8 if edge else 0.5}
     if isinstance(shape, Circle):
         return Disc(shape.center, shape.radius, facecolor=(*_rgb(_OBSTACLE_COLOR), alpha),
                     **edges, **common)
@@ -168,10 +169,11 @@ def _obstacle_legend(figure: Figure, moving: bool) -> None:
     """A legend of the obstacle drawing (its artists carry no labels: the robot legend)."""
     colour = (*_rgb(_OBSTACLE_COLOR), _OBSTACLE_ALPHA)
     handles = [Patch(facecolor=colour, edgecolor=_OBSTACLE_EDGE,
-                     label='obstacle' + (' (moving: final position)' if moving else ''))]
+                     label='obstacle' + (' (a moving one: final position)' if moving else ''))]
     if moving:
         handles += [Patch(facecolor=(*_rgb(_OBSTACLE_COLOR), _OBSTACLE_TRACE_ALPHA),
-                          edgecolor='none', label='moving obstacle at outline times'),
+                          edgecolor=(*_rgb(_OBSTACLE_EDGE), 0.3),
+                          label='moving obstacle at outline times'),
                     Line2D([], [], color=_OBSTACLE_EDGE, linestyle=':',
                            label='moving obstacle path')]
     figure.legend(handles=handles, loc='outside right center', fontsize=8, title='obstacles')
