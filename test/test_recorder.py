@@ -4,6 +4,7 @@ from collections import Counter
 import os
 from pathlib import Path
 import signal
+import subprocess
 
 import pytest
 from rosbags.rosbag2 import Reader
@@ -93,15 +94,25 @@ def recorded_counts(bag: Path) -> Counter:
         return Counter(connection.topic for connection, _, _ in reader.messages())
 
 
-def test_ctrl_c_leaves_a_readable_bag(iso: Isolated) -> None:
-    run_dir = iso.tmp / 'run'
+def start_long_run(iso: Isolated, run_dir: Path) -> subprocess.Popen:
+    """A long lockstep run, returned once its bag holds a few hundred kB."""
     process = iso.start([str(BIN / 'formation'), 'run',
                          str(iso.scenario('wedge.yaml', duration=300.0)), '--run-dir',
                          str(run_dir), '--quiet'])
+    mcap = run_dir / 'bag' / 'bag.mcap'
     try:
-        wait_for(lambda: (run_dir / 'bag' / 'bag.mcap').exists()
-                 and (run_dir / 'bag' / 'bag.mcap').stat().st_size > 200_000, 60.0,
+        wait_for(lambda: mcap.exists() and mcap.stat().st_size > 200_000, 60.0,
                  'the bag to fill')
+    except AssertionError:
+        stop(process)
+        raise
+    return process
+
+
+def test_ctrl_c_leaves_a_readable_bag(iso: Isolated) -> None:
+    run_dir = iso.tmp / 'run'
+    process = start_long_run(iso, run_dir)
+    try:
         process.send_signal(signal.SIGINT)
         result = finish(process, 10.0)
     finally:
@@ -114,13 +125,8 @@ def test_ctrl_c_leaves_a_readable_bag(iso: Isolated) -> None:
 
 def test_a_failing_node_leaves_a_readable_bag(iso: Isolated) -> None:
     run_dir = iso.tmp / 'run'
-    process = iso.start([str(BIN / 'formation'), 'run',
-                         str(iso.scenario('wedge.yaml', duration=300.0)), '--run-dir',
-                         str(run_dir), '--quiet'])
+    process = start_long_run(iso, run_dir)
     try:
-        wait_for(lambda: (run_dir / 'bag' / 'bag.mcap').exists()
-                 and (run_dir / 'bag' / 'bag.mcap').stat().st_size > 200_000, 60.0,
-                 'the bag to fill')
         plant = iso.node_pid('/robot2', 'plant')
         os.kill(plant, signal.SIGKILL)
         result = finish(process, 30.0)
