@@ -69,3 +69,19 @@ def test_followers_avoid_every_obstacle_and_return_to_their_slots(
         assert np.all(maneuver < MANEUVER_BOUND[law]), (robot.name, maneuver)
     shifted = [r.outputs['robot2'].avoiding for r in records]
     assert any(shifted), 'F1 never bent its set point: the obstacles missed the formation'
+
+
+def test_other_robots_are_obstacles_only_when_the_sensor_says_so(iso: Isolated) -> None:
+    data = yaml.safe_load((CONFIG / 'wedge_obstacles.yaml').read_text())
+    data.update(duration=2.0, sensor={**data['sensor'], 'see_robots': True})
+    path = iso.tmp / 'see_robots.yaml'
+    path.write_text(yaml.safe_dump(data))
+    result = iso.formation('run', str(path), '--quiet', '--run-dir', str(iso.tmp / 'run'))
+    assert result.returncode == 0, result.stderr
+    scenario = load_scenario(path)
+    records = scenario.simulation().run(scenario.steps)
+    final = {name: [s.x, s.y, s.yaw, s.v, s.w] for name, s in records[-1].states.items()}
+    assert summary(iso.tmp / 'run')['final_states'] == final
+    assert records[0].outputs['robot2'].obstacle_range < 2.0  # F1 sees the leader
+    blind = load_scenario(CONFIG / 'wedge_obstacles.yaml').simulation().run(1)
+    assert blind[0].outputs['robot2'].obstacle_range == math.inf

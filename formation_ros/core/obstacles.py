@@ -486,6 +486,24 @@ def body_clearance(state: RobotState, body: RobotBody, obstacles: Sequence['Obst
     return best - body.radius
 
 
+def robot_shapes(states: Mapping[str, RobotState], bodies: Mapping[str, RobotBody],
+                 exclude: str) -> list[Circle]:
+    """Other robots as obstacles for a lidar: each body's capsule covered by one circle.
+
+    The circle is centred on the middle of base_link -> front point, with radius body radius
+    + d/2, so it contains the whole capsule (a slightly larger, conservative outline).
+    """
+    shapes = []
+    for name, state in sorted(states.items()):
+        if name == exclude or not state.is_finite():
+            continue
+        body = bodies[name]
+        (ax, ay), (bx, by) = body.core(state)
+        shapes.append(Circle((0.5 * (ax + bx), 0.5 * (ay + by)),
+                             body.radius + 0.5 * body.front_offset))
+    return shapes
+
+
 def check_initial_poses(poses: Mapping[str, RobotState], obstacles: Sequence['Obstacle | Shape'],
                         bodies: RobotBody | Mapping[str, RobotBody] = RobotBody(),
                         t: float = 0.0) -> None:

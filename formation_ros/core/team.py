@@ -22,7 +22,7 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.leader import LeaderController, LeaderOutput
 from formation_ros.core.model import Plant, PlantState, TorqueCommand
 from formation_ros.core.obstacles import (
-    body_clearance, Obstacle, ObstacleField, RobotBody, Scan, ScanSensor, Shape)
+    body_clearance, Obstacle, ObstacleField, robot_shapes, RobotBody, Scan, ScanSensor, Shape)
 from formation_ros.core.timing import seconds
 
 Controller = LeaderController | FollowerController
@@ -91,13 +91,16 @@ class TeamSimulation:
     obstacles: the run's obstacles (an ObstacleField is copied with no detections); sensor: the
     scan every robot in `scanned` (default: all) carries, ScanSensor() by default when there are
     obstacles; body_radius: the RobotBody radius [m] for clearances (front_offset from each
-    robot's controller model).
+    robot's controller model); robots_visible: the lidars also see the other robots' bodies
+    (obstacles.robot_shapes), while the detections that start moving obstacles count returns
+    from obstacles only.
     """
 
     def __init__(self, members: Sequence[TeamMember], dt_ns: int,
                  obstacles: 'ObstacleField | Sequence[Obstacle | Shape] | None' = None,
                  sensor: ScanSensor | None = None, scanned: Collection[str] | None = None,
-                 body_radius: float = RobotBody.radius, record_scans: bool = False) -> None:
+                 body_radius: float = RobotBody.radius, record_scans: bool = False,
+                 robots_visible: bool = False) -> None:
         self.members = control_order([_fresh(member) for member in members])
         self.dt_ns = dt_ns
         self.step_index = 0
@@ -110,6 +113,7 @@ class TeamSimulation:
         self.bodies = {member.name: RobotBody(member.controller.model.front_offset, body_radius)
                        for member in self.members}
         self.record_scans = record_scans
+        self.robots_visible = robots_visible
 
     def _sense(self, t: float, stamp: int, states: dict[str, RobotState]
                ) -> tuple[dict[str, Scan], dict[str, float]]:
@@ -126,6 +130,11 @@ class TeamSimulation:
                         shapes, states[member.name], member.controller.model.front_offset,
                         member.name, stamp)
                     seen.append(index)
+                    if self.robots_visible:  # detection above sees obstacles only
+                        scans[member.name], _ = self.sensor.sense(
+                            shapes + robot_shapes(states, self.bodies, member.name),
+                            states[member.name], member.controller.model.front_offset,
+                            member.name, stamp)
         self.field.record_detections(t, np.concatenate(seen) if seen else ())
         clearances = {name: body_clearance(plant.robot, self.bodies[name], shapes)
                       for name, plant in self.plants.items()}

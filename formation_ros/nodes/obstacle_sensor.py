@@ -4,10 +4,13 @@ It ray-casts the obstacles the `obstacles` node publishes on /formation/obstacle
 are not obstacles) from the robot's front point at each odometry sample, and publishes a
 sensor_msgs/LaserScan stamped like that sample (REP 117 ranges: +inf nothing within range_max,
 -inf nearer than range_min). lockstep: the scan of t_k is cast once both odom and obstacles of t_k
-are in. A real lidar publishing LaserScan on `scan` replaces this node: controllers use only
+are in. With `see_robots` it also sees the other robots listed in `robots` (their bodies, from
+their odometry of the same instant; obstacles.robot_shapes); other robots are not obstacles
+otherwise. A real lidar publishing LaserScan on `scan` replaces this node: controllers use only
 `scan`.
 """
 
+from functools import partial
 import math
 from typing import Sequence
 
@@ -17,11 +20,13 @@ from sensor_msgs.msg import LaserScan
 from visualization_msgs.msg import MarkerArray
 
 from formation_ros.conversions import fill_scan, obstacles_from_message, robot_state
-from formation_ros.core.obstacles import Scan, ScanSensor
+from formation_ros.core.geometry import RobotState
+from formation_ros.core.obstacles import robot_shapes, RobotBody, Scan, ScanSensor
 from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC, robot_name,
                                         run_node, STATE_QOS)
 from formation_ros.nodes.controller import stamp_of, WARN_PERIOD
-from formation_ros.params import build, declare_float, declare_int
+from formation_ros.params import (build, declare_bool, declare_float, declare_floats, declare_int,
+                                  declare_strings, ParameterError)
 
 
 def declare_sensor(node: Node, prefix: str = '') -> ScanSensor:
@@ -52,21 +57,48 @@ class ObstacleSensorNode(Node):
                                           'to the front point, where the lidar sits [m].',
                                           0.0, 10.0)
         self.robot = robot_name(self)
+        self.others = self.declare_seen_robots()
         self.msg = LaserScan()
         self.msg.header.frame_id = f'{self.robot}/front_point' if self.robot else 'front_point'
         self.scan_pub = self.create_publisher(LaserScan, 'scan', STATE_QOS)
-        self.pending: dict[int, list] = {}  # lockstep: stamp -> [odom, obstacles]
+        self.pending: dict[int, list] = {}  # lockstep: stamp -> [odom, obstacles, others]
         self.obstacles: MarkerArray | None = None  # realtime: the latest
+        self.latest_others: dict[str, RobotState] = {}  # realtime
         self.sent_stamp: int | None = None
         self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
         self.create_subscription(MarkerArray, OBSTACLES_TOPIC, self.on_obstacles, STATE_QOS)
+        for other in self.others:
+            self.create_subscription(Odometry, f'/{other}/odom', partial(self.on_other, other),
+                                     STATE_QOS)
         finish_setup(self)
+
+    def declare_seen_robots(self) -> dict[str, RobotBody]:
+        """see_robots, robots, front_offsets, body_radius: the other robots this lidar sees."""
+        see = declare_bool(self, 'see_robots', False, 'Also see the other robots of `robots` '
+                           '(their bodies) as obstacles.')
+        robots = declare_strings(self, 'robots', 'see_robots: the other robots seen.')
+        offsets = declare_floats(self, 'front_offsets', (), 'see_robots: front offset d [m] of '
+                                 'each robot of `robots`.')
+        radius = declare_float(self, 'body_radius', RobotBody.radius, 'see_robots: body radius '
+                               'around base_link -> front point [m].', 1e-3, 10.0)
+        if not see:
+            return {}
+        if len(offsets) != len(robots):
+            raise ParameterError(f'front_offsets: needs one value per robot of robots '
+                                 f'({len(robots)}), got {len(offsets)}')
+        return {name.strip('/'): RobotBody(d, radius) for name, d in zip(robots, offsets)}
+
+    def on_other(self, name: str, msg: Odometry) -> None:
+        if self.lockstep:
+            self.join(stamp_of(msg), 2, (name, robot_state(msg)))
+        else:
+            self.latest_others[name] = robot_state(msg)
 
     def on_odom(self, msg: Odometry) -> None:
         if self.lockstep:
             self.join(stamp_of(msg), 0, msg)
         elif self.obstacles is not None:
-            self.cast(stamp_of(msg), msg, self.obstacles)
+            self.cast(stamp_of(msg), msg, self.obstacles, self.latest_others)
 
     def on_obstacles(self, msg: MarkerArray) -> None:
         if not self.lockstep:
@@ -83,18 +115,25 @@ class ObstacleSensorNode(Node):
             if stamp == self.sent_stamp and slot == 0:
                 self.scan_pub.publish(self.msg)  # the orchestrator re-sent this instant
             return
-        inputs = self.pending.setdefault(stamp, [None, None])
-        inputs[slot] = msg
-        if inputs[0] is not None and inputs[1] is not None:
+        inputs = self.pending.setdefault(stamp, [None, None, {}])
+        if slot == 2:
+            name, state = msg
+            inputs[2][name] = state
+        else:
+            inputs[slot] = msg
+        if inputs[0] is not None and inputs[1] is not None and len(inputs[2]) == len(
+                self.others):
             for old in [key for key in self.pending if key <= stamp]:
                 del self.pending[old]
             self.cast(stamp, *inputs)
 
-    def cast(self, stamp: int, odom: Odometry, obstacles: MarkerArray) -> None:
+    def cast(self, stamp: int, odom: Odometry, obstacles: MarkerArray,
+             others: dict[str, RobotState]) -> None:
         state = robot_state(odom)
         if state.is_finite():
-            scan, _ = self.sensor.sense(obstacles_from_message(obstacles), state,
-                                        self.front_offset, self.robot, stamp)
+            robots = robot_shapes(others, self.others, self.robot)
+            shapes = obstacles_from_message(obstacles) + robots
+            scan, _ = self.sensor.sense(shapes, state, self.front_offset, self.robot, stamp)
         else:
             self.get_logger().warning('odometry is not finite: every beam of this scan is NaN '
                                       '(invalid)', throttle_duration_sec=WARN_PERIOD)

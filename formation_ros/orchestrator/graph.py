@@ -134,7 +134,18 @@ def obstacle_nodes(scenario: Scenario, directory: Path) -> list[NodeSpec]:
         'dt': float(scenario.dt), **sensor_parameters(scenario.sensor, 'sensor.')})
     return [world] + [NodeSpec(robot.name, 'obstacle_sensor', {
         **clock_parameters(scenario), 'front_offset': float(robot.model.front_offset),
-        **sensor_parameters(scenario.sensor)}) for robot in robots]
+        **sensor_parameters(scenario.sensor), **seen_robots(scenario, robot)})
+        for robot in robots]
+
+
+def seen_robots(scenario: Scenario, robot: RobotSpec) -> dict:
+    """With sensor.see_robots, the other robots a lidar sees, and their bodies."""
+    if not scenario.robots_visible:
+        return {}
+    others = [other for other in scenario.robots if other.name != robot.name]
+    return {'see_robots': True, 'robots': [other.name for other in others],
+            'front_offsets': [float(other.model.front_offset) for other in others],
+            'body_radius': float(scenario.body_radius)}
 
 
 def graph_nodes(scenario: Scenario, directory: Path, bag: Path | None = None) -> list[NodeSpec]:

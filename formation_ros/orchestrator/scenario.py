@@ -603,6 +603,7 @@ class Scenario:
     obstacles: tuple[Obstacle, ...] = ()
     sensor: ScanSensor = ScanSensor()  # the lidar of every robot with `lidar` (obstacles only)
     body_radius: float = RobotBody.radius  # [m] robot bodies for clearances (obstacles.RobotBody)
+    robots_visible: bool = False  # sensor.see_robots: lidars also return from the other robots
 
     def lidar_robots(self) -> tuple[RobotSpec, ...]:
         """The robots that carry a lidar: none without obstacles."""
@@ -612,7 +613,8 @@ class Scenario:
         """The scenario stepped by the pure core, obstacles and lidars included."""
         return TeamSimulation(self.team_members(), self.dt_ns, self.obstacles or None,
                               self.sensor if self.obstacles else None,
-                              [robot.name for robot in self.lidar_robots()], self.body_radius)
+                              [robot.name for robot in self.lidar_robots()], self.body_radius,
+                              robots_visible=self.robots_visible)
 
     @property
     def dt_ns(self) -> int:
@@ -705,11 +707,20 @@ def parse_scenario(data: object, source: str = '<scenario>') -> Scenario:
     obstacles = parse_obstacles(top.get('obstacles', []))
     body_radius = _number(top.get('body_radius', RobotBody.radius), 'body_radius', _POSITIVE)
     _check_start_clear(robots, obstacles, body_radius)
+    sensor = top.get('sensor', {})
     return Scenario(name, dt, duration, clock, substeps, transient, robots, source,
-                    deepcopy(top), obstacles, _sensor(top.get('sensor', {})), body_radius)
+                    deepcopy(top), obstacles, _sensor(sensor), body_radius,
+                    _robots_visible(sensor))
 
 
-_SENSOR_KEYS = ('fov_deg', 'beams', 'range_min', 'range_max', 'noise_std', 'seed')
+_SENSOR_KEYS = ('fov_deg', 'beams', 'range_min', 'range_max', 'noise_std', 'seed', 'see_robots')
+
+
+def _robots_visible(value: object) -> bool:
+    see = _mapping(value, 'sensor').get('see_robots', False)
+    if not isinstance(see, bool):
+        _fail('sensor.see_robots', f'must be true or false, got {_describe(see)}')
+    return see
 
 
 def _sensor(value: object) -> ScanSensor:
