@@ -116,6 +116,7 @@ def test_a_missing_input_fails_the_start_up_naming_the_node(iso: Isolated) -> No
 
 
 def test_a_node_that_dies_fails_the_run_naming_it(iso: Isolated) -> None:
+    before = shm_segments()
     scenario = iso.scenario('wedge.yaml', duration=120.0)
     process = iso.start([str(BIN / 'formation'), 'run', str(scenario), '--run-dir',
                          str(iso.tmp / 'run'), '--quiet'])
@@ -127,6 +128,7 @@ def test_a_node_that_dies_fails_the_run_naming_it(iso: Isolated) -> None:
         stop(process)
     assert result.returncode == 1
     assert '/robot3/follower exited' in result.stderr
+    assert shm_segments() - before == set(), "the killed node's shared memory was left"
 
 
 def test_sigint_stops_every_child_and_leaves_no_shared_memory(iso: Isolated) -> None:

@@ -142,6 +142,59 @@ def stop_children(children: Sequence[Child]) -> list[str]:
     return killed
 
 
+SHM_DIR = Path('/dev/shm')
+_PORTS_PER_DOMAIN = 250  # RTPS port formula: 7400 + 250 * domain + offset
+_PORT_BASE = 7400
+
+
+def _mapped_files() -> set[str]:
+    """Every file some live process has mapped (from /proc/*/maps)."""
+    mapped: set[str] = set()
+    for maps in Path('/proc').glob('[0-9]*/maps'):
+        try:
+            text = maps.read_text()
+        except OSError:
+            continue
+        mapped.update(line.split(None, 5)[5] for line in text.splitlines()
+                      if '/dev/shm/' in line and len(line.split(None, 5)) == 6)
+    return mapped
+
+
+def _in_domain(name: str, domain_id: int) -> bool:
+    """True for a Fast DDS port segment of this domain, or a participant data segment."""
+    if not name.startswith('fastrtps_port'):
+        return True
+    digits = name.removeprefix('fastrtps_port').split('_')[0]
+    low = _PORT_BASE + _PORTS_PER_DOMAIN * domain_id
+    return digits.isdigit() and low <= int(digits) < low + _PORTS_PER_DOMAIN
+
+
+def remove_stale_shared_memory(domain_id: int, since: float) -> list[str]:
+    """Remove the Fast DDS shared-memory files a run's killed processes left behind.
+
+    A process stopped by SIGKILL cannot unlink its segments. Removed: fastrtps_* files (and
+    their _el lock and sem.*_mutex companions) modified since `since` (epoch seconds), that no
+    live process maps, and, for port segments, whose port belongs to `domain_id`.
+    """
+    if not SHM_DIR.is_dir():
+        return []
+    mapped = _mapped_files()
+    removed = []
+    for path in SHM_DIR.glob('fastrtps_*'):
+        base = path.name.removesuffix('_el')
+        segment = SHM_DIR / base
+        try:
+            stale = (path.stat().st_mtime >= since and str(segment) not in mapped
+                     and _in_domain(base, domain_id))
+        except OSError:
+            continue
+        if stale:
+            for leftover in (path, SHM_DIR / f'sem.{base}_mutex'):
+                leftover.unlink(missing_ok=True)
+            removed.append(path.name)
+    return removed
+
+
 def _signal_group(child: Child, signum: int) -> None:
     try:
         os.killpg(child.process.pid, signum)

@@ -31,7 +31,8 @@ from formation_ros.orchestrator.driver import Driver, RunFailure, Timeouts
 from formation_ros.orchestrator.graph import graph_nodes, node_arguments, NodeSpec
 from formation_ros.orchestrator.graph import write_params_file
 from formation_ros.orchestrator.processes import (Child, executable_command,
-                                                  isolated_environment, start_child,
+                                                  isolated_environment,
+                                                  remove_stale_shared_memory, start_child,
                                                   stop_children)
 from formation_ros.orchestrator.scenario import Scenario
 
@@ -177,6 +178,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     params = {node.fqn: write_params_file(node, run_dir / 'params') for node in nodes}
     env = isolated_environment(options.domain_id, options.network_discovery, run_dir)
     os.environ.update(env)  # this process hosts the driver (and, composed, every node)
+    started = time.time()
     collector = ScenarioMetrics(scenario)
     stop = _StopFlag()
     children: list[Child] = []
@@ -212,6 +214,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         executor.shutdown()
         rclpy.try_shutdown(context=context)
         stop.restore()
+        remove_stale_shared_memory(int(env['ROS_DOMAIN_ID']), started)
         if bag is not None and bag.is_dir():
             (bag / SCENARIO_FILE).write_text(yaml.safe_dump(scenario.data, sort_keys=False))
     if stopped:
