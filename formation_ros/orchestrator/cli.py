@@ -27,6 +27,17 @@ def positive_float(text: str) -> float:
     return value
 
 
+def team_size(text: str) -> int:
+    """An argparse type: a number of robots >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be >= 1, got {value}')
+    return value
+
+
 def domain_id(text: str) -> int:
     """An argparse type: a ROS domain id."""
     try:
@@ -72,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument('--repeats', type=int, default=3, help='runs per layout (median taken)')
     bench.add_argument('--duration', type=positive_float, default=10.0,
                        help='simulated seconds per run')
+    bench.add_argument('--robots', type=team_size, nargs='+',
+                       help='team sizes to generate from the scenario (e.g. 5 10 20)')
     bench.add_argument('--json', type=Path, help='also write the figures as JSON here')
     add_report_parser(verbs)
     return parser

@@ -78,6 +78,7 @@ class Driver(Node):
         self.started: float | None = None
         self.index = 0  # lockstep: the instant being answered
         self.answers: dict[str, RobotState] = {}
+        self.answered_at: list[float] = []  # lockstep: monotonic time each instant completed
         self.latest: dict[str, RobotState] = {}  # realtime
         self.last_progress = time.monotonic()
         self.resent = False
@@ -131,6 +132,7 @@ class Driver(Node):
             self.answers = {}
             self.index += 1
             self.last_progress = time.monotonic()
+            self.answered_at.append(self.last_progress)
             self.resent = False
             if self.index < self.steps:
                 self.advance()

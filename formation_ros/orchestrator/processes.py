@@ -142,6 +142,20 @@ def stop_children(children: Sequence[Child]) -> list[str]:
     return killed
 
 
+def resident_bytes(pids: Sequence[int]) -> int:
+    """Total resident memory (VmRSS) of live processes [bytes]."""
+    total = 0
+    for pid in pids:
+        try:
+            status = Path(f'/proc/{pid}/status').read_text()
+        except OSError:
+            continue
+        for line in status.splitlines():
+            if line.startswith('VmRSS:'):
+                total += int(line.split()[1]) * 1024
+    return total
+
+
 SHM_DIR = Path('/dev/shm')
 _PORTS_PER_DOMAIN = 250  # RTPS port formula: 7400 + 250 * domain + offset
 _PORT_BASE = 7400

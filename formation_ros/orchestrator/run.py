@@ -32,8 +32,8 @@ from formation_ros.orchestrator.graph import graph_nodes, node_arguments, NodeSp
 from formation_ros.orchestrator.graph import write_params_file
 from formation_ros.orchestrator.processes import (Child, executable_command,
                                                   isolated_environment,
-                                                  remove_stale_shared_memory, start_child,
-                                                  stop_children)
+                                                  remove_stale_shared_memory, resident_bytes,
+                                                  start_child, stop_children)
 from formation_ros.orchestrator.scenario import Scenario
 
 NODE_CLASSES: dict[str, Callable[..., Node]] = {
@@ -129,6 +129,8 @@ class RunResult:
     wall_time: float  # [s] from the clock's start to the last instant
     run_dir: Path
     bag: Path | None
+    step_walls: tuple[float, ...] = ()  # [s] lockstep: wall time of each instant after the first
+    rss_bytes: int = 0  # resident memory of every process of the run, at its end
 
     @property
     def real_time_factor(self) -> float:
@@ -203,6 +205,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                                     + node_arguments(node, params[node.fqn]), env,
                                     run_dir / 'logs') for node in nodes]
         wall_time = _loop(driver, executor, children, stop, options.progress, scenario)
+        rss = resident_bytes([os.getpid()] + [child.process.pid for child in children])
     except RunFailure as failure:
         message = _with_logs(str(failure), failure.nodes, children)
         raise RunFailure(message, failure.nodes) from None
@@ -221,8 +224,9 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         print(f'warning: {", ".join(stopped)} needed SIGKILL to stop', file=sys.stderr)
     final = collector.history[-1][1] if collector.history else dict(driver.latest)
     steps = driver.index if driver.lockstep else round(wall_time / scenario.dt)
+    times = driver.answered_at
     result = RunResult(scenario, collector.metrics, collector.history, final, steps, wall_time,
-                       run_dir, bag)
+                       run_dir, bag, tuple(b - a for a, b in zip(times, times[1:])), rss)
     (run_dir / 'summary.json').write_text(json.dumps(result.summary(), indent=2))
     return result
 

@@ -1,0 +1,44 @@
+"""`formation bench` keeps working: a tiny run of every layout (timings are not asserted)."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from formation_ros.orchestrator.bench import generated_team, LAYOUTS
+from formation_ros.orchestrator.scenario import load_scenario
+from run_support import CONFIG, Isolated, isolated_environment
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture
+def iso(tmp_path: Path):
+    yield from isolated_environment(tmp_path)
+
+
+def test_bench_prints_and_saves_every_layout_and_team_size(iso: Isolated) -> None:
+    out = iso.tmp / 'bench.json'
+    result = iso.formation('bench', '--robots', '1', '3', '--repeats', '1', '--duration', '0.2',
+                           '--json', str(out))
+    assert result.returncode == 0, result.stderr
+    rows = json.loads(out.read_text())
+    assert [(row['layout'], row['robots']) for row in rows] == [
+        (layout, n) for n in (1, 3) for layout in LAYOUTS]
+    assert all(row['real_time_factor'] > 0 and row['steps'] == 20 for row in rows)
+    graph = [row for row in rows if row['layout'] != 'core']
+    assert all(row['rss_mb'] > 0 and row['wall_ms_p99'] >= row['wall_ms_p50'] for row in graph)
+    assert 'RTF' in result.stdout and 'p99 ms' in result.stdout
+
+
+def test_generated_teams_start_in_formation() -> None:
+    base = load_scenario(CONFIG / 'wedge.yaml')
+    team = generated_team(base, 7)
+    assert [robot.leader for robot in team.robots] == [
+        None, 'robot1', 'robot1', 'robot2', 'robot3', 'robot4', 'robot5']
+    first = team.simulation().run(1)[0]
+    for robot in team.followers():
+        output = first.outputs[robot.name]
+        assert abs(output.separation - robot.slot.separation) < 1e-9
+    with pytest.raises(ValueError, match='--robots'):
+        generated_team(base, 0)
