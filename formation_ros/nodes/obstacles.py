@@ -93,7 +93,7 @@ class ObstacleWorldNode(Node):
             del self.odoms[stamp]
             self.detect(seconds(stamp), stamp, states)
             self.detected_through = stamp
-            if self.pending_clock == stamp + self.dt_ns:
+            if self.pending_clock is not None and self.ready_for(self.pending_clock):
                 self.publish(self.pending_clock)
 
     def detect(self, t: float, stamp: int, states: dict[str, RobotState]) -> None:
@@ -109,11 +109,19 @@ class ObstacleWorldNode(Node):
         stamp = ns_from_time(msg.clock)
         if stamp == self.published:
             self.pub.publish(self.msg)  # the orchestrator re-sent this instant
-        elif (self.published is None or not self.robots
-              or self.detected_through == stamp - self.dt_ns):
+        elif self.published is None or self.ready_for(stamp):
             self.publish(stamp)
         else:
             self.pending_clock = stamp  # waiting for the odometry of the instant before
+
+    def ready_for(self, stamp: int) -> bool:
+        """lockstep: the detections up to the instant before `stamp` are in.
+
+        The odometry of `stamp` itself may already have been processed (it can be taken before
+        this node's own /clock message): its detections do not move anything at `stamp`.
+        """
+        return not self.robots or (self.detected_through is not None
+                                   and self.detected_through >= stamp - self.dt_ns)
 
     def publish(self, stamp: int) -> None:
         self.pub.publish(fill_obstacles(self.msg, self.field.shapes(seconds(stamp)), stamp,
