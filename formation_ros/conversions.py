@@ -54,19 +54,14 @@ def set_stamp(header: Header, stamp_ns: int) -> None:
     header.stamp.sec, header.stamp.nanosec = divmod(stamp_ns, NS_PER_S)
 
 
-# The nodes fill one message per topic in place every sampling instant (no allocation on the hot
-# path); the *_message functions below make a fresh one.
+# Typed messages of the hot topics: the reference that wire.py's packed bytes are tested against,
+# and what Python code that wants message objects uses (the nodes publish wire.py's bytes).
 
-def new_odometry(frames: Frames) -> Odometry:
-    """An Odometry message with the frames set."""
+def odometry_message(state: RobotState, stamp_ns: int, frames: Frames) -> Odometry:
+    """nav_msgs/Odometry of base_link: pose in the world frame, twist (v, ω) in the child frame."""
     msg = Odometry()
     msg.header.frame_id = frames.world
     msg.child_frame_id = frames.base
-    return msg
-
-
-def fill_odometry(msg: Odometry, state: RobotState, stamp_ns: int) -> Odometry:
-    """base_link pose in the world frame, twist (v, ω) in the child frame."""
     set_stamp(msg.header, stamp_ns)
     pose = msg.pose.pose
     pose.position.x = state.x
@@ -78,56 +73,40 @@ def fill_odometry(msg: Odometry, state: RobotState, stamp_ns: int) -> Odometry:
     return msg
 
 
-def odometry_message(state: RobotState, stamp_ns: int, frames: Frames) -> Odometry:
-    """nav_msgs/Odometry of base_link: pose in the world frame, twist in the child frame."""
-    return fill_odometry(new_odometry(frames), state, stamp_ns)
+def planar_state(x: float, y: float, quaternion: Sequence[float], v: float,
+                 w: float) -> RobotState:
+    """The planar state of a pose and twist; a non-finite quaternion gives a NaN yaw."""
+    # atan2 turns an infinite component into a finite angle: a non-finite quaternion has no yaw
+    yaw = yaw_from_quaternion(*quaternion) if all(map(math.isfinite, quaternion)) else math.nan
+    return RobotState(x, y, yaw, v, w)
 
 
 def robot_state(msg: Odometry) -> RobotState:
     """The planar state an Odometry message reports (may be non-finite: check is_finite)."""
     pose = msg.pose.pose
     q = pose.orientation
-    quaternion = (q.x, q.y, q.z, q.w)
-    # atan2 turns an infinite component into a finite angle: a non-finite quaternion has no yaw
-    yaw = yaw_from_quaternion(*quaternion) if all(map(math.isfinite, quaternion)) else math.nan
-    return RobotState(pose.position.x, pose.position.y, yaw, msg.twist.twist.linear.x,
-                      msg.twist.twist.angular.z)
-
-
-def new_joint_state(joints: WheelJoints) -> JointState:
-    """A JointState message naming the two wheels, left first."""
-    return JointState(name=joints.names)
-
-
-def fill_joint_state(msg: JointState, stamp_ns: int, angles: tuple[float, float],
-                     rates: tuple[float, float], efforts: tuple[float, float]) -> JointState:
-    """joint_states of the wheels: angle, rate and applied effort, left first."""
-    set_stamp(msg.header, stamp_ns)
-    msg.position, msg.velocity, msg.effort = angles, rates, efforts
-    return msg
+    return planar_state(pose.position.x, pose.position.y, (q.x, q.y, q.z, q.w),
+                        msg.twist.twist.linear.x, msg.twist.twist.angular.z)
 
 
 def joint_state_message(stamp_ns: int, joints: WheelJoints, angles: tuple[float, float],
                         rates: tuple[float, float], efforts: tuple[float, float]) -> JointState:
-    """sensor_msgs/JointState of the wheels, left first."""
-    return fill_joint_state(new_joint_state(joints), stamp_ns, angles, rates, efforts)
+    """joint_states of the wheels: angle, rate and applied effort, left first."""
+    msg = JointState(name=joints.names, position=angles, velocity=rates, effort=efforts)
+    set_stamp(msg.header, stamp_ns)
+    return msg
 
 
-def fill_command(msg: JointState, command: Command, stamp_ns: int,
-                 model: RobotModel) -> JointState:
+def command_message(command: Command, stamp_ns: int, joints: WheelJoints,
+                    model: RobotModel) -> JointState:
     """wheel_torques: effort [τ_left, τ_right]; a velocity command fills `velocity` instead."""
+    msg = JointState(name=joints.names)
     set_stamp(msg.header, stamp_ns)
     if isinstance(command, TorqueCommand):
         msg.effort = (command.left, command.right)
     else:
         msg.velocity = model.wheel_rates(command.v, command.w)
     return msg
-
-
-def command_message(command: Command, stamp_ns: int, joints: WheelJoints,
-                    model: RobotModel) -> JointState:
-    """A fresh wheel_torques message (see fill_command)."""
-    return fill_command(new_joint_state(joints), command, stamp_ns, model)
 
 
 def effort_array_message(command: TorqueCommand) -> Float64MultiArray:
@@ -179,22 +158,16 @@ def torque_from_message(msg: JointState, joints: WheelJoints,
     return command if isinstance(command, TorqueCommand) else None
 
 
-def fill_target(msg: PoseStamped, target: tuple[float, float, float],
-                stamp_ns: int) -> PoseStamped:
+def target_message(target: tuple[float, float, float], stamp_ns: int, frame: str) -> PoseStamped:
     """formation/target: q_jr of eq 17 (or a leader's cart) as a pose in the world frame."""
+    msg = PoseStamped()
+    msg.header.frame_id = frame
     set_stamp(msg.header, stamp_ns)
     msg.pose.position.x = target[0]
     msg.pose.position.y = target[1]
     q = msg.pose.orientation
     q.x, q.y, q.z, q.w = quaternion_from_yaw(target[2])
     return msg
-
-
-def target_message(target: tuple[float, float, float], stamp_ns: int, frame: str) -> PoseStamped:
-    """A fresh formation/target message (see fill_target)."""
-    msg = PoseStamped()
-    msg.header.frame_id = frame
-    return fill_target(msg, target, stamp_ns)
 
 
 def target_pose(msg: PoseStamped) -> tuple[float, float, float]:

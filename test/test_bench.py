@@ -5,7 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from formation_ros.orchestrator.bench import generated_team, LAYOUTS
+from formation_ros.orchestrator.bench import generated_team
+from formation_ros.orchestrator.cli import BENCH_LAYOUTS
 from formation_ros.orchestrator.scenario import load_scenario
 from run_support import CONFIG, Isolated, isolated_environment
 
@@ -24,11 +25,25 @@ def test_bench_prints_and_saves_every_layout_and_team_size(iso: Isolated) -> Non
     assert result.returncode == 0, result.stderr
     rows = json.loads(out.read_text())
     assert [(row['layout'], row['robots']) for row in rows] == [
-        (layout, n) for n in (1, 3) for layout in LAYOUTS]
+        (layout, n) for n in (1, 3) for layout in BENCH_LAYOUTS]
     assert all(row['real_time_factor'] > 0 and row['steps'] == 20 for row in rows)
     graph = [row for row in rows if row['layout'] != 'core']
     assert all(row['rss_mb'] > 0 and row['wall_ms_p99'] >= row['wall_ms_p50'] for row in graph)
     assert 'RTF' in result.stdout and 'p99 ms' in result.stdout
+
+
+def test_bench_realtime_reports_the_timing_of_each_layout(iso: Isolated) -> None:
+    out = iso.tmp / 'realtime.json'
+    result = iso.formation('bench', '--realtime', '--robots', '2', '--duration', '1.5',
+                           '--layouts', 'composed', 'robot', '--json', str(out))
+    assert result.returncode == 0, result.stderr
+    rows = json.loads(out.read_text())
+    assert [(row['layout'], row['robots']) for row in rows] == [('composed', 2), ('robot', 2)]
+    for row in rows:
+        assert row['instants'] > 2 * 50  # two robots answered for at least 0.5 s at 100 Hz
+        assert 0 <= row['jitter_ms_p50'] <= row['jitter_ms_p99'] <= row['jitter_ms_max']
+        assert 0 < row['latency_ms_p50'] <= row['latency_ms_p99'] <= row['latency_ms_max']
+    assert 'jitter p50/p99/max ms' in result.stdout
 
 
 def test_generated_teams_start_in_formation() -> None:

@@ -22,6 +22,7 @@ from formation_ros.core.follower import FollowerController, FollowerGains, Slot
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import Disturbance, Plant, PlantState, RobotModel, TorqueCommand
 from formation_ros.core.timing import seconds
+from formation_ros.nodes.common import share_clock_subscription
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.plant import PlantNode
 from rostest_support import isolated_graph
@@ -273,3 +274,16 @@ def test_follower_resends_cached_outputs_for_a_duplicate_odometry(graph):
     rig.graph.spin_for(QUIET_WINDOW)
     assert [len(items) for items in rig.sets_for(t)] == [2, 2, 2]
     assert rig.output_stamps() == [{t}] * 3
+
+
+def test_nodes_of_one_process_share_one_clock_subscription(graph) -> None:
+    plants = [graph.start(PlantNode, f'/robot{k}', **LOCKSTEP) for k in (1, 2, 3)]
+    clock = graph.publisher(Clock, '/clock')
+    before = plants[0].count_subscribers('/clock')
+    share_clock_subscription(plants)
+    graph.spin_until(lambda: plants[0].count_subscribers('/clock') == before - 2, TIMEOUT,
+                     'two time-source /clock subscriptions gone')
+    stamp = 7 * DT
+    clock.publish(Clock(clock=time_from_ns(stamp)))
+    graph.spin_until(lambda: all(plant.get_clock().now().nanoseconds == stamp
+                                 for plant in plants), TIMEOUT, 'every plant clock at 70 ms')

@@ -55,13 +55,16 @@ def test_wedge_lockstep_converges_over_the_last_third(iso: Isolated) -> None:
 def test_lockstep_is_bit_identical_across_runs_layouts_and_the_core(iso: Isolated) -> None:
     scenario = iso.scenario('wedge.yaml', duration=3.0)
     finals = []
-    for index, extra in enumerate(([], [], ['--composed'])):
+    for index, extra in enumerate(([], [], ['--composed'], ['--layout', 'robot'])):
         run_dir = iso.tmp / f'run{index}'
         result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet', *extra)
         assert result.returncode == 0, result.stderr
         finals.append(summary(run_dir)['final_states'])
     assert finals[0] == finals[1], 'two multi-process lockstep runs differ'
     assert finals[0] == finals[2], 'composed and multi-process lockstep runs differ'
+    assert finals[0] == finals[3], 'per-robot and per-node lockstep runs differ'
+    assert sorted(path.name for path in (iso.tmp / 'run3' / 'logs').iterdir()) == [
+        'formation.log'] + [f'robot{k}.log' for k in range(1, 6)]  # one process per robot
     assert finals[0] == core_final_states(scenario), 'the node graph differs from the pure core'
 
 

@@ -35,7 +35,8 @@ def read_bag(bag: Path) -> dict[str, list]:
     return messages
 
 
-@pytest.mark.parametrize('layout', [[], ['--composed']], ids=['processes', 'composed'])
+@pytest.mark.parametrize('layout', [[], ['--layout', 'robot'], ['--composed']],
+                         ids=['node', 'robot', 'composed'])
 def test_a_lockstep_bag_holds_every_sample_once_with_the_published_values(
         iso: Isolated, layout: list[str]) -> None:
     scenario_path = iso.scenario('wedge.yaml', duration=2.0)

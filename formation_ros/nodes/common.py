@@ -133,6 +133,20 @@ def make_executor(context: Context | None = None) -> Executor:
                          'single')
 
 
+def share_clock_subscription(nodes: Sequence[Node]) -> None:
+    """Let one /clock subscription set the clocks of every sim-time node of this process.
+
+    rclpy gives each node with use_sim_time its own time source and /clock subscription, so a
+    process hosting n such nodes takes every /clock message n times (in lockstep, one take per
+    node per step). The first node's time source keeps its subscription and is attached the
+    other nodes' clocks; theirs are detached (rclpy TimeSource.detach_node / attach_clock).
+    """
+    sim_time = [node for node in nodes if node.get_parameter('use_sim_time').value]
+    for node in sim_time[1:]:
+        node._time_source.detach_node()  # rclpy offers no public accessor of a node's source
+        sim_time[0]._time_source.attach_clock(node.get_clock())
+
+
 def spin_forever(executor: Executor, context: Context | None = None) -> None:
     """Spin until the context shuts down (always with a timeout: see make_executor)."""
     while rclpy.ok(context=context):
@@ -156,25 +170,39 @@ def _quiet_sigint(spinning: Callable[[], bool]) -> None:
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Initialise rclpy, spin one node, clean up; 2 when a parameter is refused."""
+    return run_nodes([(Path(sys.argv[0]).name, factory)], args)
+
+
+def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
+              args: Sequence[str] | None = None) -> int:
+    """Initialise rclpy, spin the named nodes on one executor, clean up.
+
+    Returns 2 when a node refuses a parameter (printed with its name); the nodes already made
+    are destroyed then too.
+    """
     spinning = False
     _quiet_sigint(lambda: spinning)  # before rclpy.init, whose handler chains to it
     rclpy.init(args=args)
-    node = executor = None
+    nodes: list[Node] = []
+    executor = None
     try:
         executor = make_executor()
-        node = factory()
-        executor.add_node(node)
+        for name, factory in factories:
+            try:
+                nodes.append(factory())
+            except (ParameterError, ParameterException) as error:
+                print(f'{name}: refused: {error}', file=sys.stderr)
+                return 2
+            executor.add_node(nodes[-1])
+        share_clock_subscription(nodes)
         spinning = True
         spin_forever(executor)
-    except (ParameterError, ParameterException) as error:
-        print(f'{Path(sys.argv[0]).name}: refused: {error}', file=sys.stderr)
-        return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if executor is not None:
             executor.shutdown()
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -17,14 +17,16 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from formation_ros.conversions import (effort_array_message, fill_command, fill_target,
-                                       fill_weights, new_joint_state, ns_from_time)
+from formation_ros.conversions import effort_array_message, fill_weights, ns_from_time
 from formation_ros.core.control import CONTROL_MODES, torque_law, TorqueLaw
+from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import Command, TorqueCommand, VelocityCommand, ZERO_TORQUE
 from formation_ros.core.nn import NNTorque
 from formation_ros.nodes.common import declare_common, STATE_QOS
 from formation_ros.params import (build, declare_bool, declare_float, declare_model, declare_nn,
                                   declare_string)
+from formation_ros.wire import (decode_odometry, encode_command, JointStateEncoder,
+                                PoseStampedEncoder, WireError)
 
 WARN_PERIOD = 2.0  # [s] between repeats of one warning
 
@@ -46,9 +48,8 @@ class ControllerNode(Node):
         self.odom_timeout = declare_float(self, 'odom_timeout', 0.5,
                                           'realtime: brake once odometry is older than this [s].',
                                           1e-3, 1e3)
-        self.torque_msg = new_joint_state(self.joints)
-        self.target_msg = PoseStamped()
-        self.target_msg.header.frame_id = self.frames.world
+        self.torque_encoder = JointStateEncoder(self.joints.names)
+        self.target_encoder = PoseStampedEncoder(self.frames.world)
         self.torque_pub = self.create_publisher(JointState, 'wheel_torques', STATE_QOS)
         self.target_pub = self.create_publisher(PoseStamped, 'formation/target', STATE_QOS)
         self.state_pub = self.create_publisher(Odometry, 'formation/state', STATE_QOS)
@@ -104,11 +105,18 @@ class ControllerNode(Node):
             self.braking = False
             self.get_logger().info('odometry is back: controlling again')
 
-    def publish_outputs(self, stamp_ns: int, command: Command, odom: Odometry,
+    def command_bytes(self, command: Command, stamp_ns: int) -> bytes:
+        """The wheel_torques message of a command."""
+        return encode_command(self.torque_encoder, command, stamp_ns, self.model)
+
+    def publish_outputs(self, stamp_ns: int, command: Command, odom: bytes,
                         extras: Sequence[tuple[Publisher, object]] = ()) -> None:
-        """Publish wheel_torques, formation/state and extras for one instant, in that order."""
+        """Publish wheel_torques, formation/state and extras for one instant, in that order.
+
+        formation/state is `odom`, the odometry used, as it was received.
+        """
         messages: list[tuple[Publisher, object]] = [
-            (self.torque_pub, fill_command(self.torque_msg, command, stamp_ns, self.model))]
+            (self.torque_pub, self.command_bytes(command, stamp_ns))]
         if self.effort_pub is not None and isinstance(command, TorqueCommand):
             messages.append((self.effort_pub, effort_array_message(command)))
         messages.append((self.state_pub, odom))
@@ -119,9 +127,9 @@ class ControllerNode(Node):
 
     def target(self, pose: tuple[float, float, float], stamp_ns: int) -> tuple[Publisher, object]:
         """formation/target of this instant, for publish_outputs' extras."""
-        return (self.target_pub, fill_target(self.target_msg, pose, stamp_ns))
+        return (self.target_pub, self.target_encoder.encode(pose, stamp_ns))
 
-    def brake(self, stamp_ns: int, odom: Odometry, reason: str) -> None:
+    def brake(self, stamp_ns: int, odom: bytes, reason: str) -> None:
         """Publish a zero command for this instant and say why (throttled)."""
         self.get_logger().warning(f'{reason}: braking (zero command)',
                                   throttle_duration_sec=WARN_PERIOD)
@@ -137,10 +145,24 @@ class ControllerNode(Node):
         self.get_logger().warning(f'no odometry for {age:.2f} s: braking (zero command)',
                                   throttle_duration_sec=WARN_PERIOD)
         stamp = self.get_clock().now().nanoseconds
-        self.torque_pub.publish(fill_command(self.torque_msg, self.zero_command(), stamp,
-                                             self.model))
+        self.torque_pub.publish(self.command_bytes(self.zero_command(), stamp))
 
 
 def stamp_of(msg: object) -> int:
     """Integer nanoseconds of a stamped message."""
     return ns_from_time(msg.header.stamp)
+
+
+class UnusableInput(ValueError):
+    """An input a controller cannot use this instant; the message says which and why."""
+
+
+def read_state(data: bytes, what: str) -> RobotState:
+    """The finite planar state of a raw Odometry message; raises UnusableInput naming `what`."""
+    try:
+        _, state = decode_odometry(data)
+    except WireError as error:
+        raise UnusableInput(f'{what} unreadable ({error})') from None
+    if not state.is_finite():
+        raise UnusableInput(f'{what} is not finite')
+    return state

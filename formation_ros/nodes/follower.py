@@ -14,15 +14,16 @@ from nav_msgs.msg import Odometry
 from rclpy.time import Time
 from sensor_msgs.msg import JointState, LaserScan
 
-from formation_ros.conversions import CommandError, robot_state, scan_from_message
-from formation_ros.conversions import torque_from_message
+from formation_ros.conversions import CommandError, scan_from_message, torque_from_message
 from formation_ros.core.avoidance import Avoidance
 from formation_ros.core.follower import FollowerController, Slot
 from formation_ros.core.timing import seconds
 from formation_ros.nodes.common import finish_setup, run_node, scan_qos, STATE_QOS
-from formation_ros.nodes.controller import ControllerNode, stamp_of, WARN_PERIOD
+from formation_ros.nodes.controller import (ControllerNode, read_state, stamp_of, UnusableInput,
+                                            WARN_PERIOD)
 from formation_ros.params import (build, declare_avoidance, declare_float, declare_follower_gains,
                                   declare_model, declare_string, ParameterError)
+from formation_ros.wire import decode_joint_state, stamp_ns, WireError
 
 DEFAULT_BEARING = math.pi  # [rad] directly behind the leader: a column
 
@@ -66,23 +67,23 @@ class FollowerNode(ControllerNode):
         self.inputs = 4 if avoidance else 3
         self.latest: list = [None, None, None]  # realtime: leader state, torque, scan
         self.latest_time: list[Time | None] = [None, None]
-        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
+        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS, raw=True)
         self.create_subscription(Odometry, f'{self.leader_ns}/formation/state',
-                                 lambda msg: self.on_leader(msg, 1), STATE_QOS)
+                                 lambda data: self.on_leader(data, 1), STATE_QOS, raw=True)
         self.create_subscription(JointState, f'{self.leader_ns}/wheel_torques',
-                                 lambda msg: self.on_leader(msg, 2), STATE_QOS)
+                                 lambda data: self.on_leader(data, 2), STATE_QOS, raw=True)
         if avoidance:
             self.create_subscription(LaserScan, 'scan', self.on_scan, scan_qos(self.lockstep))
         self.scan_time: Time | None = None
         finish_setup(self, optional=() if self.lockstep else (self.resolve_topic_name('scan'),))
 
-    def on_odom(self, msg: Odometry) -> None:
-        stamp = stamp_of(msg)
+    def on_odom(self, data: bytes) -> None:
+        stamp = stamp_ns(data)
         if self.already_handled(stamp):
             return
         self.note_odometry()
         if self.lockstep:
-            self.join(stamp, 0, msg)
+            self.join(stamp, 0, data)
             return
         now = self.get_clock().now()
         age = max(math.inf if t is None else (now - t).nanoseconds * 1e-9
@@ -90,21 +91,22 @@ class FollowerNode(ControllerNode):
         if math.isinf(age):
             self.get_logger().info(f'waiting for leader {self.leader_ns}: zero command until its '
                                    'data arrives', once=True)
-            self.publish_outputs(stamp, self.zero_command(), msg)
+            self.publish_outputs(stamp, self.zero_command(), data)
             return
         if age > self.leader_timeout:
-            self.brake(stamp, msg, f'leader {self.leader_ns} silent for {age:.2f} s')
+            self.brake(stamp, data, f'leader {self.leader_ns} silent for {age:.2f} s')
             return
-        self.control(stamp, msg, self.latest[0], self.latest[1], self.fresh_scan())
+        self.control(stamp, data, self.latest[0], self.latest[1], self.fresh_scan())
 
-    def on_leader(self, msg: Odometry | JointState, slot: int) -> None:
+    def on_leader(self, data: bytes, slot: int) -> None:
+        """The leader's formation/state (slot 1) or wheel_torques (slot 2), raw."""
         if not self.lockstep:
-            self.latest[slot - 1] = msg
+            self.latest[slot - 1] = data
             self.latest_time[slot - 1] = self.get_clock().now()
             return
-        stamp = stamp_of(msg)
+        stamp = stamp_ns(data)
         if self.sent_stamp is None or stamp > self.sent_stamp:
-            self.join(stamp, slot, msg)
+            self.join(stamp, slot, data)
 
     def on_scan(self, msg: LaserScan) -> None:
         if not self.lockstep:
@@ -130,18 +132,18 @@ class FollowerNode(ControllerNode):
                 del self.pending[old]
             self.control(stamp, *inputs)
 
-    def control(self, stamp: int, odom: Odometry, leader_msg: Odometry, torque_msg: JointState,
+    def control(self, stamp: int, odom: bytes, leader_state: bytes, leader_torque: bytes,
                 scan_msg: LaserScan | None = None) -> None:
-        own, leader = robot_state(odom), robot_state(leader_msg)
-        if not own.is_finite():
-            self.brake(stamp, odom, 'odometry is not finite')
-            return
-        if not leader.is_finite():
-            self.brake(stamp, odom, f'leader {self.leader_ns} state is not finite')
-            return
+        """Control one instant from the raw odometry and leader messages."""
         try:
-            torque = torque_from_message(torque_msg, self.joints, self.controller.leader_model)
-        except CommandError as error:
+            own = read_state(odom, 'odometry')
+            leader = read_state(leader_state, f'leader {self.leader_ns} state')
+            torque = torque_from_message(decode_joint_state(leader_torque), self.joints,
+                                         self.controller.leader_model)
+        except UnusableInput as error:
+            self.brake(stamp, odom, str(error))
+            return
+        except (CommandError, WireError) as error:
             self.brake(stamp, odom, f'leader {self.leader_ns} wheel_torques unusable ({error})')
             return
         try:

@@ -11,14 +11,15 @@ from typing import Sequence
 
 from nav_msgs.msg import Odometry
 
-from formation_ros.conversions import robot_state
+from formation_ros.core.geometry import RobotState
 from formation_ros.core.leader import LeaderController
 from formation_ros.core.timing import seconds
 from formation_ros.core.trajectory import reference_trajectory, REFERENCE_TYPES
 from formation_ros.nodes.common import finish_setup, run_node, STATE_QOS
-from formation_ros.nodes.controller import ControllerNode, stamp_of
+from formation_ros.nodes.controller import ControllerNode, read_state, UnusableInput
 from formation_ros.params import (build, declare_float, declare_floats, declare_leader_gains,
                                   declare_string, ParameterError)
+from formation_ros.wire import stamp_ns
 
 
 class LeaderNode(ControllerNode):
@@ -39,7 +40,7 @@ class LeaderNode(ControllerNode):
               **self.reference)  # refuse bad reference parameters now, not at the first sample
         self.controller: LeaderController | None = None
         self.start_stamp = 0
-        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
+        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS, raw=True)
         finish_setup(self)
 
     def declare_reference(self) -> dict:
@@ -67,30 +68,30 @@ class LeaderNode(ControllerNode):
             'turn_rate': number('turn_rate', 0.5, 'waypoints: yaw rate on corner arcs [rad/s].'),
         }
 
-    def controller_for(self, stamp_ns: int, odom: Odometry) -> LeaderController:
+    def controller_for(self, stamp: int, state: RobotState) -> LeaderController:
         """The controller, built at the first sample when the cart starts there."""
         if self.controller is None:
-            state = robot_state(odom)
             front = state.front_point(self.model.front_offset)
             start = self.start or (front[0], front[1], state.yaw)
             self.controller = LeaderController(self.model, self.gains, reference_trajectory(
                 start=start, **self.reference), self.law)
-            self.start_stamp = stamp_ns
+            self.start_stamp = stamp
         return self.controller
 
-    def on_odom(self, msg: Odometry) -> None:
-        stamp = stamp_of(msg)
+    def on_odom(self, data: bytes) -> None:
+        stamp = stamp_ns(data)
         if self.already_handled(stamp):
             return
         self.note_odometry()
-        state = robot_state(msg)
-        if not state.is_finite():
-            self.brake(stamp, msg, 'odometry is not finite')
+        try:
+            state = read_state(data, 'odometry')
+        except UnusableInput as error:
+            self.brake(stamp, data, str(error))
             return
-        controller = self.controller_for(stamp, msg)
+        controller = self.controller_for(stamp, state)
         output = controller.update(seconds(stamp - self.start_stamp), state)
         ref = output.reference
-        self.publish_outputs(stamp, output.command, msg, [
+        self.publish_outputs(stamp, output.command, data, [
             self.target((ref.x, ref.y, ref.yaw), stamp), *self.learning(self.law, stamp)])
 
 

@@ -19,7 +19,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import LaserScan
 from visualization_msgs.msg import MarkerArray
 
-from formation_ros.conversions import fill_scan, obstacles_from_message, robot_state
+from formation_ros.conversions import fill_scan, obstacles_from_message
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import robot_shapes, RobotBody, Scan, ScanSensor
 from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC, robot_name,
@@ -27,6 +27,7 @@ from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_
 from formation_ros.nodes.controller import stamp_of, WARN_PERIOD
 from formation_ros.params import (build, declare_bool, declare_float, declare_floats, declare_int,
                                   declare_strings, ParameterError)
+from formation_ros.wire import odometry_or_unknown
 
 
 def declare_sensor(node: Node, prefix: str = '') -> ScanSensor:
@@ -65,11 +66,11 @@ class ObstacleSensorNode(Node):
         self.obstacles: MarkerArray | None = None  # realtime: the latest
         self.latest_others: dict[str, RobotState] = {}  # realtime
         self.sent_stamp: int | None = None
-        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
+        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS, raw=True)
         self.create_subscription(MarkerArray, OBSTACLES_TOPIC, self.on_obstacles, STATE_QOS)
         for other in self.others:
             self.create_subscription(Odometry, f'/{other}/odom', partial(self.on_other, other),
-                                     STATE_QOS)
+                                     STATE_QOS, raw=True)
         finish_setup(self)
 
     def declare_seen_robots(self) -> dict[str, RobotBody]:
@@ -88,17 +89,19 @@ class ObstacleSensorNode(Node):
                                  f'({len(robots)}), got {len(offsets)}')
         return {name.strip('/'): RobotBody(d, radius) for name, d in zip(robots, offsets)}
 
-    def on_other(self, name: str, msg: Odometry) -> None:
+    def on_other(self, name: str, data: bytes) -> None:
+        stamp, state = odometry_or_unknown(data)
         if self.lockstep:
-            self.join(stamp_of(msg), 2, (name, robot_state(msg)))
+            self.join(stamp, 2, (name, state))
         else:
-            self.latest_others[name] = robot_state(msg)
+            self.latest_others[name] = state
 
-    def on_odom(self, msg: Odometry) -> None:
+    def on_odom(self, data: bytes) -> None:
+        stamp, state = odometry_or_unknown(data)
         if self.lockstep:
-            self.join(stamp_of(msg), 0, msg)
+            self.join(stamp, 0, state)
         elif self.obstacles is not None:
-            self.cast(stamp_of(msg), msg, self.obstacles, self.latest_others)
+            self.cast(stamp, state, self.obstacles, self.latest_others)
 
     def on_obstacles(self, msg: MarkerArray) -> None:
         if not self.lockstep:
@@ -127,9 +130,8 @@ class ObstacleSensorNode(Node):
                 del self.pending[old]
             self.cast(stamp, *inputs)
 
-    def cast(self, stamp: int, odom: Odometry, obstacles: MarkerArray,
+    def cast(self, stamp: int, state: RobotState, obstacles: MarkerArray,
              others: dict[str, RobotState]) -> None:
-        state = robot_state(odom)
         if state.is_finite():
             robots = robot_shapes(others, self.others, self.robot)
             shapes = obstacles_from_message(obstacles) + robots

@@ -21,17 +21,17 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from visualization_msgs.msg import MarkerArray
 import yaml
 
-from formation_ros.conversions import fill_obstacles, ns_from_time, robot_state
+from formation_ros.conversions import fill_obstacles
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import ObstacleField
 from formation_ros.core.timing import period_ns, seconds
 from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC, run_node,
                                         STATE_QOS)
-from formation_ros.nodes.controller import stamp_of
 from formation_ros.nodes.obstacle_sensor import declare_sensor
 from formation_ros.orchestrator.scenario import parse_obstacles, ScenarioError
 from formation_ros.params import declare_float, declare_floats, declare_string, declare_strings
 from formation_ros.params import ParameterError
+from formation_ros.wire import decode_clock, odometry_or_unknown
 
 
 def load_field(path: str) -> ObstacleField:
@@ -72,23 +72,23 @@ class ObstacleWorldNode(Node):
         self.start_ns: int | None = None  # realtime: the first tick
         for robot in self.robots:
             self.create_subscription(Odometry, f'/{robot.strip("/")}/odom',
-                                     partial(self.on_odom, robot), STATE_QOS)
+                                     partial(self.on_odom, robot), STATE_QOS, raw=True)
         if self.lockstep:
-            self.create_subscription(ClockMsg, '/clock', self.on_clock, STATE_QOS)
+            self.create_subscription(ClockMsg, '/clock', self.on_clock, STATE_QOS, raw=True)
         else:
             self.create_timer(seconds(self.dt_ns), self.on_tick)
         finish_setup(self)
 
-    def on_odom(self, robot: str, msg: Odometry) -> None:
-        stamp = stamp_of(msg)
+    def on_odom(self, robot: str, data: bytes) -> None:
+        stamp, state = odometry_or_unknown(data)
         if self.detected_through is not None and stamp <= self.detected_through:
             return
         if not self.lockstep:
             since_start = stamp - (self.start_ns if self.start_ns is not None else stamp)
-            self.detect(seconds(since_start), stamp, {robot: robot_state(msg)})
+            self.detect(seconds(since_start), stamp, {robot: state})
             return
         states = self.odoms.setdefault(stamp, {})
-        states[robot] = robot_state(msg)
+        states[robot] = state
         if len(states) == len(self.robots):
             del self.odoms[stamp]
             self.detect(seconds(stamp), stamp, states)
@@ -105,8 +105,8 @@ class ObstacleWorldNode(Node):
                                              stamp)
                 self.field.record_detections(t, index)
 
-    def on_clock(self, msg: ClockMsg) -> None:
-        stamp = ns_from_time(msg.clock)
+    def on_clock(self, data: bytes) -> None:
+        stamp = decode_clock(data)
         if stamp == self.published:
             self.pub.publish(self.msg)  # the orchestrator re-sent this instant
         elif self.published is None or self.ready_for(stamp):

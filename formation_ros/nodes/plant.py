@@ -14,9 +14,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
-from formation_ros.conversions import (command_from_message, CommandError, fill_joint_state,
-                                       fill_odometry, new_joint_state, new_odometry,
-                                       ns_from_time)
+from formation_ros.conversions import command_from_message, CommandError
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import (Command, Disturbance, Plant, PlantState, TorqueCommand,
                                       ZERO_TORQUE)
@@ -24,6 +22,8 @@ from formation_ros.core.timing import period_ns, seconds
 from formation_ros.nodes.common import declare_common, finish_setup, run_node, STATE_QOS
 from formation_ros.params import (build, declare_float, declare_floats, declare_int, declare_model,
                                   ParameterError)
+from formation_ros.wire import (decode_clock, decode_joint_state, JointStateEncoder,
+                                OdometryEncoder, WireError)
 
 _WARN_PERIOD = 2.0  # [s] between repeats of one warning
 
@@ -54,15 +54,17 @@ class PlantNode(Node):
             raise ParameterError(f'initial_pose: must be finite, got {[x, y, yaw]}')
         self.state = PlantState(RobotState(x, y, yaw))
         self.applied = ZERO_TORQUE
-        self.odom_msg, self.joint_msg = new_odometry(self.frames), new_joint_state(self.joints)
+        self.odom_encoder = OdometryEncoder(self.frames)
+        self.joint_encoder = JointStateEncoder(self.joints.names)
         self.odom_pub = self.create_publisher(Odometry, 'odom', STATE_QOS)
         self.joint_pub = self.create_publisher(JointState, 'joint_states', STATE_QOS)
-        self.create_subscription(JointState, 'wheel_torques', self.on_command, STATE_QOS)
+        self.create_subscription(JointState, 'wheel_torques', self.on_command, STATE_QOS,
+                                 raw=True)
         if self.lockstep:
             self.stamp_ns: int | None = None  # stamp of the state last published
             self.next_state: PlantState | None = None  # state of stamp_ns + dt, once integrated
             self.pending_clock: int | None = None
-            self.create_subscription(ClockMsg, '/clock', self.on_clock, STATE_QOS)
+            self.create_subscription(ClockMsg, '/clock', self.on_clock, STATE_QOS, raw=True)
         else:
             self.command: Command = ZERO_TORQUE
             self.command_time = self.get_clock().now()
@@ -70,22 +72,30 @@ class PlantNode(Node):
             self.create_timer(dt, self.on_tick)
         finish_setup(self)
 
-    def decode(self, msg: JointState) -> Command:
-        """The received command, or zero torque (with a warning) when it is unusable."""
+    def decode(self, data: bytes) -> tuple[int | None, Command]:
+        """Stamp and command of a wheel_torques message.
+
+        Zero torque (with a warning) when it is unusable; no stamp when it cannot be read.
+        """
         try:
-            return command_from_message(msg, self.joints, self.plant.model)
+            msg = decode_joint_state(data)
+        except WireError as error:
+            self.get_logger().warning(f'wheel_torques unreadable ({error}): applying zero torque',
+                                      throttle_duration_sec=_WARN_PERIOD)
+            return None, ZERO_TORQUE
+        try:
+            return msg.stamp_ns, command_from_message(msg, self.joints, self.plant.model)
         except CommandError as error:
             self.get_logger().warning(f'wheel_torques refused ({error}): applying zero torque',
                                       throttle_duration_sec=_WARN_PERIOD)
-            return ZERO_TORQUE
+            return msg.stamp_ns, ZERO_TORQUE
 
-    def on_command(self, msg: JointState) -> None:
-        command = self.decode(msg)
+    def on_command(self, data: bytes) -> None:
+        stamp, command = self.decode(data)
         if not self.lockstep:
             self.command = command
             self.command_time = self.get_clock().now()
             return
-        stamp = ns_from_time(msg.header.stamp)
         if stamp != self.stamp_ns or self.next_state is not None:
             return  # a re-sent command, or one for an instant this plant is not at
         self.next_state = self.plant.step(self.state, command, seconds(stamp),
@@ -94,8 +104,8 @@ class PlantNode(Node):
         if self.pending_clock is not None:
             self.advance()
 
-    def on_clock(self, msg: ClockMsg) -> None:
-        stamp = ns_from_time(msg.clock)
+    def on_clock(self, data: bytes) -> None:
+        stamp = decode_clock(data)
         if self.stamp_ns is None:
             self.stamp_ns = stamp
             self.publish(stamp)
@@ -133,12 +143,12 @@ class PlantNode(Node):
 
     def publish(self, stamp_ns: int) -> None:
         robot = self.state.robot
-        self.odom_pub.publish(fill_odometry(self.odom_msg, robot, stamp_ns))
+        self.odom_pub.publish(self.odom_encoder.encode(robot, stamp_ns))
         efforts = ((self.applied.left, self.applied.right)
                    if isinstance(self.applied, TorqueCommand) else (0.0, 0.0))
         applied = self.plant.applied(TorqueCommand(*efforts))
-        self.joint_pub.publish(fill_joint_state(
-            self.joint_msg, stamp_ns, (self.state.left_angle, self.state.right_angle),
+        self.joint_pub.publish(self.joint_encoder.encode(
+            stamp_ns, (self.state.left_angle, self.state.right_angle),
             self.plant.model.wheel_rates(robot.v, robot.w), (applied.left, applied.right)))
 
 

@@ -29,6 +29,7 @@ from visualization_msgs.msg import MarkerArray
 from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC,
                                         PROGRESS_TOPIC, run_node, scan_qos, STATE_QOS)
 from formation_ros.params import declare_string, declare_strings, ParameterError
+from formation_ros.wire import stamp_ns
 
 # The topics of each robot (SPEC.md) and their types; `scan` is recorded where it is published.
 ROBOT_TOPICS = {'odom': Odometry, 'joint_states': JointState, 'wheel_torques': JointState,
@@ -41,18 +42,6 @@ TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 def message_type_name(msg_class: type) -> str:
     """'nav_msgs/msg/Odometry' for nav_msgs.msg.Odometry."""
     return f'{msg_class.__module__.split(".")[0]}/msg/{msg_class.__name__}'
-
-
-def cdr_stamp_ns(data: bytes, offset: int = 4) -> int:
-    """The stamp at `offset` of a CDR-serialised message.
-
-    `offset` is 4 (after the encapsulation header) for a message that opens with a header or
-    builtin_interfaces/Time, 8 for an array of such (MarkerArray: its first marker's header
-    follows the sequence length).
-    """
-    order = 'little' if data[1] == 1 else 'big'
-    return (int.from_bytes(data[offset:offset + 4], order, signed=True) * 1_000_000_000
-            + int.from_bytes(data[offset + 4:offset + 8], order))
 
 
 def bag_qos(profile: QoSProfile) -> Qos:
@@ -74,7 +63,7 @@ class Channel:
 
     topic: str
     msg_class: type
-    stamp_offset: int = 4  # where cdr_stamp_ns finds the stamp
+    stamp_offset: int = 4  # where stamp_ns finds the stamp
     connection: Connection | None = None
     latest: int = -1  # stamp of the last message written
     count: int = 0
@@ -122,7 +111,7 @@ class RecorderNode(Node):
                                  raw=True)
 
     def record(self, channel: Channel, data: bytes) -> None:
-        stamp = cdr_stamp_ns(data, channel.stamp_offset)
+        stamp = stamp_ns(data, channel.stamp_offset)
         if self.lockstep:
             if stamp <= channel.latest:
                 return  # an instant re-sent by the orchestrator

@@ -1,13 +1,18 @@
 """`formation bench`: lockstep speed of a team per layout, against the pure-core floor.
 
-Layouts: `core` (the scenario stepped by core.team in one loop, no middleware: the floor),
-`composed` (every node in one process and executor) and `processes` (one process per node),
-recording on. Teams: the scenario given (default the installed config/wedge.yaml), or with
-`--robots N ...` teams of N robots generated from it: its leader and reference, followers in two
-chains at its first follower's separation and ±bearing, each starting in its slot. Figures are
-medians over the repeats: real-time factor, CPU per step (every process of the run, start-up
-included), wall time per step (median, and p50 / p99 of the single instants; start-up excluded),
-resident memory of all the run's processes at its end. The core row has no percentiles or RSS.
+Layouts: `core` (the scenario stepped by core.team in one loop, no middleware: the floor), and
+the run layouts `composed` (every node in one process and executor), `robot` (one process per
+robot) and `node` (one process per node), recording on. Teams: the scenario given (default the
+installed config/wedge.yaml), or with `--robots N ...` teams of N robots generated from it: its
+leader and reference, followers in two chains at its first follower's separation and ±bearing,
+each starting in its slot. Figures are medians over the repeats: real-time factor, CPU per step
+(every process of the run, from the clock's start), wall time per step (median, and p50 / p99 of
+the single instants), resident memory of all the run's processes at its end; start-up is
+excluded throughout. The core row has no percentiles or RSS.
+
+`--realtime` runs the team in realtime instead and reports, per layout, the timing of the
+sampling instants read back from the bag (report.timing): period jitter, command latency, missed
+and skipped instants.
 """
 
 import argparse
@@ -15,7 +20,6 @@ from dataclasses import asdict, dataclass
 import json
 import math
 from pathlib import Path
-import resource
 import statistics
 import tempfile
 import time
@@ -25,11 +29,15 @@ import numpy as np
 from formation_ros.core.follower import Slot, target_point
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.team import TeamSimulation
+from formation_ros.orchestrator.cli import BENCH_LAYOUTS
+from formation_ros.orchestrator.driver import RunFailure, Timeouts
 from formation_ros.orchestrator.run import run_scenario, RunOptions
 from formation_ros.orchestrator.scenario import load_scenario, parse_scenario, Scenario
+from formation_ros.report.timing import realtime_timing
 from formation_ros.resources import config_file
 
-LAYOUTS = ('core', 'composed', 'processes')
+# The benchmark times steady stepping: start-up may take long (40+ processes on 2 cores).
+TIMEOUTS = Timeouts(startup=300.0)
 
 
 @dataclass(frozen=True)
@@ -37,7 +45,7 @@ class Sample:
     """One timed run."""
 
     wall: float  # [s] from the first instant to the last
-    cpu: float  # [s] of every process involved
+    cpu: float  # [s] of every process involved, stepping only (start-up excluded)
     steps: int
     step_walls: tuple[float, ...] = ()  # [s] per instant (graph layouts)
     rss_bytes: int = 0
@@ -56,13 +64,8 @@ class Figures:
     wall_ms_p50: float
     wall_ms_p99: float
     rss_mb: float
-
-
-def cpu_seconds() -> float:
-    """CPU time of this process and of its finished children."""
-    own = resource.getrusage(resource.RUSAGE_SELF)
-    children = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+    messages: int = 0  # published per step
+    failure: str = ''  # why the runs failed (then the figures are NaN)
 
 
 def generated_team(base: Scenario, robots: int) -> Scenario:
@@ -92,18 +95,25 @@ def generated_team(base: Scenario, robots: int) -> Scenario:
 def time_core(scenario: Scenario) -> Sample:
     """The floor: the pure core steps the team in one loop."""
     simulation = TeamSimulation(scenario.team_members(), scenario.dt_ns)
-    cpu, start = cpu_seconds(), time.perf_counter()
+    cpu, start = time.process_time(), time.perf_counter()
     simulation.run(scenario.steps)
-    return Sample(time.perf_counter() - start, cpu_seconds() - cpu, scenario.steps)
+    return Sample(time.perf_counter() - start, time.process_time() - cpu, scenario.steps)
 
 
-def time_graph(scenario: Scenario, composed: bool, run_dir: Path) -> Sample:
+def time_graph(scenario: Scenario, layout: str, run_dir: Path) -> Sample:
     """One lockstep run of the node graph (start-up excluded from the wall time)."""
-    cpu = cpu_seconds()
-    result = run_scenario(scenario, RunOptions(composed=composed, run_dir=run_dir,
-                                               progress=False))
-    return Sample(result.wall_time, cpu_seconds() - cpu, result.steps, result.step_walls,
+    result = run_scenario(scenario, RunOptions(layout=layout, run_dir=run_dir, progress=False,
+                                               timeouts=TIMEOUTS))
+    return Sample(result.wall_time, result.cpu_time, result.steps, result.step_walls,
                   result.rss_bytes)
+
+
+def messages_per_step(scenario: Scenario) -> int:
+    """Messages published each instant: every robot's SPEC topics, /clock, recorder progress."""
+    per_robot = 5 * len(scenario.robots)  # odom, joint_states, wheel_torques, formation/*
+    extras = len(scenario.lidar_robots()) + (1 if scenario.obstacles else 0)  # scan, markers
+    extras += sum(robot.mode == 'nn' for robot in scenario.robots)  # formation/nn_weights
+    return per_robot + extras + 2
 
 
 def figures(layout: str, scenario: Scenario, samples: list[Sample]) -> Figures:
@@ -113,16 +123,85 @@ def figures(layout: str, scenario: Scenario, samples: list[Sample]) -> Figures:
     return Figures(layout, len(scenario.robots), samples[0].steps, scenario.dt / wall,
                    1e3 * wall, 1e3 * cpu, 1e3 * float(np.percentile(walls, 50)),
                    1e3 * float(np.percentile(walls, 99)),
-                   statistics.median(s.rss_bytes for s in samples) / 2 ** 20)
+                   statistics.median(s.rss_bytes for s in samples) / 2 ** 20,
+                   messages_per_step(scenario))
 
 
 def table(rows: list[Figures]) -> str:
-    lines = [f'{"layout":<11}{"robots":>7}{"steps":>7}{"RTF":>9}{"wall ms/step":>14}'
-             f'{"CPU ms/step":>13}{"p50 ms":>9}{"p99 ms":>9}{"RSS MB":>9}']
-    lines += [f'{r.layout:<11}{r.robots:>7}{r.steps:>7}{r.real_time_factor:>8.2f}x'
+    """The lockstep figures; per robot and per published message from CPU per step."""
+    lines = [f'{"layout":<10}{"robots":>7}{"steps":>7}{"RTF":>9}{"wall ms/step":>14}'
+             f'{"CPU ms/step":>13}{"p50 ms":>9}{"p99 ms":>9}{"RSS MB":>9}'
+             f'{"CPU ms/robot":>14}{"CPU us/msg":>12}']
+    lines += [f'{r.layout:<10}{r.robots:>7}  failed: {r.failure}' if r.failure
+              else f'{r.layout:<10}{r.robots:>7}{r.steps:>7}{r.real_time_factor:>8.2f}x'
               f'{r.wall_ms_per_step:>14.3f}{r.cpu_ms_per_step:>13.3f}{r.wall_ms_p50:>9.3f}'
-              f'{r.wall_ms_p99:>9.3f}{r.rss_mb:>9.1f}' for r in rows]
+              f'{r.wall_ms_p99:>9.3f}{r.rss_mb:>9.1f}{r.cpu_ms_per_step / r.robots:>14.3f}'
+              f'{1e3 * r.cpu_ms_per_step / r.messages if r.messages else math.nan:>12.1f}'
+              for r in rows]
     return '\n'.join(lines)
+
+
+def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path) -> list[dict]:
+    """One realtime run per layout: its timing figures, CPU share and RSS."""
+    rows = []
+    for layout in layouts:
+        run_dir = scratch / f'{scenario.name}_{layout}_realtime'
+        try:
+            result = run_scenario(scenario.with_overrides(clock='realtime'), RunOptions(
+                layout=layout, run_dir=run_dir, progress=False, timeouts=TIMEOUTS))
+        except RunFailure as error:
+            rows.append({'layout': layout, 'robots': len(scenario.robots),
+                         'failure': first_line(error)})
+            continue
+        timing = realtime_timing(result.bag, scenario.dt)
+        rows.append({'layout': layout, **asdict(timing),
+                     'cpu_percent': 100 * result.cpu_time / result.wall_time,
+                     'rss_mb': result.rss_bytes / 2 ** 20, 'failure': ''})
+        print(f'{scenario.name} {layout} realtime: done', flush=True)
+    return rows
+
+
+def realtime_table(rows: list[dict]) -> str:
+    lines = [f'{"layout":<10}{"robots":>7}{"instants":>9}{"jitter p50/p99/max ms":>23}'
+             f'{"latency p50/p99/max ms":>24}{"missed":>7}{"skipped":>8}{"CPU %":>7}'
+             f'{"RSS MB":>8}']
+    lines += [f'{r["layout"]:<10}{r["robots"]:>7}  failed: {r["failure"]}' if r['failure']
+              else f'{r["layout"]:<10}{r["robots"]:>7}{r["instants"]:>9}'
+              f'{r["jitter_ms_p50"]:>9.3f}/{r["jitter_ms_p99"]:.3f}/{r["jitter_ms_max"]:.2f}'
+              f'{r["latency_ms_p50"]:>10.3f}/{r["latency_ms_p99"]:.3f}/{r["latency_ms_max"]:.2f}'
+              f'{r["missed"]:>7}{r["skipped"]:>8}{r["cpu_percent"]:>7.0f}{r["rss_mb"]:>8.1f}'
+              for r in rows]
+    return '\n'.join(lines)
+
+
+def lockstep_rows(teams: list[Scenario], layouts: list[str], repeats: int,
+                  scratch: Path) -> list[Figures]:
+    """The figures of every team and layout (medians over the repeats)."""
+    rows = []
+    for scenario in teams:
+        for layout in layouts:
+            try:
+                samples = [time_core(scenario) if layout == 'core' else time_graph(
+                    scenario, layout, scratch / f'{scenario.name}_{layout}{repeat}')
+                    for repeat in range(repeats)]
+            except RunFailure as error:
+                rows.append(Figures(layout, len(scenario.robots), scenario.steps,
+                                    *(math.nan,) * 6, messages_per_step(scenario),
+                                    first_line(error)))
+                continue
+            rows.append(figures(layout, scenario, samples))
+            print(f'{scenario.name} {layout}: done', flush=True)
+    return rows
+
+
+def first_line(error: Exception) -> str:
+    return str(error).splitlines()[0][:200]
+
+
+def without_nan(row: dict) -> dict:
+    """A JSON-ready row: NaN as null."""
+    return {key: None if isinstance(value, float) and math.isnan(value) else value
+            for key, value in row.items()}
 
 
 def bench_command(args: argparse.Namespace) -> int:
@@ -130,25 +209,20 @@ def bench_command(args: argparse.Namespace) -> int:
     path = args.scenario or config_file('wedge.yaml')
     base = load_scenario(path).with_overrides(duration=args.duration, clock='lockstep')
     teams = [generated_team(base, n) for n in args.robots] if args.robots else [base]
-    rows = []
+    layouts = [layout for layout in BENCH_LAYOUTS if layout in args.layouts]
     with tempfile.TemporaryDirectory(prefix='formation-bench-') as scratch:
-        for scenario in teams:
-            for layout in LAYOUTS:
-                samples = []
-                for repeat in range(args.repeats):
-                    if layout == 'core':
-                        samples.append(time_core(scenario))
-                    else:
-                        samples.append(time_graph(
-                            scenario, layout == 'composed',
-                            Path(scratch) / f'{scenario.name}_{layout}{repeat}'))
-                rows.append(figures(layout, scenario, samples))
-                print(f'{scenario.name} {layout}: done', flush=True)
-    print(f'{base.name}, lockstep, dt = {base.dt:g} s, {args.duration:g} s simulated, '
-          f'recording on, median of {args.repeats}')
-    print(table(rows))
+        if args.realtime:
+            rows = [row for scenario in teams for row in realtime_rows(
+                scenario, [layout for layout in layouts if layout != 'core'], Path(scratch))]
+            print(f'{base.name}, realtime, dt = {base.dt:g} s, {args.duration:g} s per run, '
+                  'recording on')
+            print(realtime_table(rows))
+        else:
+            rows = [asdict(row) for row in lockstep_rows(teams, layouts, args.repeats,
+                                                         Path(scratch))]
+            print(f'{base.name}, lockstep, dt = {base.dt:g} s, {args.duration:g} s simulated, '
+                  f'recording on, median of {args.repeats}')
+            print(table([Figures(**row) for row in rows]))
     if args.json:
-        plain = [{key: None if isinstance(value, float) and math.isnan(value) else value
-                  for key, value in asdict(row).items()} for row in rows]
-        args.json.write_text(json.dumps(plain, indent=2))
+        args.json.write_text(json.dumps([without_nan(row) for row in rows], indent=2))
     return 0

@@ -10,10 +10,13 @@ import sys
 from typing import Sequence
 
 from formation_ros.orchestrator.driver import RunFailure, Timeouts
-from formation_ros.orchestrator.run import (run_scenario, RunInterrupted, RunOptions,
+from formation_ros.orchestrator.run import (LAYOUTS, run_scenario, RunInterrupted, RunOptions,
                                             RunSetupError)
 from formation_ros.orchestrator.scenario import load_scenario, ScenarioError
 from formation_ros.report.cli import add_report_parser, report_after_run, report_command
+
+# `formation bench` layouts: the pure-core floor, then the run layouts, fewest processes first.
+BENCH_LAYOUTS = ('core', *reversed(LAYOUTS))
 
 
 def positive_float(text: str) -> float:
@@ -56,8 +59,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('scenario', type=Path, help='scenario YAML (see config/)')
     run.add_argument('--clock', choices=('lockstep', 'realtime'),
                      help='override the scenario clock mode')
-    run.add_argument('--composed', action='store_true',
-                     help='all nodes in this process on one executor (same topics)')
+    layout = run.add_mutually_exclusive_group()
+    layout.add_argument('--layout', choices=LAYOUTS, default='node',
+                        help='processes: one per node (default), one per robot (its plant, '
+                             'controller and sensor), or every node composed in this one')
+    layout.add_argument('--composed', action='store_const', const='composed', dest='layout',
+                        help='the same as --layout composed')
     run.add_argument('--duration', type=positive_float, help='override the duration [s]')
     record = run.add_mutually_exclusive_group()
     record.add_argument('--record', type=Path, metavar='DIR',
@@ -85,6 +92,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help='simulated seconds per run')
     bench.add_argument('--robots', type=team_size, nargs='+',
                        help='team sizes to generate from the scenario (e.g. 5 10 20)')
+    bench.add_argument('--layouts', nargs='+', choices=BENCH_LAYOUTS, default=BENCH_LAYOUTS,
+                       help='which layouts to run (default all: core is the pure-core floor)')
+    bench.add_argument('--realtime', action='store_true',
+                       help='measure the realtime timing (jitter, latency, missed instants) '
+                            'of each layout instead; give --duration 60 for a full run')
     bench.add_argument('--json', type=Path, help='also write the figures as JSON here')
     add_report_parser(verbs)
     return parser
@@ -97,12 +109,13 @@ def run_command(args: argparse.Namespace) -> int:
                                                            clock=args.clock)
     timeouts = Timeouts(startup=args.startup_timeout, step=args.step_timeout,
                         resend_after=min(Timeouts.resend_after, args.step_timeout / 2))
-    options = RunOptions(composed=args.composed, run_dir=args.run_dir,
+    options = RunOptions(layout=args.layout, run_dir=args.run_dir,
                          record=not args.no_record, bag=args.record,
                          domain_id=args.domain_id, network_discovery=args.network_discovery,
                          timeouts=timeouts, progress=not args.quiet)
     result = run_scenario(scenario, options)
-    layout = 'composed' if args.composed else 'one process per node'
+    layout = {'node': 'one process per node', 'robot': 'one process per robot',
+              'composed': 'composed'}[args.layout]
     print(f'{scenario.name}: {result.steps} steps of {scenario.dt:g} s, {scenario.clock}, '
           f'{layout}, real-time factor {result.real_time_factor:.2f}x')
     print(result.metrics.table())

@@ -19,10 +19,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from formation_ros.conversions import ns_from_time, robot_state, target_pose, time_from_ns
 from formation_ros.core.geometry import RobotState
 from formation_ros.nodes.common import (PROGRESS_TOPIC, READY_LISTENER_QOS, READY_TOPIC,
                                         STATE_QOS)
+from formation_ros.wire import decode_clock, decode_odometry, decode_pose_stamped, encode_clock
 
 
 # How many instants the recorder may lag behind the clock: well within the topics' queue depth
@@ -87,14 +87,14 @@ class Driver(Node):
         self.waiting_for_recorder = False
         self.clock_pub = self.create_publisher(Clock, '/clock', STATE_QOS)
         if recorder:
-            self.create_subscription(Clock, PROGRESS_TOPIC, self.on_recorded, STATE_QOS)
+            self.create_subscription(Clock, PROGRESS_TOPIC, self.on_recorded, STATE_QOS, raw=True)
         self.create_subscription(String, READY_TOPIC, self.on_ready, READY_LISTENER_QOS)
         for robot in controllers:
             self.create_subscription(Odometry, f'/{robot}/formation/state',
-                                     partial(self.on_state, robot), STATE_QOS)
+                                     partial(self.on_state, robot), STATE_QOS, raw=True)
         for robot in leaders:
             self.create_subscription(PoseStamped, f'/{robot}/formation/target',
-                                     partial(self.on_target, robot), STATE_QOS)
+                                     partial(self.on_target, robot), STATE_QOS, raw=True)
 
     @property
     def done(self) -> bool:
@@ -117,16 +117,16 @@ class Driver(Node):
     def on_ready(self, msg: String) -> None:
         self.ready.add(msg.data)
 
-    def on_state(self, robot: str, msg: Odometry) -> None:
-        stamp = ns_from_time(msg.header.stamp)
+    def on_state(self, robot: str, data: bytes) -> None:
+        stamp, state = decode_odometry(data)
         if not self.lockstep:
             if self.started is not None:
-                self.latest[robot] = robot_state(msg)
+                self.latest[robot] = state
                 self.reports.on_states(stamp, self.latest, [robot])
             return
         if self.started is None or stamp != self.index * self.dt_ns:
             return
-        self.answers[robot] = robot_state(msg)
+        self.answers[robot] = state
         if len(self.answers) == len(self.controllers):
             self.reports.on_states(stamp, self.answers, self.controllers)
             self.answers = {}
@@ -144,18 +144,18 @@ class Driver(Node):
         if not self.waiting_for_recorder:
             self.publish_clock()
 
-    def on_recorded(self, msg: Clock) -> None:
-        self.recorded = ns_from_time(msg.clock)
+    def on_recorded(self, data: bytes) -> None:
+        self.recorded = decode_clock(data)
         self.last_progress = time.monotonic()
         if self.waiting_for_recorder:
             self.advance()
 
-    def on_target(self, robot: str, msg: PoseStamped) -> None:
+    def on_target(self, robot: str, data: bytes) -> None:
         if self.started is not None:
-            self.reports.on_target(robot, ns_from_time(msg.header.stamp), target_pose(msg))
+            self.reports.on_target(robot, *decode_pose_stamped(data))
 
     def publish_clock(self) -> None:
-        self.clock_pub.publish(Clock(clock=time_from_ns(self.index * self.dt_ns)))
+        self.clock_pub.publish(encode_clock(self.index * self.dt_ns))
 
     def poll(self) -> None:
         """Start once the barrier is complete; enforce the timeouts. Raises RunFailure."""

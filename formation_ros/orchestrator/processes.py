@@ -65,6 +65,9 @@ def isolated_environment(domain_id: int | None, network: bool,
             os.getpid() % 100 + 1)
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    # Publish from the calling thread rather than through Fast DDS' asynchronous writer thread:
+    # measured here, ~35 % less CPU per message between processes (see docs/benchmarks.md).
+    env.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'SYNCHRONOUS')
     if not network:
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
@@ -154,6 +157,19 @@ def resident_bytes(pids: Sequence[int]) -> int:
             if line.startswith('VmRSS:'):
                 total += int(line.split()[1]) * 1024
     return total
+
+
+def cpu_seconds(pids: Sequence[int]) -> float:
+    """CPU time (user + system, every thread) of live processes so far [s], from /proc."""
+    total = 0
+    for pid in pids:
+        try:
+            stat = Path(f'/proc/{pid}/stat').read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(')') + 2:].split()
+        total += int(fields[11]) + int(fields[12])  # utime, stime: fields 14 and 15 of stat
+    return total / os.sysconf('SC_CLK_TCK')
 
 
 SHM_DIR = Path('/dev/shm')

@@ -1,4 +1,9 @@
-"""Run a scenario through the node graph: one process per node, or all composed in this one."""
+"""Run a scenario through the node graph, in one of three process layouts.
+
+`node`: one process per node. `robot`: one process per robot (its plant, controller and sensor)
+and one for the team's nodes (recorder, obstacles). `composed`: every node in this process, on
+the driver's executor. The topics, and in lockstep the recorded data, are the same in all three.
+"""
 
 from dataclasses import dataclass, field
 import datetime
@@ -20,25 +25,18 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.metrics import (ErrorStats, FollowerMetrics, FormationMetrics,
                                         leader_tracking_error, slot_errors)
 from formation_ros.core.timing import seconds
-from formation_ros.nodes.common import make_executor
-from formation_ros.nodes.follower import FollowerNode
-from formation_ros.nodes.leader import LeaderNode
-from formation_ros.nodes.obstacle_sensor import ObstacleSensorNode
-from formation_ros.nodes.obstacles import ObstacleWorldNode
-from formation_ros.nodes.plant import PlantNode
-from formation_ros.nodes.recorder import RecorderNode
+from formation_ros.nodes.common import make_executor, share_clock_subscription
 from formation_ros.orchestrator.driver import Driver, RunFailure, Timeouts
 from formation_ros.orchestrator.graph import graph_nodes, node_arguments, NodeSpec
 from formation_ros.orchestrator.graph import write_params_file
-from formation_ros.orchestrator.processes import (Child, executable_command,
+from formation_ros.orchestrator.host import host_command, HostedNode, write_host_file
+from formation_ros.orchestrator.processes import (Child, cpu_seconds, executable_command,
                                                   isolated_environment,
                                                   remove_stale_shared_memory, resident_bytes,
                                                   start_child, stop_children)
 from formation_ros.orchestrator.scenario import Scenario
 
-NODE_CLASSES: dict[str, Callable[..., Node]] = {
-    'plant': PlantNode, 'leader': LeaderNode, 'follower': FollowerNode, 'recorder': RecorderNode,
-    'obstacle_sensor': ObstacleSensorNode, 'obstacles': ObstacleWorldNode}
+LAYOUTS = ('node', 'robot', 'composed')
 SCENARIO_FILE = 'scenario.yaml'  # the scenario of a run, kept in its bag directory
 _CHECK_PERIOD = 0.05  # [s] wall time between checks of timeouts and children
 _PROGRESS_PERIOD = 0.5  # [s] on a terminal; 10x that otherwise
@@ -56,7 +54,7 @@ class RunSetupError(ValueError):
 class RunOptions:
     """How to run a scenario."""
 
-    composed: bool = False
+    layout: str = 'node'  # one of LAYOUTS
     run_dir: Path | None = None  # default: runs/<timestamp>_<name>
     record: bool = True
     bag: Path | None = None  # default: <run_dir>/bag
@@ -131,6 +129,7 @@ class RunResult:
     bag: Path | None
     step_walls: tuple[float, ...] = ()  # [s] lockstep: wall time of each instant after the first
     rss_bytes: int = 0  # resident memory of every process of the run, at its end
+    cpu_time: float = 0.0  # [s] CPU of every process of the run from the clock's start
 
     @property
     def real_time_factor(self) -> float:
@@ -170,6 +169,8 @@ def default_run_dir(scenario: Scenario) -> Path:
 
 def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunResult:
     """Run the scenario's node graph to its end. Raises RunFailure or RunInterrupted."""
+    if options.layout not in LAYOUTS:
+        raise RunSetupError(f'layout: unknown {options.layout!r}; expected one of {LAYOUTS}')
     run_dir = Path(options.run_dir or default_run_dir(scenario))
     bag = Path(options.bag or run_dir / 'bag') if options.record else None
     if bag is not None and bag.exists():
@@ -177,14 +178,16 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     (run_dir / 'params').mkdir(parents=True, exist_ok=True)
     (run_dir / 'logs').mkdir(exist_ok=True)
     nodes = graph_nodes(scenario, run_dir / 'params', bag)
-    params = {node.fqn: write_params_file(node, run_dir / 'params') for node in nodes}
+    hosted = [HostedNode(node.fqn, node.executable,
+                         node_arguments(node, write_params_file(node, run_dir / 'params')))
+              for node in nodes]
     env = isolated_environment(options.domain_id, options.network_discovery, run_dir)
     os.environ.update(env)  # this process hosts the driver (and, composed, every node)
     started = time.time()
     collector = ScenarioMetrics(scenario)
     stop = _StopFlag()
     children: list[Child] = []
-    hosted: list[Node] = []
+    composed: list[Node] = []
     context = rclpy.context.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     executor = make_executor(context)
@@ -196,22 +199,23 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                         scenario.steps, scenario.clock == 'lockstep', collector,
                         options.timeouts, recorder=bag is not None, context=context)
         executor.add_node(driver)
-        if options.composed:
-            hosted = _compose(nodes, params, context)
-            for node in hosted:
+        if options.layout == 'composed':
+            composed = _compose(hosted, context)
+            for node in composed:
                 executor.add_node(node)
         else:
-            children = [start_child(node.fqn, executable_command(node.executable, node.module)
-                                    + node_arguments(node, params[node.fqn]), env,
-                                    run_dir / 'logs') for node in nodes]
-        wall_time = _loop(driver, executor, children, stop, options.progress, scenario)
-        rss = resident_bytes([os.getpid()] + [child.process.pid for child in children])
+            children = [start_child(name, command, env, run_dir / 'logs') for name, command
+                        in _process_commands(options.layout, nodes, hosted, run_dir)]
+        pids = [os.getpid()] + [child.process.pid for child in children]
+        wall_time, cpu_time = _loop(driver, executor, children, stop, options.progress,
+                                    scenario, lambda: cpu_seconds(pids))
+        rss = resident_bytes(pids)
     except RunFailure as failure:
         message = _with_logs(str(failure), failure.nodes, children)
         raise RunFailure(message, failure.nodes) from None
     finally:
         stopped = stop_children(children)
-        for node in hosted:
+        for node in composed:
             executor.remove_node(node)
             node.destroy_node()
         executor.shutdown()
@@ -226,29 +230,47 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     steps = driver.index if driver.lockstep else round(wall_time / scenario.dt)
     times = driver.answered_at
     result = RunResult(scenario, collector.metrics, collector.history, final, steps, wall_time,
-                       run_dir, bag, tuple(b - a for a, b in zip(times, times[1:])), rss)
+                       run_dir, bag, tuple(b - a for a, b in zip(times, times[1:])), rss,
+                       cpu_time)
     (run_dir / 'summary.json').write_text(json.dumps(result.summary(), indent=2))
     return result
 
 
-def _compose(nodes: list[NodeSpec], params: dict[str, Path], context: object) -> list[Node]:
+def _compose(hosted: list[HostedNode], context: rclpy.context.Context) -> list[Node]:
     """Create every node in this process; on a constructor failure destroy those made."""
-    hosted: list[Node] = []
+    made: list[Node] = []
     try:
-        for node in nodes:
-            hosted.append(NODE_CLASSES[node.executable](
-                cli_args=node_arguments(node, params[node.fqn]), context=context))
+        for node in hosted:
+            made.append(node.factory(context)())
     except Exception as error:
-        for made in hosted:
-            made.destroy_node()
-        raise RunFailure(f'{node.fqn}: {error}') from error
-    return hosted
+        for done in made:
+            done.destroy_node()
+        raise RunFailure(f'{node.name}: {error}') from error
+    share_clock_subscription(made)
+    return made
 
 
-def _loop(driver: Driver, executor: Executor, children: list[Child],
-          stop: _StopFlag, progress: bool, scenario: Scenario) -> float:
-    """Spin until the run is done; returns the wall time from the clock's start."""
+def _process_commands(layout: str, nodes: list[NodeSpec], hosted: list[HostedNode],
+                      run_dir: Path) -> list[tuple[str, list[str]]]:
+    """(name, command) of each process: one per node, or one host per robot (and the team)."""
+    if layout == 'node':
+        return [(node.fqn, executable_command(node.executable, node.module) + item.arguments)
+                for node, item in zip(nodes, hosted)]
+    groups: dict[str, list[HostedNode]] = {}
+    for node, item in zip(nodes, hosted):
+        groups.setdefault(node.namespace, []).append(item)
+    (run_dir / 'hosts').mkdir(exist_ok=True)
+    return [(namespace, host_command(write_host_file(
+        run_dir / 'hosts' / f'{namespace.strip("/")}.json', items)))
+        for namespace, items in groups.items()]
+
+
+def _loop(driver: Driver, executor: Executor, children: list[Child], stop: _StopFlag,
+          progress: bool, scenario: Scenario,
+          cpu: Callable[[], float]) -> tuple[float, float]:
+    """Spin until the run is done; returns the wall and `cpu` time from the clock's start."""
     last_check = last_progress = 0.0
+    cpu_start: float | None = None
     period = _PROGRESS_PERIOD if sys.stderr.isatty() else 10 * _PROGRESS_PERIOD
     while not driver.done:
         if stop.signum is not None:
@@ -259,6 +281,8 @@ def _loop(driver: Driver, executor: Executor, children: list[Child],
             continue
         last_check = now
         driver.poll()
+        if cpu_start is None and driver.started is not None:
+            cpu_start = cpu()
         _check_children(children)
         if progress and now - last_progress >= period:
             last_progress = now
@@ -266,13 +290,13 @@ def _loop(driver: Driver, executor: Executor, children: list[Child],
     if progress:
         _show_progress(driver, scenario)
         print(file=sys.stderr)
-    return time.monotonic() - driver.started
+    return time.monotonic() - driver.started, cpu() - (cpu_start or 0.0)
 
 
 def _with_logs(message: str, nodes: tuple[str, ...], children: list[Child]) -> str:
     """The failure message followed by the last lines the nodes at fault printed."""
     for child in children:
-        if child.name in nodes:
+        if any(node == child.name or node.startswith(child.name + '/') for node in nodes):
             message += f'\n--- {child.name} ({child.log_path}):\n{child.log_tail(3)}'
     return message
 

@@ -1,0 +1,258 @@
+"""CDR bytes <-> core values for the topics that every sampling instant carries.
+
+rclpy turns a taken message into Python objects field by field and back on publish; for
+nav_msgs/Odometry (two 36-element covariances) a publish and take cost ~86 us here, against ~8 us
+for the same bytes published and taken raw. So the nodes publish odom, joint_states,
+wheel_torques, formation/state, formation/target and /clock as CDR bytes packed here, take them
+raw and read only the fields they use. The bytes deserialise to the same message as rclpy's
+serialize_message makes (test_wire checks it; padding bytes aside, which rclpy leaves
+uninitialised), so every other ROS tool sees plain messages; either byte order is read. With
+conversions.py, this is the only place that knows message fields.
+"""
+
+import math
+import struct
+from typing import NamedTuple, Sequence
+
+from formation_ros.conversions import Frames, planar_state
+from formation_ros.core.geometry import quaternion_from_yaw, RobotState
+from formation_ros.core.model import Command, RobotModel, TorqueCommand
+from formation_ros.core.timing import NS_PER_S
+
+CDR_LE = b'\x00\x01\x00\x00'  # encapsulation header: plain CDR, little-endian (rmw_fastrtps)
+_BYTE_ORDER = {0: '>', 1: '<'}  # encapsulation id (its second byte) -> struct byte order
+_HEADER = 4  # CDR alignment counts from the end of the encapsulation header
+_COVARIANCE = 36  # float64 entries of a 6x6 covariance
+_STAMP = struct.Struct('<iI')
+_POSE = struct.Struct('<7d')  # position x, y, z; orientation x, y, z, w
+_TWIST = struct.Struct('<6d')  # linear x, y, z; angular x, y, z
+
+
+class WireError(ValueError):
+    """Bytes that are not a well-formed CDR message of the expected type."""
+
+
+class JointValues(NamedTuple):
+    """The fields of a sensor_msgs/JointState that the nodes read (named as in the message)."""
+
+    stamp_ns: int
+    name: list[str]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+class _Reader:
+    """Walks a CDR message field by field."""
+
+    __slots__ = ('data', 'pos', 'order')
+
+    def __init__(self, data: bytes) -> None:
+        if len(data) < _HEADER or data[0] != 0 or data[1] not in _BYTE_ORDER:
+            raise WireError(f'not a plain CDR message (encapsulation {bytes(data[:4]).hex()})')
+        self.data, self.pos, self.order = data, _HEADER, _BYTE_ORDER[data[1]]
+
+    def unpack(self, fmt: str, size: int, align: int) -> tuple:
+        """The values of `fmt` (`size` bytes) at the next multiple of `align`."""
+        self.pos += -(self.pos - _HEADER) % align
+        try:
+            values = struct.unpack_from(self.order + fmt, self.data, self.pos)
+        except struct.error:
+            raise WireError(f'message ends before byte {self.pos + size}') from None
+        self.pos += size
+        return values
+
+    def stamp(self) -> int:
+        """A builtin_interfaces/Time as integer nanoseconds."""
+        sec, nanosec = self.unpack('iI', 8, 4)
+        return sec * NS_PER_S + nanosec
+
+    def string(self) -> str:
+        (length,) = self.unpack('I', 4, 4)
+        end = self.pos + length
+        if length == 0 or end > len(self.data):
+            raise WireError(f'string of {length} bytes at byte {self.pos} does not fit')
+        text = bytes(self.data[self.pos:end - 1]).decode('utf-8', errors='replace')
+        self.pos = end
+        return text
+
+    def strings(self) -> list[str]:
+        (count,) = self.unpack('I', 4, 4)
+        return [self.string() for _ in range(count)]
+
+    def skip_doubles(self, count: int) -> None:
+        self.pos += -(self.pos - _HEADER) % 8 + 8 * count
+        if self.pos > len(self.data):
+            raise WireError(f'message ends before byte {self.pos}')
+
+    def doubles(self, count: int) -> tuple[float, ...]:
+        return self.unpack(f'{count}d', 8 * count, 8) if count else ()
+
+    def double_sequence(self) -> tuple[float, ...]:
+        (count,) = self.unpack('I', 4, 4)
+        if 8 * count > len(self.data):
+            raise WireError(f'sequence of {count} doubles at byte {self.pos} does not fit')
+        return self.doubles(count)
+
+
+class _Writer:
+    """Builds a little-endian CDR message."""
+
+    def __init__(self) -> None:
+        self.buffer = bytearray(CDR_LE)
+
+    def pack(self, fmt: str, align: int, *values: object) -> int:
+        """Append values at the next multiple of `align`; returns where they start."""
+        self.buffer += bytes(-(len(self.buffer) - _HEADER) % align)
+        start = len(self.buffer)
+        self.buffer += struct.pack('<' + fmt, *values)
+        return start
+
+    def string(self, text: str) -> None:
+        data = text.encode() + b'\0'
+        self.pack('I', 4, len(data))
+        self.buffer += data
+
+    def double_sequence(self, values: Sequence[float]) -> None:
+        self.pack('I', 4, len(values))
+        if values:
+            self.pack(f'{len(values)}d', 8, *values)
+
+
+def stamp_ns(data: bytes, offset: int = _HEADER) -> int:
+    """The stamp at `offset` of a CDR message.
+
+    `offset` is 4 for a message that opens with a header or a builtin_interfaces/Time, 8 for an
+    array of such (MarkerArray: its first marker's header follows the sequence length).
+    """
+    order = 'little' if data[1] == 1 else 'big'
+    return (int.from_bytes(data[offset:offset + 4], order, signed=True) * NS_PER_S
+            + int.from_bytes(data[offset + 4:offset + 8], order))
+
+
+def _pack_stamp(buffer: bytearray, stamp: int) -> None:
+    _STAMP.pack_into(buffer, _HEADER, *divmod(stamp, NS_PER_S))
+
+
+def encode_clock(stamp: int) -> bytes:
+    """rosgraph_msgs/Clock of an integer nanosecond time."""
+    return CDR_LE + _STAMP.pack(*divmod(stamp, NS_PER_S))
+
+
+class OdometryEncoder:
+    """nav_msgs/Odometry of one robot: base_link pose, twist (v, ω), zero covariances."""
+
+    def __init__(self, frames: Frames) -> None:
+        writer = _Writer()
+        writer.pack('iI', 4, 0, 0)
+        writer.string(frames.world)
+        writer.string(frames.base)
+        self._pose_at = writer.pack('7d', 8, *(0.0,) * 6, 1.0)
+        writer.pack(f'{_COVARIANCE}d', 8, *(0.0,) * _COVARIANCE)
+        self._twist_at = writer.pack('6d', 8, *(0.0,) * 6)
+        writer.pack(f'{_COVARIANCE}d', 8, *(0.0,) * _COVARIANCE)
+        self._template = bytes(writer.buffer)
+
+    def encode(self, state: RobotState, stamp: int) -> bytes:
+        buffer = bytearray(self._template)
+        _pack_stamp(buffer, stamp)
+        _POSE.pack_into(buffer, self._pose_at, state.x, state.y, 0.0,
+                        *quaternion_from_yaw(state.yaw))
+        _TWIST.pack_into(buffer, self._twist_at, state.v, 0.0, 0.0, 0.0, 0.0, state.w)
+        return bytes(buffer)
+
+
+def decode_odometry(data: bytes) -> tuple[int, RobotState]:
+    """Stamp and planar state of a nav_msgs/Odometry (may be non-finite: check is_finite)."""
+    reader = _Reader(data)
+    stamp = reader.stamp()
+    reader.string()  # header.frame_id
+    reader.string()  # child_frame_id
+    x, y, _, *quaternion = reader.doubles(7)
+    reader.skip_doubles(_COVARIANCE)
+    v, _, _, _, _, w = reader.doubles(6)
+    reader.skip_doubles(_COVARIANCE)
+    return stamp, planar_state(x, y, quaternion, v, w)
+
+
+UNKNOWN_STATE = RobotState(math.nan, math.nan, math.nan, math.nan, math.nan)
+
+
+def odometry_or_unknown(data: bytes) -> tuple[int, RobotState]:
+    """decode_odometry, with an all-NaN state for bytes it cannot read (sensors skip those)."""
+    try:
+        return decode_odometry(data)
+    except WireError:
+        return stamp_ns(data), UNKNOWN_STATE
+
+
+class JointStateEncoder:
+    """sensor_msgs/JointState with fixed joint names (and an empty frame_id)."""
+
+    def __init__(self, names: Sequence[str]) -> None:
+        writer = _Writer()
+        writer.pack('iI', 4, 0, 0)
+        writer.string('')
+        writer.pack('I', 4, len(names))
+        for name in names:
+            writer.string(name)
+        self._head = bytes(writer.buffer)
+
+    def encode(self, stamp: int, position: Sequence[float] = (),
+               velocity: Sequence[float] = (), effort: Sequence[float] = ()) -> bytes:
+        writer = _Writer()
+        writer.buffer = bytearray(self._head)
+        _pack_stamp(writer.buffer, stamp)
+        for values in (position, velocity, effort):
+            writer.double_sequence(values)
+        return bytes(writer.buffer)
+
+
+def encode_command(encoder: JointStateEncoder, command: Command, stamp: int,
+                   model: RobotModel) -> bytes:
+    """wheel_torques: effort [τ_left, τ_right]; a velocity command fills `velocity` instead."""
+    if isinstance(command, TorqueCommand):
+        return encoder.encode(stamp, effort=(command.left, command.right))
+    return encoder.encode(stamp, velocity=model.wheel_rates(command.v, command.w))
+
+
+def decode_joint_state(data: bytes) -> JointValues:
+    """Stamp, names, positions, velocities and efforts of a sensor_msgs/JointState."""
+    reader = _Reader(data)
+    stamp = reader.stamp()
+    reader.string()  # header.frame_id
+    return JointValues(stamp, reader.strings(), reader.double_sequence(),
+                       reader.double_sequence(), reader.double_sequence())
+
+
+class PoseStampedEncoder:
+    """geometry_msgs/PoseStamped of a planar pose in one frame."""
+
+    def __init__(self, frame: str) -> None:
+        writer = _Writer()
+        writer.pack('iI', 4, 0, 0)
+        writer.string(frame)
+        self._pose_at = writer.pack('7d', 8, *(0.0,) * 6, 1.0)
+        self._template = bytes(writer.buffer)
+
+    def encode(self, pose: tuple[float, float, float], stamp: int) -> bytes:
+        buffer = bytearray(self._template)
+        _pack_stamp(buffer, stamp)
+        _POSE.pack_into(buffer, self._pose_at, pose[0], pose[1], 0.0,
+                        *quaternion_from_yaw(pose[2]))
+        return bytes(buffer)
+
+
+def decode_pose_stamped(data: bytes) -> tuple[int, tuple[float, float, float]]:
+    """Stamp and (x, y, yaw) of a PoseStamped (yaw NaN for a non-finite quaternion)."""
+    reader = _Reader(data)
+    stamp = reader.stamp()
+    reader.string()  # header.frame_id
+    x, y, _, *quaternion = reader.doubles(7)
+    state = planar_state(x, y, quaternion, 0.0, 0.0)
+    return stamp, (state.x, state.y, state.yaw)
+
+
+def decode_clock(data: bytes) -> int:
+    """The time of a rosgraph_msgs/Clock, in integer nanoseconds."""
+    return _Reader(data).stamp()

@@ -1,0 +1,50 @@
+"""report.timing on a bag whose timing is known: jitter, latency, missed and skipped instants."""
+
+from pathlib import Path
+
+import pytest
+from rclpy.serialization import serialize_message
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from formation_ros.conversions import command_message, Frames, odometry_message, WheelJoints
+from formation_ros.core.geometry import RobotState
+from formation_ros.core.model import RobotModel, TorqueCommand
+from formation_ros.nodes.recorder import TYPESTORE
+from formation_ros.report.timing import realtime_timing
+
+MS = 1_000_000  # [ns]
+START = 1_700_000_000_000 * MS
+
+
+def write_bag(path: Path, odom: list[int], commands: dict[int, int]) -> Path:
+    """One robot: odom at the given stamps, wheel_torques(stamp) received at commands[stamp]."""
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        odom_topic = writer.add_connection('/robot1/odom', 'nav_msgs/msg/Odometry',
+                                           typestore=TYPESTORE)
+        torque_topic = writer.add_connection('/robot1/wheel_torques', 'sensor_msgs/msg/JointState',
+                                             typestore=TYPESTORE)
+        events = [(stamp, odom_topic, serialize_message(odometry_message(
+            RobotState(0, 0, 0), stamp, Frames('world', 'robot1/base_link')))) for stamp in odom]
+        events += [(receipt, torque_topic, serialize_message(command_message(
+            TorqueCommand(1.0, 1.0), stamp, WheelJoints(), RobotModel())))
+            for stamp, receipt in commands.items()]
+        for log_time, connection, data in sorted(events, key=lambda event: event[0]):
+            writer.write(connection, log_time, data)
+    return path
+
+
+def test_timing_counts_jitter_latency_misses_and_skips(tmp_path: Path) -> None:
+    # ticks every 10 ms with +0.5 ms jitter on tick 3 and tick 7 skipped (a 20 ms period)
+    ticks = [START + k * 10 * MS + (MS // 2 if k == 3 else 0) for k in range(12) if k != 7]
+    commands = {stamp: stamp + 2 * MS for stamp in ticks}
+    commands[ticks[5]] = ticks[6] + MS  # received after the next instant: missed
+    del commands[ticks[8]]  # never answered: missed
+    before = START - 10 * MS  # odometry before the controller's first command is not counted
+    timing = realtime_timing(write_bag(tmp_path / 'bag', [before] + ticks, commands), 0.01)
+    assert timing.robots == 1
+    assert timing.instants == len(ticks) - 1
+    assert timing.missed == 2 and timing.skipped == 1
+    assert timing.jitter_ms_max == pytest.approx(10.0)  # the skipped tick
+    assert timing.jitter_ms_p50 == pytest.approx(0.0)
+    assert timing.latency_ms_p50 == pytest.approx(2.0)
+    assert timing.latency_ms_max == pytest.approx(11.0)

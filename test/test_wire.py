@@ -1,0 +1,149 @@
+"""The hand-packed CDR of formation_ros.wire against rclpy's own (de)serialisation."""
+
+import math
+import random
+import struct
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from formation_ros.conversions import (command_message, Frames, odometry_message, robot_state,
+                                       set_stamp, target_message, target_pose, time_from_ns,
+                                       WheelJoints)
+from formation_ros.core.geometry import RobotState
+from formation_ros.core.model import RobotModel, TorqueCommand, VelocityCommand
+from formation_ros.wire import (decode_clock, decode_joint_state, decode_odometry,
+                                decode_pose_stamped, encode_clock, encode_command,
+                                JointStateEncoder, odometry_or_unknown, OdometryEncoder,
+                                PoseStampedEncoder, stamp_ns, WireError)
+
+# Frame names of every length modulo 8, so that each alignment case of the doubles occurs.
+FRAME_NAMES = ['', 'w', 'ab', 'abc', 'odom', 'world', 'robot1/base_link', 'r12/base_linkx']
+STAMPS = [0, 1, 999_999_999, 1_000_000_000, 12_345_678_901_234, 2 ** 31 * 1_000_000_000 - 1]
+
+
+def random_state(rng: random.Random) -> RobotState:
+    return RobotState(*(rng.uniform(-1e4, 1e4) for _ in range(2)), rng.uniform(-3.1, 3.1),
+                      rng.uniform(-10, 10), rng.uniform(-5, 5))
+
+
+@pytest.mark.parametrize('world', FRAME_NAMES)
+@pytest.mark.parametrize('base', FRAME_NAMES[::3])
+def test_odometry_encoder_makes_the_message_rclpy_reads(world: str, base: str) -> None:
+    rng = random.Random(f'{world}/{base}')
+    frames = Frames(world, base)
+    encoder = OdometryEncoder(frames)
+    for stamp in STAMPS:
+        state = random_state(rng)
+        assert deserialize_message(encoder.encode(state, stamp), Odometry) == (
+            odometry_message(state, stamp, frames))
+
+
+@pytest.mark.parametrize('world', FRAME_NAMES)
+def test_decode_odometry_reads_what_rclpy_writes(world: str) -> None:
+    rng = random.Random(world)
+    for stamp in STAMPS:
+        msg = odometry_message(random_state(rng), stamp, Frames(world, world + '/base'))
+        msg.pose.covariance = [rng.random() for _ in range(36)]
+        msg.twist.covariance = [rng.random() for _ in range(36)]
+        msg.twist.twist.linear.y = 7.0  # fields the planar state ignores
+        msg.pose.pose.position.z = -3.0
+        assert decode_odometry(serialize_message(msg)) == (stamp, robot_state(msg))
+
+
+def test_decode_odometry_keeps_non_finite_values_for_the_nodes_to_refuse() -> None:
+    msg = odometry_message(RobotState(1.0, 2.0, 0.3, 4.0, 5.0), 10, Frames('world', 'b'))
+    msg.pose.pose.orientation.z = math.inf
+    msg.twist.twist.linear.x = math.nan
+    _, state = decode_odometry(serialize_message(msg))
+    assert math.isnan(state.yaw) and math.isnan(state.v) and not state.is_finite()
+    assert (state.x, state.y, state.w) == (1.0, 2.0, 5.0)
+
+
+@pytest.mark.parametrize('names', [['left_wheel_joint', 'right_wheel_joint'], ['r', 'l'], [],
+                                   ['a', 'bb', 'ccc']])
+def test_joint_state_round_trips_through_rclpy(names: list[str]) -> None:
+    rng = random.Random(len(names))
+    for stamp in STAMPS:
+        position, velocity, effort = ([rng.uniform(-9, 9) for _ in names] for _ in range(3))
+        for fields in ({'position': position, 'velocity': velocity, 'effort': effort},
+                       {'effort': effort}, {'velocity': velocity}, {}):
+            msg = JointState(name=names, **fields)
+            set_stamp(msg.header, stamp)
+            data = JointStateEncoder(names).encode(stamp, **fields)
+            assert deserialize_message(data, JointState) == msg
+            decoded = decode_joint_state(serialize_message(msg))
+            assert decoded == (stamp, names, tuple(fields.get('position', ())),
+                               tuple(fields.get('velocity', ())), tuple(fields.get('effort', ())))
+
+
+def test_decode_joint_state_reads_a_frame_id() -> None:
+    msg = JointState(name=['left_wheel_joint', 'right_wheel_joint'], effort=[1.5, -2.5])
+    msg.header.frame_id = 'base_link'
+    set_stamp(msg.header, 42)
+    assert decode_joint_state(serialize_message(msg)).effort == (1.5, -2.5)
+
+
+@pytest.mark.parametrize('command', [TorqueCommand(1.25, -3.5), VelocityCommand(0.7, -0.2)])
+def test_encode_command_is_the_wheel_torques_message(command) -> None:
+    joints, model = WheelJoints(), RobotModel()
+    data = encode_command(JointStateEncoder(joints.names), command, 77, model)
+    assert deserialize_message(data, JointState) == command_message(command, 77, joints, model)
+
+
+@pytest.mark.parametrize('frame', FRAME_NAMES)
+def test_pose_stamped_round_trips_through_rclpy(frame: str) -> None:
+    rng = random.Random(frame)
+    for stamp in STAMPS:
+        pose = (rng.uniform(-50, 50), rng.uniform(-50, 50), rng.uniform(-3.1, 3.1))
+        msg = target_message(pose, stamp, frame)
+        assert deserialize_message(PoseStampedEncoder(frame).encode(pose, stamp),
+                                   PoseStamped) == msg
+        assert decode_pose_stamped(serialize_message(msg)) == (stamp, target_pose(msg))
+
+
+@pytest.mark.parametrize('stamp', STAMPS)
+def test_clock_round_trips_through_rclpy(stamp: int) -> None:
+    msg = Clock(clock=time_from_ns(stamp))
+    assert deserialize_message(encode_clock(stamp), Clock) == msg
+    assert decode_clock(serialize_message(msg)) == stamp == stamp_ns(serialize_message(msg))
+
+
+def test_big_endian_messages_are_read() -> None:
+    clock = b'\x00\x00\x00\x00' + struct.pack('>iI', 3, 250)
+    assert decode_clock(clock) == stamp_ns(clock) == 3_000_000_250
+    pose = (b'\x00\x00\x00\x00' + struct.pack('>iII', 1, 2, 2) + b'w\x00' + b'\x00' * 2
+            + struct.pack('>7d', 1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0))
+    assert decode_pose_stamped(pose) == (1_000_000_002, (1.0, 2.0, 0.0))
+
+
+@pytest.mark.parametrize('decode', [decode_odometry, decode_joint_state, decode_pose_stamped,
+                                    decode_clock])
+def test_truncated_or_foreign_bytes_raise_wire_error(decode) -> None:
+    whole = {decode_odometry: OdometryEncoder(Frames('w', 'b')).encode(RobotState(1, 2, 3), 5),
+             decode_joint_state: JointStateEncoder(['a', 'b']).encode(5, effort=(1.0, 2.0)),
+             decode_pose_stamped: PoseStampedEncoder('world').encode((1.0, 2.0, 0.5), 5),
+             decode_clock: encode_clock(5)}[decode]
+    decode(whole)
+    for cut in range(len(whole)):
+        with pytest.raises(WireError):
+            decode(whole[:cut])
+    with pytest.raises(WireError, match='not a plain CDR message'):
+        decode(b'\x00\x07\x00\x00' + whole[4:])
+
+
+def test_a_sequence_longer_than_the_message_is_refused() -> None:
+    data = bytearray(serialize_message(JointState(name=[], effort=[1.0])))
+    struct.pack_into('<I', data, 24, 2 ** 30)  # position count: after stamp, frame, names
+    with pytest.raises(WireError, match='does not fit'):
+        decode_joint_state(bytes(data))
+
+
+def test_sensors_take_unreadable_odometry_as_an_unknown_state() -> None:
+    data = serialize_message(odometry_message(RobotState(1, 2, 3), 123, Frames('w', 'b')))
+    stamp, state = odometry_or_unknown(data[:40])
+    assert stamp == 123 and not state.is_finite()
