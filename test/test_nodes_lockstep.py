@@ -22,7 +22,6 @@ from formation_ros.core.follower import FollowerController, FollowerGains, Slot
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import Disturbance, Plant, PlantState, RobotModel, TorqueCommand
 from formation_ros.core.timing import seconds
-from formation_ros.nodes.common import share_clock_subscription
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.plant import PlantNode
 from rostest_support import isolated_graph
@@ -276,14 +275,16 @@ def test_follower_resends_cached_outputs_for_a_duplicate_odometry(graph):
     assert rig.output_stamps() == [{t}] * 3
 
 
-def test_nodes_of_one_process_share_one_clock_subscription(graph) -> None:
-    plants = [graph.start(PlantNode, f'/robot{k}', **LOCKSTEP) for k in (1, 2, 3)]
+def test_lockstep_clocks_follow_the_instants_without_a_clock_subscription_each(graph) -> None:
+    plants = [graph.start(PlantNode, f'/robot{k}', **LOCKSTEP) for k in (1, 2)]
+    follower = graph.start(FollowerNode, '/robot2', leader='robot1', **LOCKSTEP)
     clock = graph.publisher(Clock, '/clock')
-    before = plants[0].count_subscribers('/clock')
-    share_clock_subscription(plants)
-    graph.spin_until(lambda: plants[0].count_subscribers('/clock') == before - 2, TIMEOUT,
-                     'two time-source /clock subscriptions gone')
+    graph.wait_matched()
+    # only the plants' own /clock subscriptions: no node has a time-source one of its own
+    assert plants[0].count_subscribers('/clock') == len(plants)
     stamp = 7 * DT
     clock.publish(Clock(clock=time_from_ns(stamp)))
     graph.spin_until(lambda: all(plant.get_clock().now().nanoseconds == stamp
-                                 for plant in plants), TIMEOUT, 'every plant clock at 70 ms')
+                                 for plant in plants), TIMEOUT, 'the plant clocks at 70 ms')
+    graph.spin_until(lambda: follower.get_clock().now().nanoseconds == stamp, TIMEOUT,
+                     "the follower's clock at the stamp of its odometry, 70 ms")

@@ -64,7 +64,7 @@ def test_lockstep_is_bit_identical_across_runs_layouts_and_the_core(iso: Isolate
     assert finals[0] == finals[2], 'composed and multi-process lockstep runs differ'
     assert finals[0] == finals[3], 'per-robot and per-node lockstep runs differ'
     assert sorted(path.name for path in (iso.tmp / 'run3' / 'logs').iterdir()) == [
-        'formation.log'] + [f'robot{k}.log' for k in range(1, 6)]  # one process per robot
+        f'robot{k}.log' for k in range(1, 6)]  # one process per robot, the recorder in the run's
     assert finals[0] == core_final_states(scenario), 'the node graph differs from the pure core'
 
 

@@ -16,6 +16,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
+from rclpy.time import Time
 from std_msgs.msg import String
 
 from formation_ros.conversions import Frames, WheelJoints
@@ -66,6 +67,8 @@ def declare_common(node: Node) -> tuple[bool, Frames, WheelJoints]:
                             '(requires use_sim_time).')
     if lockstep and not node.get_parameter('use_sim_time').value:
         raise ParameterError('lockstep: requires use_sim_time:=true')
+    if lockstep:
+        follow_lockstep_instants(node)
     robot = robot_name(node)
     world = declare_string(node, 'world_frame', 'world', 'Frame of poses (odom header).')
     base = declare_string(node, 'base_frame', f'{robot}/base_link' if robot else 'base_link',
@@ -74,6 +77,24 @@ def declare_common(node: Node) -> tuple[bool, Frames, WheelJoints]:
         declare_string(node, 'left_joint', 'left_wheel_joint', 'Left wheel joint name.'),
         declare_string(node, 'right_joint', 'right_wheel_joint', 'Right wheel joint name.'))
     return lockstep, Frames(world, base), joints
+
+
+def follow_lockstep_instants(node: Node) -> None:
+    """lockstep: the node's sim-time clock follows the instants it handles (see set_sim_time).
+
+    rclpy gives each node with use_sim_time a /clock subscription of its own, only to set its
+    clock. In lockstep every node learns each instant anyway (a plant from /clock, a controller
+    or sensor from its odometry, which carries the instant), so it sets its clock there and that
+    subscription goes: one /clock delivery less per node and step, each across a process
+    boundary with one process per node.
+    """
+    node._time_source.detach_node()  # rclpy offers no public accessor of a node's time source
+
+
+def set_sim_time(node: Node, stamp_ns: int) -> None:
+    """lockstep: the node's clock reads the instant stamp_ns from now on."""
+    node.get_clock().set_ros_time_override(Time(nanoseconds=stamp_ns,
+                                                clock_type=ClockType.ROS_TIME))
 
 
 def finish_setup(node: Node, optional: Sequence[str] = ()) -> None:
@@ -133,20 +154,6 @@ def make_executor(context: Context | None = None) -> Executor:
                          'single')
 
 
-def share_clock_subscription(nodes: Sequence[Node]) -> None:
-    """Let one /clock subscription set the clocks of every sim-time node of this process.
-
-    rclpy gives each node with use_sim_time its own time source and /clock subscription, so a
-    process hosting n such nodes takes every /clock message n times (in lockstep, one take per
-    node per step). The first node's time source keeps its subscription and is attached the
-    other nodes' clocks; theirs are detached (rclpy TimeSource.detach_node / attach_clock).
-    """
-    sim_time = [node for node in nodes if node.get_parameter('use_sim_time').value]
-    for node in sim_time[1:]:
-        node._time_source.detach_node()  # rclpy offers no public accessor of a node's source
-        sim_time[0]._time_source.attach_clock(node.get_clock())
-
-
 def spin_forever(executor: Executor, context: Context | None = None) -> None:
     """Spin until the context shuts down (always with a timeout: see make_executor)."""
     while rclpy.ok(context=context):
@@ -194,7 +201,6 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
                 print(f'{name}: refused: {error}', file=sys.stderr)
                 return 2
             executor.add_node(nodes[-1])
-        share_clock_subscription(nodes)
         spinning = True
         spin_forever(executor)
     except (KeyboardInterrupt, ExternalShutdownException):

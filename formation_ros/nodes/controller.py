@@ -22,7 +22,7 @@ from formation_ros.core.control import CONTROL_MODES, torque_law, TorqueLaw
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import Command, TorqueCommand, VelocityCommand, ZERO_TORQUE
 from formation_ros.core.nn import NNTorque
-from formation_ros.nodes.common import declare_common, STATE_QOS
+from formation_ros.nodes.common import declare_common, set_sim_time, STATE_QOS
 from formation_ros.params import (build, declare_bool, declare_float, declare_model, declare_nn,
                                   declare_string)
 from formation_ros.wire import (decode_odometry, encode_command, JointStateEncoder,
@@ -98,8 +98,10 @@ class ControllerNode(Node):
                 publisher.publish(msg)
         return True
 
-    def note_odometry(self) -> None:
-        """Record that fresh odometry arrived (for the realtime watchdog)."""
+    def note_odometry(self, stamp_ns: int) -> None:
+        """Fresh odometry of instant stamp_ns arrived: lockstep sim time, realtime watchdog."""
+        if self.lockstep:
+            set_sim_time(self, stamp_ns)
         self.last_odom_time = self.get_clock().now()
         if self.braking:
             self.braking = False

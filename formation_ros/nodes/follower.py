@@ -81,7 +81,7 @@ class FollowerNode(ControllerNode):
         stamp = stamp_ns(data)
         if self.already_handled(stamp):
             return
-        self.note_odometry()
+        self.note_odometry(stamp)
         if self.lockstep:
             self.join(stamp, 0, data)
             return

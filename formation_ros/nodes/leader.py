@@ -82,7 +82,7 @@ class LeaderNode(ControllerNode):
         stamp = stamp_ns(data)
         if self.already_handled(stamp):
             return
-        self.note_odometry()
+        self.note_odometry(stamp)
         try:
             state = read_state(data, 'odometry')
         except UnusableInput as error:

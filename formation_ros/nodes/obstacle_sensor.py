@@ -23,7 +23,7 @@ from formation_ros.conversions import fill_scan, obstacles_from_message
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import robot_shapes, RobotBody, Scan, ScanSensor
 from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC, robot_name,
-                                        run_node, STATE_QOS)
+                                        run_node, set_sim_time, STATE_QOS)
 from formation_ros.nodes.controller import stamp_of, WARN_PERIOD
 from formation_ros.params import (build, declare_bool, declare_float, declare_floats, declare_int,
                                   declare_strings, ParameterError)
@@ -99,6 +99,7 @@ class ObstacleSensorNode(Node):
     def on_odom(self, data: bytes) -> None:
         stamp, state = odometry_or_unknown(data)
         if self.lockstep:
+            set_sim_time(self, stamp)
             self.join(stamp, 0, state)
         elif self.obstacles is not None:
             self.cast(stamp, state, self.obstacles, self.latest_others)

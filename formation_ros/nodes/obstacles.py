@@ -26,7 +26,7 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import ObstacleField
 from formation_ros.core.timing import period_ns, seconds
 from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC, run_node,
-                                        STATE_QOS)
+                                        set_sim_time, STATE_QOS)
 from formation_ros.nodes.obstacle_sensor import declare_sensor
 from formation_ros.orchestrator.scenario import parse_obstacles, ScenarioError
 from formation_ros.params import declare_float, declare_floats, declare_string, declare_strings
@@ -107,6 +107,7 @@ class ObstacleWorldNode(Node):
 
     def on_clock(self, data: bytes) -> None:
         stamp = decode_clock(data)
+        set_sim_time(self, stamp)
         if stamp == self.published:
             self.pub.publish(self.msg)  # the orchestrator re-sent this instant
         elif self.published is None or self.ready_for(stamp):

@@ -19,7 +19,8 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import (Command, Disturbance, Plant, PlantState, TorqueCommand,
                                       ZERO_TORQUE)
 from formation_ros.core.timing import period_ns, seconds
-from formation_ros.nodes.common import declare_common, finish_setup, run_node, STATE_QOS
+from formation_ros.nodes.common import (declare_common, finish_setup, run_node, set_sim_time,
+                                        STATE_QOS)
 from formation_ros.params import (build, declare_float, declare_floats, declare_int, declare_model,
                                   ParameterError)
 from formation_ros.wire import (decode_clock, decode_joint_state, JointStateEncoder,
@@ -106,6 +107,7 @@ class PlantNode(Node):
 
     def on_clock(self, data: bytes) -> None:
         stamp = decode_clock(data)
+        set_sim_time(self, stamp)
         if self.stamp_ns is None:
             self.stamp_ns = stamp
             self.publish(stamp)

@@ -27,7 +27,8 @@ from sensor_msgs.msg import JointState, LaserScan
 from visualization_msgs.msg import MarkerArray
 
 from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC,
-                                        PROGRESS_TOPIC, run_node, scan_qos, STATE_QOS)
+                                        PROGRESS_TOPIC, run_node, scan_qos, set_sim_time,
+                                        STATE_QOS)
 from formation_ros.params import declare_string, declare_strings, ParameterError
 from formation_ros.wire import stamp_ns
 
@@ -115,6 +116,8 @@ class RecorderNode(Node):
         if self.lockstep:
             if stamp <= channel.latest:
                 return  # an instant re-sent by the orchestrator
+            if channel.topic == '/clock':
+                set_sim_time(self, stamp)
             log_time = stamp
         else:
             log_time = self.get_clock().now().nanoseconds

@@ -3,8 +3,7 @@
 `python -m formation_ros.orchestrator.host HOST.json` starts the nodes HOST.json lists, each as
 {"executable": "plant", "arguments": ["--ros-args", ...]}: the same node classes with the same
 --ros-args as their console scripts. The orchestrator's `robot` layout writes one such file per
-robot (its plant, controller and obstacle_sensor: what its onboard computer would run) and one
-for the team's nodes (recorder, obstacles).
+robot (its plant, controller and obstacle_sensor: what its onboard computer would run).
 """
 
 from dataclasses import asdict, dataclass

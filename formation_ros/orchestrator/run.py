@@ -1,8 +1,9 @@
 """Run a scenario through the node graph, in one of three process layouts.
 
-`node`: one process per node. `robot`: one process per robot (its plant, controller and sensor)
-and one for the team's nodes (recorder, obstacles). `composed`: every node in this process, on
-the driver's executor. The topics, and in lockstep the recorded data, are the same in all three.
+`node`: one process per node. `robot`: one process per robot (its plant, controller and sensor),
+the team's nodes (recorder, obstacles) in this process, the base station. `composed`: every node
+in this process, on the driver's executor. The topics, and in lockstep the recorded data, are
+the same in all three.
 """
 
 from dataclasses import dataclass, field
@@ -25,9 +26,9 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.metrics import (ErrorStats, FollowerMetrics, FormationMetrics,
                                         leader_tracking_error, slot_errors)
 from formation_ros.core.timing import seconds
-from formation_ros.nodes.common import make_executor, share_clock_subscription
+from formation_ros.nodes.common import make_executor
 from formation_ros.orchestrator.driver import Driver, RunFailure, Timeouts
-from formation_ros.orchestrator.graph import graph_nodes, node_arguments, NodeSpec
+from formation_ros.orchestrator.graph import graph_nodes, node_arguments, NodeSpec, TEAM
 from formation_ros.orchestrator.graph import write_params_file
 from formation_ros.orchestrator.host import host_command, HostedNode, write_host_file
 from formation_ros.orchestrator.processes import (Child, cpu_seconds, executable_command,
@@ -199,13 +200,12 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                         scenario.steps, scenario.clock == 'lockstep', collector,
                         options.timeouts, recorder=bag is not None, context=context)
         executor.add_node(driver)
-        if options.layout == 'composed':
-            composed = _compose(hosted, context)
-            for node in composed:
-                executor.add_node(node)
-        else:
-            children = [start_child(name, command, env, run_dir / 'logs') for name, command
-                        in _process_commands(options.layout, nodes, hosted, run_dir)]
+        here = [_in_this_process(options.layout, node) for node in nodes]
+        composed = _compose([item for item, local in zip(hosted, here) if local], context)
+        for node in composed:
+            executor.add_node(node)
+        children = [start_child(name, command, env, run_dir / 'logs') for name, command
+                    in _process_commands(options.layout, *_outside(nodes, hosted, here), run_dir)]
         pids = [os.getpid()] + [child.process.pid for child in children]
         wall_time, cpu_time = _loop(driver, executor, children, stop, options.progress,
                                     scenario, lambda: cpu_seconds(pids))
@@ -246,13 +246,28 @@ def _compose(hosted: list[HostedNode], context: rclpy.context.Context) -> list[N
         for done in made:
             done.destroy_node()
         raise RunFailure(f'{node.name}: {error}') from error
-    share_clock_subscription(made)
     return made
+
+
+def _in_this_process(layout: str, node: NodeSpec) -> bool:
+    """Whether the node runs in the orchestrator's process.
+
+    Every node does when composed; the team's (recorder, obstacles) do in the robot layout, where
+    this process is the base station.
+    """
+    return layout == 'composed' or (layout == 'robot' and node.group == TEAM)
+
+
+def _outside(nodes: list[NodeSpec], hosted: list[HostedNode],
+             here: list[bool]) -> tuple[list[NodeSpec], list[HostedNode]]:
+    """The nodes (and their hosted form) that run in processes of their own."""
+    pairs = [(node, item) for node, item, local in zip(nodes, hosted, here) if not local]
+    return [node for node, _ in pairs], [item for _, item in pairs]
 
 
 def _process_commands(layout: str, nodes: list[NodeSpec], hosted: list[HostedNode],
                       run_dir: Path) -> list[tuple[str, list[str]]]:
-    """(name, command) of each process: one per node, or one host per robot (and the team)."""
+    """(name, command) of each process: one per node, or one host per robot."""
     if layout == 'node':
         return [(node.fqn, executable_command(node.executable, node.module) + item.arguments)
                 for node, item in zip(nodes, hosted)]
