@@ -155,6 +155,21 @@ def test_plant_steps_on_clock_and_command_of_the_instant(graph):
     rig.expect(8, T0 + 5 * DT, TorqueCommand(MODEL.max_wheel_torque, -3.0))
 
 
+def test_a_plant_missing_its_command_asks_for_it_again_when_the_instant_is_re_sent(graph):
+    rig = PlantRig(graph)
+    zero = TorqueCommand(0.0, 0.0)
+    rig.tick(T0)
+    first = rig.expect(1, T0, zero)
+    rig.tick(T0 + DT)  # the command of T0 was lost: nothing to integrate
+    rig.expect_nothing_new(1)
+    rig.tick(T0 + DT)  # the orchestrator re-sends the instant
+    rig.graph.spin_until(lambda: len(rig.odom) >= 2, TIMEOUT, 'the state of T0 once more')
+    assert rig.odom[1] == first  # its controller answers that with the command of T0 again
+    rig.send(1.5, -0.5, T0)
+    rig.core_step(TorqueCommand(1.5, -0.5), T0)
+    rig.expect(3, T0 + DT, TorqueCommand(1.5, -0.5))
+
+
 # --- follower ------------------------------------------------------------------------------------
 class FollowerRig:
     FRAMES = Frames('world', 'robot2/base_link')

@@ -3,7 +3,8 @@
 realtime: integrates on a wall-clock timer with the latest wheel_torques (zero torque once the
 command is older than command_timeout). lockstep: on /clock t_k it publishes the state of t_k,
 reached by integrating over [t_k-1, t_k) exactly the command stamped t_k-1 (zero-order hold); a
-re-sent /clock t_k re-publishes the cached state.
+re-sent /clock t_k re-publishes the cached state, or, while the command of t_k-1 is missing, the
+state of t_k-1, so that the controller re-sends that command.
 """
 
 import math
@@ -114,10 +115,17 @@ class PlantNode(Node):
         elif stamp == self.stamp_ns:
             self.publish(stamp)  # idempotent re-send
         elif stamp == self.stamp_ns + self.dt_ns:
-            self.pending_clock = stamp
             if self.next_state is not None:
+                self.pending_clock = stamp
                 self.advance()
-        elif stamp != self.pending_clock:
+            elif stamp == self.pending_clock:
+                # re-sent while the command of stamp_ns is still missing (lost before every
+                # publisher had matched this plant): the state of stamp_ns again makes the
+                # controller re-send that instant's outputs
+                self.publish(self.stamp_ns)
+            else:
+                self.pending_clock = stamp
+        else:
             self.get_logger().error(f'/clock jumped to {seconds(stamp):.6f} s while the plant is '
                                     f'at {seconds(self.stamp_ns):.6f} s (dt mismatch?)')
 
