@@ -4,9 +4,11 @@ Messages are taken raw and written as the CDR bytes received: no deserialisation
 connection is added at its first message, with the QoS its publishers offer, so a bag holds only
 topics that carried data (scan only where a sensor ran). In lockstep the log time is the stamp the
 message carries (sim time) and a re-sent instant is not written twice; in realtime it is the time
-of receipt. The recorder reports on /formation/recorded the stamp up to which every recorded
-topic has been written, so that the orchestrator never lets it fall further behind than the
-topics' queues hold. The bag is closed on shutdown, whatever ended the run.
+of receipt. The recorder reports on /formation/recorded the stamp up to which every topic with
+publishers has been written, so that the orchestrator never lets it fall further behind than the
+topics' queues hold; a topic whose first message was lost (sent before its publisher had matched
+the recorder) holds it back until the orchestrator re-sends the first instant. The bag is closed
+on shutdown, whatever ended the run.
 """
 
 from dataclasses import dataclass
@@ -99,6 +101,7 @@ class RecorderNode(Node):
             self.subscribe('/clock', Clock)
         self.progress_pub = self.create_publisher(Clock, PROGRESS_TOPIC, STATE_QOS)
         self.recorded_through = -1
+        self.expected: list[Channel] | None = None  # the channels progress waits for
         self.behind = 0  # channels still at recorded_through (progress is rechecked at 0)
         finish_setup(self, optional=[channel.topic for channel in self.channels
                                      if channel.topic.endswith(OPTIONAL_TOPICS)
@@ -139,8 +142,11 @@ class RecorderNode(Node):
         return [bag_qos(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)]
 
     def report_progress(self) -> None:
-        """Publish the stamp up to which every topic that has data was written."""
-        latest = [channel.latest for channel in self.channels if channel.count]
+        """Publish the stamp up to which every topic that has publishers was written."""
+        if self.expected is None:  # at the first message: the graph is complete by then
+            self.expected = [channel for channel in self.channels
+                             if channel.count or self.count_publishers(channel.topic)]
+        latest = [channel.latest for channel in self.expected]
         through = min(latest)
         self.behind = latest.count(through)  # the channels that hold the mark back
         if through > self.recorded_through:

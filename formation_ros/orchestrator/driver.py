@@ -138,8 +138,13 @@ class Driver(Node):
                 self.advance()
 
     def advance(self) -> None:
-        """Publish the next instant, unless the recorder is too far behind (then wait for it)."""
-        lag = self.index - RECORDER_WINDOW
+        """Publish the next instant, unless the recorder is too far behind (then wait for it).
+
+        The recorder must have every topic of the first instant before the second is published:
+        a message sent before its publisher had matched the recorder is lost, and only the
+        instant just answered can be re-sent (see poll).
+        """
+        lag = max(self.index - RECORDER_WINDOW, 0)
         self.waiting_for_recorder = self.recorder and self.recorded < lag * self.dt_ns
         if not self.waiting_for_recorder:
             self.publish_clock()
@@ -154,8 +159,10 @@ class Driver(Node):
         if self.started is not None:
             self.reports.on_target(robot, *decode_pose_stamped(data))
 
-    def publish_clock(self) -> None:
-        self.clock_pub.publish(encode_clock(self.index * self.dt_ns))
+    def publish_clock(self, index: int | None = None) -> None:
+        """Publish instant `index` (default the current one)."""
+        self.clock_pub.publish(encode_clock((self.index if index is None else index)
+                                            * self.dt_ns))
 
     def poll(self) -> None:
         """Start once the barrier is complete; enforce the timeouts. Raises RunFailure."""
@@ -182,6 +189,12 @@ class Driver(Node):
             silent = [robot for robot in self.controllers if robot not in self.answers]
             raise RunFailure(f'lockstep: no formation/state from {", ".join(silent)} for '
                              f't = {self.sim_time:.3f} s within {self.timeouts.step:g} s')
+        first_unrecorded = self.recorder and self.recorded < 0 < self.index
+        if first_unrecorded and waited > self.timeouts.resend_after and not self.resent:
+            self.resent = True
+            self.get_logger().warning('the recorder lacks topics of the first instant after '
+                                      f'{waited:.1f} s: re-sending it')
+            self.publish_clock(0)
         if self.waiting_for_recorder or self.index >= self.steps:
             return
         if waited > self.timeouts.resend_after and not self.resent:

@@ -1,0 +1,81 @@
+"""Lockstep start-up with a recorder: no first message lost unnoticed (in-process, deterministic).
+
+A message sent before its publisher had matched the recorder is lost without trace (volatile
+QoS). So the recorder's progress waits for every topic that has publishers, and the driver holds
+the second instant until the recorder has all of the first, re-sending the first if it must.
+"""
+
+from pathlib import Path
+
+import pytest
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+
+from formation_ros.conversions import Frames, ns_from_time, odometry_message, time_from_ns
+from formation_ros.core.geometry import RobotState
+from formation_ros.nodes.common import PROGRESS_TOPIC, READY_QOS, READY_TOPIC
+from formation_ros.nodes.recorder import RecorderNode
+from formation_ros.orchestrator.driver import Driver, Timeouts
+from rostest_support import isolated_graph
+
+pytestmark = pytest.mark.ros
+DT = 10_000_000  # [ns]
+TIMEOUT = 5.0  # [s]
+FRAMES = Frames('world', 'robot1/base_link')
+
+
+@pytest.fixture
+def graph(monkeypatch):
+    with isolated_graph(monkeypatch) as graph:
+        yield graph
+
+
+class NoReports:
+    def on_states(self, stamp, states, reported) -> None:
+        pass
+
+    def on_target(self, robot, stamp, target) -> None:
+        pass
+
+
+def state(stamp: int) -> Odometry:
+    return odometry_message(RobotState(0.0, 0.0, 0.0), stamp, FRAMES)
+
+
+def test_the_driver_re_sends_the_first_instant_until_the_recorder_has_it(graph) -> None:
+    driver = graph.add(Driver([], ['robot1'], [], 0, DT, 5, True, NoReports(),
+                              Timeouts(resend_after=0.3, step=5.0), recorder=True,
+                              context=graph.context))
+    states = graph.publisher(Odometry, '/robot1/formation/state')
+    progress = graph.publisher(Clock, PROGRESS_TOPIC)
+    clocks = graph.recorder(Clock, '/clock')
+    graph.tester.create_publisher(String, READY_TOPIC, READY_QOS)  # the barrier's topic
+    graph.wait_matched()
+
+    def instants() -> list[int]:
+        driver.poll()
+        return [ns_from_time(msg.clock) for msg in clocks]
+    graph.spin_until(lambda: instants() == [0], TIMEOUT, 'the first instant')
+    states.publish(state(0))  # every controller answered t0, the recorder has nothing yet
+    graph.spin_until(lambda: instants() == [0, 0], TIMEOUT, 't0 re-sent, t1 held back')
+    progress.publish(Clock(clock=time_from_ns(0)))  # now the recorder has all of t0
+    graph.spin_until(lambda: instants() == [0, 0, DT], TIMEOUT, 't1 once t0 is recorded')
+
+
+def test_recorder_progress_waits_for_every_topic_with_publishers(graph, tmp_path: Path) -> None:
+    recorder = graph.start(RecorderNode, '/formation', bag=str(tmp_path / 'bag'),
+                           robots=['robot1'], use_sim_time=True, lockstep=True)
+    odom = graph.publisher(Odometry, '/robot1/odom')
+    states = graph.publisher(Odometry, '/robot1/formation/state')
+    clock = graph.publisher(Clock, '/clock')
+    progress = graph.recorder(Clock, PROGRESS_TOPIC)
+    graph.wait_matched()
+    for publisher in (odom, clock):  # formation/state of t0 was lost
+        publisher.publish(state(0) if publisher is odom else Clock(clock=time_from_ns(0)))
+    graph.spin_for(0.3)
+    assert progress == []  # formation/state has a publisher but no t0 yet
+    states.publish(state(0))
+    graph.spin_until(lambda: [m.clock.nanosec for m in progress] == [0], TIMEOUT,
+                     'progress through t0')
+    recorder.close()
