@@ -7,8 +7,8 @@ the second instant until the recorder has all of the first, re-sending the first
 
 from pathlib import Path
 
-import pytest
 from nav_msgs.msg import Odometry
+import pytest
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
