@@ -67,14 +67,17 @@ class _Reader:
         sec, nanosec = self.unpack('iI', 8, 4)
         return sec * NS_PER_S + nanosec
 
-    def string(self) -> str:
+    def skip_string(self) -> tuple[int, int]:
+        """Move past a string; returns where its characters start and end (before the NUL)."""
         (length,) = self.unpack('I', 4, 4)
-        end = self.pos + length
-        if length == 0 or end > len(self.data):
-            raise WireError(f'string of {length} bytes at byte {self.pos} does not fit')
-        text = bytes(self.data[self.pos:end - 1]).decode('utf-8', errors='replace')
-        self.pos = end
-        return text
+        start, self.pos = self.pos, self.pos + length
+        if length == 0 or self.pos > len(self.data):
+            raise WireError(f'string of {length} bytes at byte {start} does not fit')
+        return start, self.pos - 1
+
+    def string(self) -> str:
+        start, end = self.skip_string()
+        return bytes(self.data[start:end]).decode('utf-8', errors='replace')
 
     def strings(self) -> list[str]:
         (count,) = self.unpack('I', 4, 4)
@@ -166,8 +169,8 @@ def decode_odometry(data: bytes) -> tuple[int, RobotState]:
     """Stamp and planar state of a nav_msgs/Odometry (may be non-finite: check is_finite)."""
     reader = _Reader(data)
     stamp = reader.stamp()
-    reader.string()  # header.frame_id
-    reader.string()  # child_frame_id
+    reader.skip_string()  # header.frame_id
+    reader.skip_string()  # child_frame_id
     x, y, _, *quaternion = reader.doubles(7)
     reader.skip_doubles(_COVARIANCE)
     v, _, _, _, _, w = reader.doubles(6)
@@ -220,7 +223,7 @@ def decode_joint_state(data: bytes) -> JointValues:
     """Stamp, names, positions, velocities and efforts of a sensor_msgs/JointState."""
     reader = _Reader(data)
     stamp = reader.stamp()
-    reader.string()  # header.frame_id
+    reader.skip_string()  # header.frame_id
     return JointValues(stamp, reader.strings(), reader.double_sequence(),
                        reader.double_sequence(), reader.double_sequence())
 
@@ -247,7 +250,7 @@ def decode_pose_stamped(data: bytes) -> tuple[int, tuple[float, float, float]]:
     """Stamp and (x, y, yaw) of a PoseStamped (yaw NaN for a non-finite quaternion)."""
     reader = _Reader(data)
     stamp = reader.stamp()
-    reader.string()  # header.frame_id
+    reader.skip_string()  # header.frame_id
     x, y, _, *quaternion = reader.doubles(7)
     state = planar_state(x, y, quaternion, 0.0, 0.0)
     return stamp, (state.x, state.y, state.yaw)

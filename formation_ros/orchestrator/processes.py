@@ -9,7 +9,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import IO, Sequence
+from typing import IO, Iterator, Sequence
 
 # Escalation on shutdown: SIGINT, then SIGTERM, then SIGKILL, within 5 s in all.
 _GRACE = (('SIGINT', 3.0), ('SIGTERM', 1.5))
@@ -145,31 +145,28 @@ def stop_children(children: Sequence[Child]) -> list[str]:
     return killed
 
 
-def resident_bytes(pids: Sequence[int]) -> int:
-    """Total resident memory (VmRSS) of live processes [bytes]."""
-    total = 0
+def _proc_files(pids: Sequence[int], name: str) -> Iterator[str]:
+    """/proc/<pid>/<name> of each process of `pids` still alive."""
     for pid in pids:
         try:
-            status = Path(f'/proc/{pid}/status').read_text()
+            yield Path(f'/proc/{pid}/{name}').read_text()
         except OSError:
             continue
-        for line in status.splitlines():
-            if line.startswith('VmRSS:'):
-                total += int(line.split()[1]) * 1024
-    return total
+
+
+def resident_bytes(pids: Sequence[int]) -> int:
+    """Total resident memory (VmRSS) of live processes [bytes]."""
+    return sum(int(line.split()[1]) * 1024 for status in _proc_files(pids, 'status')
+               for line in status.splitlines() if line.startswith('VmRSS:'))
 
 
 def cpu_seconds(pids: Sequence[int]) -> float:
     """CPU time (user + system, every thread) of live processes so far [s], from /proc."""
-    total = 0
-    for pid in pids:
-        try:
-            stat = Path(f'/proc/{pid}/stat').read_text()
-        except OSError:
-            continue
+    ticks = 0
+    for stat in _proc_files(pids, 'stat'):
         fields = stat[stat.rindex(')') + 2:].split()
-        total += int(fields[11]) + int(fields[12])  # utime, stime: fields 14 and 15 of stat
-    return total / os.sysconf('SC_CLK_TCK')
+        ticks += int(fields[11]) + int(fields[12])  # utime, stime: fields 14 and 15 of stat
+    return ticks / os.sysconf('SC_CLK_TCK')
 
 
 SHM_DIR = Path('/dev/shm')

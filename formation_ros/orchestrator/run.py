@@ -204,8 +204,9 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         composed = _compose([item for item, local in zip(hosted, here) if local], context)
         for node in composed:
             executor.add_node(node)
+        outside = [pair for pair, local in zip(zip(nodes, hosted), here) if not local]
         children = [start_child(name, command, env, run_dir / 'logs') for name, command
-                    in _process_commands(options.layout, *_outside(nodes, hosted, here), run_dir)]
+                    in _process_commands(options.layout, outside, run_dir)]
         pids = [os.getpid()] + [child.process.pid for child in children]
         wall_time, cpu_time = _loop(driver, executor, children, stop, options.progress,
                                     scenario, lambda: cpu_seconds(pids))
@@ -258,21 +259,14 @@ def _in_this_process(layout: str, node: NodeSpec) -> bool:
     return layout == 'composed' or (layout == 'robot' and node.group == TEAM)
 
 
-def _outside(nodes: list[NodeSpec], hosted: list[HostedNode],
-             here: list[bool]) -> tuple[list[NodeSpec], list[HostedNode]]:
-    """The nodes (and their hosted form) that run in processes of their own."""
-    pairs = [(node, item) for node, item, local in zip(nodes, hosted, here) if not local]
-    return [node for node, _ in pairs], [item for _, item in pairs]
-
-
-def _process_commands(layout: str, nodes: list[NodeSpec], hosted: list[HostedNode],
+def _process_commands(layout: str, nodes: list[tuple[NodeSpec, HostedNode]],
                       run_dir: Path) -> list[tuple[str, list[str]]]:
     """(name, command) of each process: one per node, or one host per robot."""
     if layout == 'node':
         return [(node.fqn, executable_command(node.executable, node.module) + item.arguments)
-                for node, item in zip(nodes, hosted)]
+                for node, item in nodes]
     groups: dict[str, list[HostedNode]] = {}
-    for node, item in zip(nodes, hosted):
+    for node, item in nodes:
         groups.setdefault(node.namespace, []).append(item)
     (run_dir / 'hosts').mkdir(exist_ok=True)
     return [(namespace, host_command(write_host_file(
