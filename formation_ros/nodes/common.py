@@ -20,6 +20,7 @@ from rclpy.time import Time
 from std_msgs.msg import String
 
 from formation_ros.conversions import Frames, WheelJoints
+from formation_ros.nodes import intra
 from formation_ros.params import (declare_bool, declare_string, ParameterError,
                                   reject_unknown_overrides)
 
@@ -104,7 +105,10 @@ def finish_setup(node: Node, optional: Sequence[str] = ()) -> None:
     """
     reject_unknown_overrides(node)
     ReadyAnnouncer(node, optional)
-    topics = ', '.join(sub.topic_name for sub in node.subscriptions if sub.topic_name != '/clock')
+    process = intra.of(node)
+    topics = [sub.topic_name for sub in node.subscriptions]
+    topics = ', '.join(topic for topic in topics + (process.topics_of(node) if process else [])
+                       if topic != '/clock')
     node.get_logger().info(f'waiting for {topics}')
 
 
@@ -154,10 +158,11 @@ def make_executor(context: Context | None = None) -> Executor:
                          'single')
 
 
-def spin_forever(executor: Executor, context: Context | None = None) -> None:
+def spin_forever(executor: Executor, process: intra.IntraProcess,
+                 context: Context | None = None) -> None:
     """Spin until the context shuts down (always with a timeout: see make_executor)."""
     while rclpy.ok(context=context):
-        executor.spin_once(timeout_sec=_SPIN_TIMEOUT)
+        process.spin_once(executor, _SPIN_TIMEOUT)
 
 
 def _quiet_sigint(spinning: Callable[[], bool]) -> None:
@@ -184,8 +189,8 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
               args: Sequence[str] | None = None) -> int:
     """Initialise rclpy, spin the named nodes on one executor, clean up.
 
-    Returns 2 when a node refuses a parameter (printed with its name); the nodes already made
-    are destroyed then too.
+    Messages between the nodes are delivered in-process (see intra). Returns 2 when a node
+    refuses a parameter (printed with its name); the nodes already made are destroyed then too.
     """
     spinning = False
     _quiet_sigint(lambda: spinning)  # before rclpy.init, whose handler chains to it
@@ -193,16 +198,19 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
     nodes: list[Node] = []
     executor = None
     try:
-        executor = make_executor()
+        process = intra.enable(rclpy.get_default_context())
         for name, factory in factories:
             try:
                 nodes.append(factory())
             except (ParameterError, ParameterException) as error:
                 print(f'{name}: refused: {error}', file=sys.stderr)
                 return 2
-            executor.add_node(nodes[-1])
+        process.connect()
+        executor = make_executor()
+        for node in nodes:
+            executor.add_node(node)
         spinning = True
-        spin_forever(executor)
+        spin_forever(executor, process)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -12,7 +12,6 @@ from typing import Sequence
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from rclpy.publisher import Publisher
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -22,6 +21,7 @@ from formation_ros.core.control import CONTROL_MODES, torque_law, TorqueLaw
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import Command, TorqueCommand, VelocityCommand, ZERO_TORQUE
 from formation_ros.core.nn import NNTorque
+from formation_ros.nodes import intra
 from formation_ros.nodes.common import declare_common, set_sim_time, STATE_QOS
 from formation_ros.params import (build, declare_bool, declare_float, declare_model, declare_nn,
                                   declare_string)
@@ -50,17 +50,17 @@ class ControllerNode(Node):
                                           1e-3, 1e3)
         self.torque_encoder = JointStateEncoder(self.joints.names)
         self.target_encoder = PoseStampedEncoder(self.frames.world)
-        self.torque_pub = self.create_publisher(JointState, 'wheel_torques', STATE_QOS)
-        self.target_pub = self.create_publisher(PoseStamped, 'formation/target', STATE_QOS)
-        self.state_pub = self.create_publisher(Odometry, 'formation/state', STATE_QOS)
-        self.effort_pub: Publisher | None = None
+        self.torque_pub = intra.create_publisher(self, JointState, 'wheel_torques', STATE_QOS)
+        self.target_pub = intra.create_publisher(self, PoseStamped, 'formation/target', STATE_QOS)
+        self.state_pub = intra.create_publisher(self, Odometry, 'formation/state', STATE_QOS)
+        self.effort_pub: intra.AnyPublisher | None = None
         if declare_bool(self, 'publish_effort_array', False,
                         'Also publish [tau_left, tau_right] as std_msgs/Float64MultiArray on '
                         "effort_commands (remap to a JointGroupEffortController's ~/commands)."):
-            self.effort_pub = self.create_publisher(Float64MultiArray, 'effort_commands',
-                                                    STATE_QOS)
+            self.effort_pub = intra.create_publisher(self, Float64MultiArray,
+                                                     'effort_commands', STATE_QOS)
         self.sent_stamp: int | None = None
-        self.sent: list[tuple[Publisher, object]] = []
+        self.sent: list[tuple[intra.AnyPublisher, object]] = []
         self.last_odom_time: Time | None = None  # none yet: waiting, not braking
         self.braking = False
         if not self.lockstep:
@@ -71,12 +71,12 @@ class ControllerNode(Node):
         law = build('', torque_law, mode=self.mode, model=self.model, k4=k4, dt=self.dt,
                     nn=self.nn)
         if isinstance(law, NNTorque):
-            self.weights_pub = self.create_publisher(JointState, 'formation/nn_weights',
-                                                     STATE_QOS)
+            self.weights_pub = intra.create_publisher(self, JointState,
+                                                      'formation/nn_weights', STATE_QOS)
             self.weights_msg = JointState()
         return law
 
-    def learning(self, law: TorqueLaw, stamp_ns: int) -> list[tuple[Publisher, object]]:
+    def learning(self, law: TorqueLaw, stamp_ns: int) -> list[tuple[intra.AnyPublisher, object]]:
         """formation/nn_weights of this instant (nn mode only; see conversions.fill_weights)."""
         if not isinstance(law, NNTorque):
             return []
@@ -112,12 +112,12 @@ class ControllerNode(Node):
         return encode_command(self.torque_encoder, command, stamp_ns, self.model)
 
     def publish_outputs(self, stamp_ns: int, command: Command, odom: bytes,
-                        extras: Sequence[tuple[Publisher, object]] = ()) -> None:
+                        extras: Sequence[tuple[intra.AnyPublisher, object]] = ()) -> None:
         """Publish wheel_torques, formation/state and extras for one instant, in that order.
 
         formation/state is `odom`, the odometry used, as it was received.
         """
-        messages: list[tuple[Publisher, object]] = [
+        messages: list[tuple[intra.AnyPublisher, object]] = [
             (self.torque_pub, self.command_bytes(command, stamp_ns))]
         if self.effort_pub is not None and isinstance(command, TorqueCommand):
             messages.append((self.effort_pub, effort_array_message(command)))
@@ -127,7 +127,8 @@ class ControllerNode(Node):
             publisher.publish(msg)
         self.sent_stamp, self.sent = stamp_ns, messages
 
-    def target(self, pose: tuple[float, float, float], stamp_ns: int) -> tuple[Publisher, object]:
+    def target(self, pose: tuple[float, float, float],
+               stamp_ns: int) -> tuple[intra.AnyPublisher, object]:
         """formation/target of this instant, for publish_outputs' extras."""
         return (self.target_pub, self.target_encoder.encode(pose, stamp_ns))
 

@@ -18,6 +18,7 @@ from formation_ros.conversions import CommandError, scan_from_message, torque_fr
 from formation_ros.core.avoidance import Avoidance
 from formation_ros.core.follower import FollowerController, Slot
 from formation_ros.core.timing import seconds
+from formation_ros.nodes import intra
 from formation_ros.nodes.common import finish_setup, run_node, scan_qos, STATE_QOS
 from formation_ros.nodes.controller import (ControllerNode, read_state, stamp_of, UnusableInput,
                                             WARN_PERIOD)
@@ -67,13 +68,14 @@ class FollowerNode(ControllerNode):
         self.inputs = 4 if avoidance else 3
         self.latest: list = [None, None, None]  # realtime: leader state, torque, scan
         self.latest_time: list[Time | None] = [None, None]
-        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS, raw=True)
-        self.create_subscription(Odometry, f'{self.leader_ns}/formation/state',
-                                 lambda data: self.on_leader(data, 1), STATE_QOS, raw=True)
-        self.create_subscription(JointState, f'{self.leader_ns}/wheel_torques',
-                                 lambda data: self.on_leader(data, 2), STATE_QOS, raw=True)
+        intra.create_subscription(self, Odometry, 'odom', self.on_odom, STATE_QOS)
+        intra.create_subscription(self, Odometry, f'{self.leader_ns}/formation/state',
+                                  lambda data: self.on_leader(data, 1), STATE_QOS)
+        intra.create_subscription(self, JointState, f'{self.leader_ns}/wheel_torques',
+                                  lambda data: self.on_leader(data, 2), STATE_QOS)
         if avoidance:
-            self.create_subscription(LaserScan, 'scan', self.on_scan, scan_qos(self.lockstep))
+            intra.create_subscription(self, LaserScan, 'scan', self.on_scan,
+                                      scan_qos(self.lockstep), raw=False)
         self.scan_time: Time | None = None
         finish_setup(self, optional=() if self.lockstep else (self.resolve_topic_name('scan'),))
 

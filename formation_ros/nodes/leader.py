@@ -15,6 +15,7 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.leader import LeaderController
 from formation_ros.core.timing import seconds
 from formation_ros.core.trajectory import reference_trajectory, REFERENCE_TYPES
+from formation_ros.nodes import intra
 from formation_ros.nodes.common import finish_setup, run_node, STATE_QOS
 from formation_ros.nodes.controller import ControllerNode, read_state, UnusableInput
 from formation_ros.params import (build, declare_float, declare_floats, declare_leader_gains,
@@ -40,7 +41,7 @@ class LeaderNode(ControllerNode):
               **self.reference)  # refuse bad reference parameters now, not at the first sample
         self.controller: LeaderController | None = None
         self.start_stamp = 0
-        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS, raw=True)
+        intra.create_subscription(self, Odometry, 'odom', self.on_odom, STATE_QOS)
         finish_setup(self)
 
     def declare_reference(self) -> dict:

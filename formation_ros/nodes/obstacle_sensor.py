@@ -22,6 +22,7 @@ from visualization_msgs.msg import MarkerArray
 from formation_ros.conversions import fill_scan, obstacles_from_message
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import robot_shapes, RobotBody, Scan, ScanSensor
+from formation_ros.nodes import intra
 from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC, robot_name,
                                         run_node, set_sim_time, STATE_QOS)
 from formation_ros.nodes.controller import stamp_of, WARN_PERIOD
@@ -61,16 +62,17 @@ class ObstacleSensorNode(Node):
         self.others = self.declare_seen_robots()
         self.msg = LaserScan()
         self.msg.header.frame_id = f'{self.robot}/front_point' if self.robot else 'front_point'
-        self.scan_pub = self.create_publisher(LaserScan, 'scan', STATE_QOS)
+        self.scan_pub = intra.create_publisher(self, LaserScan, 'scan', STATE_QOS)
         self.pending: dict[int, list] = {}  # lockstep: stamp -> [odom, obstacles, others]
         self.obstacles: MarkerArray | None = None  # realtime: the latest
         self.latest_others: dict[str, RobotState] = {}  # realtime
         self.sent_stamp: int | None = None
-        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS, raw=True)
-        self.create_subscription(MarkerArray, OBSTACLES_TOPIC, self.on_obstacles, STATE_QOS)
+        intra.create_subscription(self, Odometry, 'odom', self.on_odom, STATE_QOS)
+        intra.create_subscription(self, MarkerArray, OBSTACLES_TOPIC, self.on_obstacles,
+                                  STATE_QOS, raw=False)
         for other in self.others:
-            self.create_subscription(Odometry, f'/{other}/odom', partial(self.on_other, other),
-                                     STATE_QOS, raw=True)
+            intra.create_subscription(self, Odometry, f'/{other}/odom',
+                                      partial(self.on_other, other), STATE_QOS)
         finish_setup(self)
 
     def declare_seen_robots(self) -> dict[str, RobotBody]:

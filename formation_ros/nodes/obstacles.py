@@ -25,6 +25,7 @@ from formation_ros.conversions import fill_obstacles
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import ObstacleField
 from formation_ros.core.timing import period_ns, seconds
+from formation_ros.nodes import intra
 from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC, run_node,
                                         set_sim_time, STATE_QOS)
 from formation_ros.nodes.obstacle_sensor import declare_sensor
@@ -64,17 +65,17 @@ class ObstacleWorldNode(Node):
         self.dt_ns = period_ns(declare_float(self, 'dt', 0.01, 'Period of the obstacle '
                                              'updates [s] (the control period).', 1e-4, 1.0))
         self.msg = MarkerArray()
-        self.pub = self.create_publisher(MarkerArray, OBSTACLES_TOPIC, STATE_QOS)
+        self.pub = intra.create_publisher(self, MarkerArray, OBSTACLES_TOPIC, STATE_QOS)
         self.odoms: dict[int, dict[str, RobotState]] = {}  # stamp -> robot -> state
         self.detected_through: int | None = None  # last instant whose detections are recorded
         self.published: int | None = None  # last instant published (lockstep)
         self.pending_clock: int | None = None
         self.start_ns: int | None = None  # realtime: the first tick
         for robot in self.robots:
-            self.create_subscription(Odometry, f'/{robot.strip("/")}/odom',
-                                     partial(self.on_odom, robot), STATE_QOS, raw=True)
+            intra.create_subscription(self, Odometry, f'/{robot.strip("/")}/odom',
+                                      partial(self.on_odom, robot), STATE_QOS)
         if self.lockstep:
-            self.create_subscription(ClockMsg, '/clock', self.on_clock, STATE_QOS, raw=True)
+            intra.create_subscription(self, ClockMsg, '/clock', self.on_clock, STATE_QOS)
         else:
             self.create_timer(seconds(self.dt_ns), self.on_tick)
         finish_setup(self)

@@ -20,6 +20,7 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import (Command, Disturbance, Plant, PlantState, TorqueCommand,
                                       ZERO_TORQUE)
 from formation_ros.core.timing import period_ns, seconds
+from formation_ros.nodes import intra
 from formation_ros.nodes.common import (declare_common, finish_setup, run_node, set_sim_time,
                                         STATE_QOS)
 from formation_ros.params import (build, declare_float, declare_floats, declare_int, declare_model,
@@ -58,15 +59,14 @@ class PlantNode(Node):
         self.applied = ZERO_TORQUE
         self.odom_encoder = OdometryEncoder(self.frames)
         self.joint_encoder = JointStateEncoder(self.joints.names)
-        self.odom_pub = self.create_publisher(Odometry, 'odom', STATE_QOS)
-        self.joint_pub = self.create_publisher(JointState, 'joint_states', STATE_QOS)
-        self.create_subscription(JointState, 'wheel_torques', self.on_command, STATE_QOS,
-                                 raw=True)
+        self.odom_pub = intra.create_publisher(self, Odometry, 'odom', STATE_QOS)
+        self.joint_pub = intra.create_publisher(self, JointState, 'joint_states', STATE_QOS)
+        intra.create_subscription(self, JointState, 'wheel_torques', self.on_command, STATE_QOS)
         if self.lockstep:
             self.stamp_ns: int | None = None  # stamp of the state last published
             self.next_state: PlantState | None = None  # state of stamp_ns + dt, once integrated
             self.pending_clock: int | None = None
-            self.create_subscription(ClockMsg, '/clock', self.on_clock, STATE_QOS, raw=True)
+            intra.create_subscription(self, ClockMsg, '/clock', self.on_clock, STATE_QOS)
         else:
             self.command: Command = ZERO_TORQUE
             self.command_time = self.get_clock().now()

@@ -28,11 +28,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, LaserScan
 from visualization_msgs.msg import MarkerArray
 
+from formation_ros.nodes import intra
 from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC,
                                         PROGRESS_TOPIC, run_node, scan_qos, set_sim_time,
                                         STATE_QOS)
 from formation_ros.params import declare_string, declare_strings, ParameterError
-from formation_ros.wire import stamp_ns
+from formation_ros.wire import encode_clock, stamp_ns
 
 # The topics of each robot (SPEC.md) and their types; `scan` is recorded where it is published.
 ROBOT_TOPICS = {'odom': Odometry, 'joint_states': JointState, 'wheel_torques': JointState,
@@ -99,7 +100,7 @@ class RecorderNode(Node):
         self.subscribe(OBSTACLES_TOPIC, MarkerArray)
         if self.lockstep:
             self.subscribe('/clock', Clock)
-        self.progress_pub = self.create_publisher(Clock, PROGRESS_TOPIC, STATE_QOS)
+        self.progress_pub = intra.create_publisher(self, Clock, PROGRESS_TOPIC, STATE_QOS)
         self.recorded_through = -1
         self.expected: list[Channel] | None = None  # the channels progress waits for
         self.behind = 0  # channels still at recorded_through (progress is rechecked at 0)
@@ -111,8 +112,8 @@ class RecorderNode(Node):
         channel = Channel(topic, msg_class, 8 if msg_class is MarkerArray else 4)
         self.channels.append(channel)
         qos = scan_qos(self.lockstep) if msg_class is LaserScan else STATE_QOS
-        self.create_subscription(msg_class, topic, lambda data: self.record(channel, data), qos,
-                                 raw=True)
+        intra.create_subscription(self, msg_class, topic,
+                                  lambda data: self.record(channel, data), qos)
 
     def record(self, channel: Channel, data: bytes) -> None:
         stamp = stamp_ns(data, channel.stamp_offset)
@@ -151,9 +152,7 @@ class RecorderNode(Node):
         self.behind = latest.count(through)  # the channels that hold the mark back
         if through > self.recorded_through:
             self.recorded_through = through
-            msg = Clock()
-            msg.clock.sec, msg.clock.nanosec = divmod(through, 1_000_000_000)
-            self.progress_pub.publish(msg)
+            self.progress_pub.publish(encode_clock(through))
 
     def close(self) -> None:
         """Close the bag: metadata.yaml is written then (idempotent)."""

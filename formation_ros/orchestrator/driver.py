@@ -20,6 +20,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from formation_ros.core.geometry import RobotState
+from formation_ros.nodes import intra
 from formation_ros.nodes.common import (PROGRESS_TOPIC, READY_LISTENER_QOS, READY_TOPIC,
                                         STATE_QOS)
 from formation_ros.wire import decode_clock, decode_odometry, decode_pose_stamped, encode_clock
@@ -85,16 +86,16 @@ class Driver(Node):
         self.recorder = recorder
         self.recorded = -1  # stamp up to which the recorder has written every topic
         self.waiting_for_recorder = False
-        self.clock_pub = self.create_publisher(Clock, '/clock', STATE_QOS)
+        self.clock_pub = intra.create_publisher(self, Clock, '/clock', STATE_QOS)
         if recorder:
-            self.create_subscription(Clock, PROGRESS_TOPIC, self.on_recorded, STATE_QOS, raw=True)
+            intra.create_subscription(self, Clock, PROGRESS_TOPIC, self.on_recorded, STATE_QOS)
         self.create_subscription(String, READY_TOPIC, self.on_ready, READY_LISTENER_QOS)
         for robot in controllers:
-            self.create_subscription(Odometry, f'/{robot}/formation/state',
-                                     partial(self.on_state, robot), STATE_QOS, raw=True)
+            intra.create_subscription(self, Odometry, f'/{robot}/formation/state',
+                                      partial(self.on_state, robot), STATE_QOS)
         for robot in leaders:
-            self.create_subscription(PoseStamped, f'/{robot}/formation/target',
-                                     partial(self.on_target, robot), STATE_QOS, raw=True)
+            intra.create_subscription(self, PoseStamped, f'/{robot}/formation/target',
+                                      partial(self.on_target, robot), STATE_QOS)
 
     @property
     def done(self) -> bool:

@@ -17,7 +17,6 @@ import time
 from typing import Callable
 
 import rclpy
-from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 import yaml
@@ -26,6 +25,7 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.metrics import (ErrorStats, FollowerMetrics, FormationMetrics,
                                         leader_tracking_error, slot_errors)
 from formation_ros.core.timing import seconds
+from formation_ros.nodes import intra
 from formation_ros.nodes.common import make_executor
 from formation_ros.orchestrator.driver import Driver, RunFailure, Timeouts
 from formation_ros.orchestrator.graph import graph_nodes, node_arguments, NodeSpec, TEAM
@@ -191,6 +191,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     composed: list[Node] = []
     context = rclpy.context.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    process = intra.enable(context)
     executor = make_executor(context)
     try:
         driver = Driver([node.fqn for node in nodes],
@@ -199,17 +200,18 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                         sum(node.executable == 'plant' for node in nodes), scenario.dt_ns,
                         scenario.steps, scenario.clock == 'lockstep', collector,
                         options.timeouts, recorder=bag is not None, context=context)
-        executor.add_node(driver)
         here = [_in_this_process(options.layout, node) for node in nodes]
         composed = _compose([item for item, local in zip(hosted, here) if local], context)
-        for node in composed:
+        process.connect()
+        for node in [driver] + composed:
             executor.add_node(node)
         outside = [pair for pair, local in zip(zip(nodes, hosted), here) if not local]
         children = [start_child(name, command, env, run_dir / 'logs') for name, command
                     in _process_commands(options.layout, outside, run_dir)]
         pids = [os.getpid()] + [child.process.pid for child in children]
-        wall_time, cpu_time = _loop(driver, executor, children, stop, options.progress,
-                                    scenario, lambda: cpu_seconds(pids))
+        wall_time, cpu_time = _loop(driver, lambda: process.spin_once(executor, _CHECK_PERIOD),
+                                    children, stop, options.progress, scenario,
+                                    lambda: cpu_seconds(pids))
         rss = resident_bytes(pids)
     except RunFailure as failure:
         message = _with_logs(str(failure), failure.nodes, children)
@@ -274,8 +276,8 @@ def _process_commands(layout: str, nodes: list[tuple[NodeSpec, HostedNode]],
         for namespace, items in groups.items()]
 
 
-def _loop(driver: Driver, executor: Executor, children: list[Child], stop: _StopFlag,
-          progress: bool, scenario: Scenario,
+def _loop(driver: Driver, spin_once: Callable[[], None], children: list[Child],
+          stop: _StopFlag, progress: bool, scenario: Scenario,
           cpu: Callable[[], float]) -> tuple[float, float]:
     """Spin until the run is done; returns the wall and `cpu` time from the clock's start."""
     last_check = last_progress = 0.0
@@ -284,7 +286,7 @@ def _loop(driver: Driver, executor: Executor, children: list[Child], stop: _Stop
     while not driver.done:
         if stop.signum is not None:
             raise RunInterrupted(f'stopped by {signal.Signals(stop.signum).name}')
-        executor.spin_once(timeout_sec=_CHECK_PERIOD)
+        spin_once()
         now = time.monotonic()
         if now - last_check < _CHECK_PERIOD:
             continue

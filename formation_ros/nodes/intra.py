@@ -1,0 +1,179 @@
+"""In-process delivery: messages between nodes of one process skip DDS.
+
+rclcpp has intra-process communication for composed nodes; rclpy has none, and a DDS delivery
+between two nodes of one process costs ~10 µs of CPU (publish, take, executor dispatch) against
+~1 µs for a Python call. When a process hosts several nodes (the composed and robot layouts,
+`python -m formation_ros.orchestrator.host`), their hot topics go through an `IntraProcess`:
+
+- every publisher still publishes on DDS, so other processes (Foxglove, `ros2 topic echo`, a
+  recorder elsewhere) see every message as before;
+- a subscription to a topic that a node of the same process publishes takes the bytes from this
+  process's queue instead of a DDS subscription (the same CDR bytes, deserialised for a typed
+  callback); a subscription to any other topic is an ordinary DDS subscription.
+
+Which is which is decided by `connect()` once every node of the process exists, before spinning.
+Messages are delivered in publication order by `spin_once`, between executor callbacks, never
+inside a publish. Local delivery keeps every message (no queue depth to overflow).
+"""
+
+from collections import deque
+from dataclasses import dataclass
+import time
+from typing import Callable
+from weakref import WeakKeyDictionary
+
+from rclpy.context import Context
+from rclpy.executors import Executor
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message, serialize_message
+
+EXECUTOR_POLL = 0.01  # [s] longest the executor waits for its turn while local messages flow
+_PROCESSES: 'WeakKeyDictionary[Context, IntraProcess]' = WeakKeyDictionary()
+
+
+@dataclass(frozen=True)
+class _Subscription:
+    node: Node
+    msg_class: type
+    topic: str  # fully qualified, remapped
+    callback: Callable[[object], None]
+    qos: QoSProfile
+    raw: bool
+
+    def deliver(self, data: bytes) -> None:
+        self.callback(data if self.raw else deserialize_message(data, self.msg_class))
+
+
+class IntraProcess:
+    """The local topics of one rclpy context and their queue of undelivered messages."""
+
+    def __init__(self) -> None:
+        self.publishers: dict[str, type] = {}  # topic -> message type of its local publishers
+        self.local: dict[str, list[_Subscription]] = {}
+        self.pending: list[_Subscription] = []
+        self.connected = False
+        self.queue: deque[tuple[list[_Subscription], bytes]] = deque()
+        self.polled = 0.0  # monotonic time of the executor's last turn
+
+    def add_publisher(self, topic: str, msg_class: type) -> None:
+        known = self.publishers.setdefault(topic, msg_class)
+        if known is not msg_class:
+            raise ValueError(f'{topic}: published here as both {known.__name__} and '
+                             f'{msg_class.__name__}')
+
+    def add_subscription(self, subscription: _Subscription) -> None:
+        if self.connected:
+            self._connect(subscription)
+        else:
+            self.pending.append(subscription)
+
+    def connect(self) -> None:
+        """Route each subscription made so far: local if this process publishes its topic."""
+        self.connected = True
+        for subscription in self.pending:
+            self._connect(subscription)
+        self.pending = []
+
+    def _connect(self, subscription: _Subscription) -> None:
+        published = self.publishers.get(subscription.topic)
+        if published is None:
+            subscription.node.create_subscription(
+                subscription.msg_class, subscription.topic, subscription.callback,
+                subscription.qos, raw=subscription.raw)
+            return
+        if published is not subscription.msg_class:
+            raise ValueError(f'{subscription.topic}: {subscription.node.get_name()} subscribes '
+                             f'with {subscription.msg_class.__name__}, published as '
+                             f'{published.__name__}')
+        self.local.setdefault(subscription.topic, []).append(subscription)
+
+    def topics_of(self, node: Node) -> list[str]:
+        """The topics the node subscribes to here, not connected yet or delivered locally."""
+        routed = [sub for subs in self.local.values() for sub in subs]
+        return [sub.topic for sub in self.pending + routed if sub.node is node]
+
+    def deliver_pending(self) -> bool:
+        """Deliver the messages queued so far, not those their callbacks publish.
+
+        Returns whether there were any.
+        """
+        count = len(self.queue)
+        for _ in range(count):
+            subscriptions, data = self.queue.popleft()
+            for subscription in subscriptions:
+                subscription.deliver(data)
+        return count > 0
+
+    def spin_once(self, executor: Executor, timeout_sec: float) -> None:
+        """Deliver what is queued, else wait up to timeout_sec for the executor's next event.
+
+        While local messages keep coming, the executor is still given a turn every
+        EXECUTOR_POLL seconds: a spin_once that finds nothing to do costs ~40 µs of CPU.
+        """
+        if self.deliver_pending():
+            now = time.monotonic()
+            if now - self.polled < EXECUTOR_POLL:
+                return
+            timeout_sec = 0.0
+        executor.spin_once(timeout_sec=timeout_sec)
+        self.polled = time.monotonic()
+
+
+class IntraPublisher:
+    """A DDS publisher that also queues each message for this process's local subscribers."""
+
+    def __init__(self, process: IntraProcess, publisher: Publisher) -> None:
+        self.process = process
+        self.publisher = publisher
+        self.topic_name = publisher.topic_name
+
+    def publish(self, msg: object) -> None:
+        subscriptions = self.process.local.get(self.topic_name)
+        if subscriptions:
+            data = msg if isinstance(msg, bytes) else serialize_message(msg)
+            self.publisher.publish(data)
+            self.process.queue.append((subscriptions, data))
+        else:
+            self.publisher.publish(msg)
+
+    def get_subscription_count(self) -> int:
+        """DDS subscriptions matched plus the local ones."""
+        return (self.publisher.get_subscription_count()
+                + len(self.process.local.get(self.topic_name, ())))
+
+
+AnyPublisher = Publisher | IntraPublisher
+
+
+def enable(context: Context) -> IntraProcess:
+    """Deliver locally between the nodes made from now on in `context`; connect() after."""
+    return _PROCESSES.setdefault(context, IntraProcess())
+
+
+def of(node: Node) -> IntraProcess | None:
+    return _PROCESSES.get(node.context)
+
+
+def create_publisher(node: Node, msg_class: type, topic: str,
+                     qos: QoSProfile) -> Publisher | IntraPublisher:
+    """A publisher, also delivering locally when the node's context does."""
+    publisher = node.create_publisher(msg_class, topic, qos)
+    process = of(node)
+    if process is None:
+        return publisher
+    process.add_publisher(publisher.topic_name, msg_class)
+    return IntraPublisher(process, publisher)
+
+
+def create_subscription(node: Node, msg_class: type, topic: str,
+                        callback: Callable[[object], None], qos: QoSProfile,
+                        raw: bool = True) -> None:
+    """A subscription (raw by default), local when this process publishes the topic."""
+    process = of(node)
+    if process is None:
+        node.create_subscription(msg_class, topic, callback, qos, raw=raw)
+        return
+    process.add_subscription(_Subscription(node, msg_class, node.resolve_topic_name(topic),
+                                           callback, qos, raw))

@@ -1,0 +1,166 @@
+"""In-process delivery between the nodes of one process (formation_ros.nodes.intra).
+
+Local subscribers get the published CDR bytes without DDS, in publication order and never
+inside a publish; every message still goes out on DDS for other processes; a topic no node of
+the process publishes stays an ordinary DDS subscription; remapping is honoured.
+"""
+
+import time
+
+from nav_msgs.msg import Odometry
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+
+from formation_ros.conversions import Frames, odometry_message
+from formation_ros.core.geometry import RobotState
+from formation_ros.nodes import intra
+from formation_ros.nodes.common import STATE_QOS
+from formation_ros.wire import decode_odometry, OdometryEncoder
+from rostest_support import isolated_graph
+
+pytestmark = pytest.mark.ros
+TIMEOUT = 10.0  # [s]
+ENCODER = OdometryEncoder(Frames('world', 'robot1/base_link'))
+
+
+@pytest.fixture
+def graph(monkeypatch):
+    with isolated_graph(monkeypatch) as graph:
+        yield graph
+
+
+@pytest.fixture
+def other_process(graph):
+    """A second rclpy context in the graph's domain: its own DDS participant, like a process."""
+    context = Context()
+    rclpy.init(context=context, domain_id=graph.domain_id)
+    node = Node('observer', context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    yield node, executor
+    executor.remove_node(node)
+    node.destroy_node()
+    executor.shutdown(timeout_sec=1.0)
+    rclpy.try_shutdown(context=context)
+
+
+def odometry(index: int) -> bytes:
+    return ENCODER.encode(RobotState(0.1 * index, -0.2 * index, 0.01 * index, 1.0, 0.5),
+                          index * 10_000_000)
+
+
+def spin_until(graph, process: intra.IntraProcess, predicate, what: str, *others) -> None:
+    """Spin the graph through `process` (and the other executors) until predicate() holds."""
+    deadline = time.monotonic() + TIMEOUT
+    while not predicate():
+        if time.monotonic() > deadline:
+            pytest.fail(f'timed out waiting for {what}')
+        process.spin_once(graph.executor, 0.01)
+        for executor in others:
+            executor.spin_once(timeout_sec=0.01)
+
+
+def test_local_subscribers_get_the_bytes_and_other_processes_still_see_every_message(
+        graph, other_process) -> None:
+    process = intra.enable(graph.context)
+    talker = graph.add(Node('talker', context=graph.context))
+    listener = graph.add(Node('listener', context=graph.context))
+    raw, typed = [], []
+    intra.create_subscription(listener, Odometry, '/robot1/odom', raw.append, STATE_QOS)
+    intra.create_subscription(listener, Odometry, '/robot1/odom', typed.append, STATE_QOS,
+                              raw=False)
+    publisher = intra.create_publisher(talker, Odometry, '/robot1/odom', STATE_QOS)
+    process.connect()
+    observer, observer_executor = other_process
+    seen = []
+    observer.create_subscription(Odometry, '/robot1/odom', seen.append, STATE_QOS, raw=True)
+    assert list(listener.subscriptions) == [], 'a local topic needs no DDS subscription'
+    spin_until(graph, process, lambda: publisher.publisher.get_subscription_count() == 1,
+               'the other process to match', observer_executor)
+    assert publisher.get_subscription_count() == 3, 'local subscribers count as matched'
+
+    sent = [odometry(index) for index in range(5)]
+    for data in sent:
+        publisher.publish(data)
+    assert raw == [], 'nothing is delivered inside publish()'
+    spin_until(graph, process, lambda: len(raw) == 5 and len(seen) == 5,
+               'every message here and in the other process', observer_executor)
+    assert raw == sent
+    assert seen == sent
+    assert typed == [deserialize_message(data, Odometry) for data in sent]
+    assert decode_odometry(raw[3])[0] == 30_000_000
+
+
+def test_a_topic_published_elsewhere_stays_a_dds_subscription(graph, other_process) -> None:
+    process = intra.enable(graph.context)
+    listener = graph.add(Node('listener', context=graph.context))
+    received = []
+    intra.create_subscription(listener, Odometry, '/robot2/odom', received.append, STATE_QOS,
+                              raw=False)
+    process.connect()
+    assert [sub.topic_name for sub in listener.subscriptions] == ['/robot2/odom']
+    observer, observer_executor = other_process
+    publisher = observer.create_publisher(Odometry, '/robot2/odom', STATE_QOS)
+    spin_until(graph, process, lambda: publisher.get_subscription_count() == 1,
+               'the subscription to match', observer_executor)
+    msg = odometry_message(RobotState(1.0, 2.0, 0.5, 0.3, 0.1), 7, Frames('world', 'b'))
+    publisher.publish(msg)
+    spin_until(graph, process, lambda: received, 'the message from the other process')
+    assert received == [msg]
+
+
+def test_a_callback_that_publishes_runs_its_subscribers_after_it_returns(graph) -> None:
+    process = intra.enable(graph.context)
+    node = graph.add(Node('relay', context=graph.context))
+    events = []
+    torques = intra.create_publisher(node, JointState, 'wheel_torques', STATE_QOS)
+
+    def on_odom(data: bytes) -> None:
+        events.append('odom begins')
+        torques.publish(JointState(effort=[1.0, 2.0]))
+        events.append('odom ends')
+    intra.create_subscription(node, Odometry, 'odom', on_odom, STATE_QOS)
+    intra.create_subscription(node, JointState, 'wheel_torques',
+                              lambda msg: events.append(f'torques {list(msg.effort)}'),
+                              STATE_QOS, raw=False)
+    odom = intra.create_publisher(node, Odometry, 'odom', STATE_QOS)
+    process.connect()
+    odom.publish(odometry(1))
+    spin_until(graph, process, lambda: len(events) == 3, 'the relayed message')
+    assert events == ['odom begins', 'odom ends', 'torques [1.0, 2.0]']
+
+
+def test_remapping_is_honoured(graph) -> None:
+    process = intra.enable(graph.context)
+    plant = graph.add(Node('plant', namespace='/robot9', context=graph.context))
+    controller = graph.add(Node('controller', context=graph.context,
+                                cli_args=['--ros-args', '-r', 'odom:=/robot9/odom']))
+    received = []
+    intra.create_subscription(controller, Odometry, 'odom', received.append, STATE_QOS)
+    publisher = intra.create_publisher(plant, Odometry, 'odom', STATE_QOS)
+    process.connect()
+    assert process.topics_of(controller) == ['/robot9/odom']
+    publisher.publish(odometry(2))
+    spin_until(graph, process, lambda: received, 'the remapped topic')
+    assert received == [odometry(2)]
+
+
+def test_a_subscription_of_another_type_than_the_local_publisher_is_refused(graph) -> None:
+    process = intra.enable(graph.context)
+    node = graph.add(Node('mixed', context=graph.context))
+    intra.create_publisher(node, Odometry, '/robot1/odom', STATE_QOS)
+    intra.create_subscription(node, JointState, '/robot1/odom', print, STATE_QOS)
+    with pytest.raises(ValueError, match='/robot1/odom.*JointState.*Odometry'):
+        process.connect()
+
+
+def test_without_intra_process_delivery_the_helpers_are_plain_rclpy(graph) -> None:
+    node = graph.add(Node('plain', context=graph.context))
+    publisher = intra.create_publisher(node, Odometry, 'odom', STATE_QOS)
+    intra.create_subscription(node, Odometry, 'odom', print, STATE_QOS)
+    assert isinstance(publisher, rclpy.publisher.Publisher)
+    assert [sub.topic_name for sub in node.subscriptions] == ['/odom']
