@@ -325,6 +325,17 @@ def test_plant_applies_zero_torque_for_non_finite_command(graph, effort):
     rig.assert_finite()
 
 
+def test_realtime_plant_samples_once_per_period_at_its_phase(graph):
+    dt_ns, phase = 20_000_000, 0.5
+    rig = PlantRig(graph, dt=dt_ns / 1e9, sampling_phase=phase)
+    graph.spin_until(lambda: len(rig.odom) >= 25, REPLY_TIMEOUT, '25 odom samples')
+    stamps = [ns_from_time(msg.header.stamp) for msg in rig.odom]
+    assert min(b - a for a, b in zip(stamps, stamps[1:])) > dt_ns / 2  # one timer, not two
+    offsets = sorted((stamp - phase * dt_ns) % dt_ns for stamp in stamps)
+    late = offsets[len(offsets) // 2]  # the median tick: after its instant, by far less than dt
+    assert late < dt_ns / 4, offsets
+
+
 def test_plant_applies_zero_torque_once_command_is_older_than_command_timeout(graph):
     timeout = 0.2
     rig = PlantRig(graph, command_timeout=timeout)

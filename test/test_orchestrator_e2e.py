@@ -8,7 +8,8 @@ import pytest
 import yaml
 
 from formation_ros.core.team import TeamSimulation
-from formation_ros.orchestrator.graph import node_arguments, plant_node, write_params_file
+from formation_ros.orchestrator.graph import (graph_nodes, node_arguments, plant_node,
+                                              write_params_file)
 from formation_ros.orchestrator.scenario import load_scenario
 from run_support import (BIN, CONFIG, finish, Isolated, isolated_environment,
                          processes_in_domain, shm_segments, stop, summary, wait_for)
@@ -74,6 +75,12 @@ def test_realtime_run_converges_to_a_looser_bound(iso: Isolated) -> None:
     result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet')
     assert result.returncode == 0, result.stderr
     assert_formed(summary(run_dir)['metrics'], REALTIME_SEPARATION_BOUND, REALTIME_BEARING_BOUND)
+
+
+def test_the_plants_of_a_team_sample_spread_over_the_period(tmp_path: Path) -> None:
+    nodes = graph_nodes(load_scenario(CONFIG / 'wedge.yaml'), tmp_path)
+    phases = [node.parameters['sampling_phase'] for node in nodes if node.executable == 'plant']
+    assert phases == [0.0, 0.2, 0.4, 0.6, 0.8]
 
 
 def external_plant(scenario_path: Path, robot: str, iso: Isolated) -> list[str]:

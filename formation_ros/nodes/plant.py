@@ -1,10 +1,11 @@
 """plant: simulates one robot (Paper 1 eq 8 + eq 10), publishing odom and joint_states.
 
 realtime: integrates on a wall-clock timer with the latest wheel_torques (zero torque once the
-command is older than command_timeout). lockstep: on /clock t_k it publishes the state of t_k,
-reached by integrating over [t_k-1, t_k) exactly the command stamped t_k-1 (zero-order hold); a
-re-sent /clock t_k re-publishes the cached state, or, while the command of t_k-1 is missing, the
-state of t_k-1, so that the controller re-sends that command.
+command is older than command_timeout), ticking at the wall-clock times (k + sampling_phase) dt.
+lockstep: on /clock t_k it publishes the state of t_k, reached by integrating over [t_k-1, t_k)
+exactly the command stamped t_k-1 (zero-order hold); a re-sent /clock t_k re-publishes the cached
+state, or, while the command of t_k-1 is missing, the state of t_k-1, so that the controller
+re-sends that command.
 """
 
 import math
@@ -12,6 +13,7 @@ from typing import Sequence
 
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
@@ -29,6 +31,8 @@ from formation_ros.wire import (decode_clock, decode_joint_state, JointStateEnco
                                 OdometryEncoder, WireError)
 
 _WARN_PERIOD = 2.0  # [s] between repeats of one warning
+_PHASE_TOLERANCE = 0.1  # [fraction of dt] how late the sampling timer may start on its phase
+_PHASE_ATTEMPTS = 10  # then the timer starts however late (a busy start-up)
 
 
 class PlantNode(Node):
@@ -53,6 +57,10 @@ class PlantNode(Node):
         self.command_timeout = declare_float(
             self, 'command_timeout', 0.5, 'realtime: apply zero torque once the latest '
             'wheel_torques is older than this [s].', 1e-3, 1e3)
+        self.sampling_phase = declare_float(
+            self, 'sampling_phase', 0.0, 'realtime: tick at the wall-clock times '
+            '(k + sampling_phase) dt, k integer: the plants of one computer sample out of phase '
+            'when given different phases [fraction of dt].', 0.0, 1.0)
         if not all(map(math.isfinite, (x, y, yaw))):
             raise ParameterError(f'initial_pose: must be finite, got {[x, y, yaw]}')
         self.state = PlantState(RobotState(x, y, yaw))
@@ -71,7 +79,9 @@ class PlantNode(Node):
             self.command: Command = ZERO_TORQUE
             self.command_time = self.get_clock().now()
             self.last_tick = self.get_clock().now()
-            self.create_timer(dt, self.on_tick)
+            self.phase_attempts = 0
+            self.alignment: Timer | None = None
+            self.schedule_sampling_start(self.until_phase())
         finish_setup(self)
 
     def decode(self, data: bytes) -> tuple[int | None, Command]:
@@ -134,6 +144,31 @@ class PlantNode(Node):
         self.state, self.next_state = self.next_state, None
         self.stamp_ns, self.pending_clock = self.pending_clock, None
         self.publish(self.stamp_ns)
+
+    def until_phase(self) -> int:
+        """Time from now to the next sampling instant of this plant's phase [ns]."""
+        phase = round(self.sampling_phase * self.dt_ns)
+        return (phase - self.get_clock().now().nanoseconds) % self.dt_ns
+
+    def schedule_sampling_start(self, delay_ns: int) -> None:
+        """A one-shot timer that calls start_sampling in delay_ns."""
+        timer = self.create_timer(seconds(delay_ns), lambda: self.start_sampling(timer))
+        self.alignment = timer
+
+    def start_sampling(self, alignment: Timer) -> None:
+        """Start the sampling timer on the phase, or try again at the next one if this is late."""
+        if alignment is not self.alignment:
+            return  # an event the executor had queued before the one-shot timer was destroyed
+        self.alignment = None
+        self.destroy_timer(alignment)
+        wait = self.until_phase()
+        self.phase_attempts += 1
+        late = 0 < wait < (1 - _PHASE_TOLERANCE) * self.dt_ns
+        if late and self.phase_attempts < _PHASE_ATTEMPTS:
+            self.schedule_sampling_start(wait)
+            return
+        self.last_tick = self.get_clock().now()
+        self.create_timer(seconds(self.dt_ns), self.on_tick)
 
     def on_tick(self) -> None:
         now = self.get_clock().now()

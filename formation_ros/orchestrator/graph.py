@@ -96,11 +96,11 @@ def controller_node(scenario: Scenario, robot: RobotSpec) -> NodeSpec:
     return NodeSpec(robot.name, 'follower', parameters)
 
 
-def plant_node(scenario: Scenario, robot: RobotSpec) -> NodeSpec:
-    """The simulated plant of a robot."""
+def plant_node(scenario: Scenario, robot: RobotSpec, phase: float = 0.0) -> NodeSpec:
+    """The simulated plant of a robot, sampling at `phase` of each period in realtime."""
     pose = robot.pose
     return NodeSpec(robot.name, 'plant', {
-        **clock_parameters(scenario), 'dt': float(scenario.dt),
+        **clock_parameters(scenario), 'dt': float(scenario.dt), 'sampling_phase': phase,
         'physics_substeps': int(scenario.physics_substeps),
         'initial_pose': [float(pose.x), float(pose.y), float(pose.yaw)],
         'disturbance_amplitude': [float(a) for a in robot.disturbance.amplitude],
@@ -151,11 +151,14 @@ def seen_robots(scenario: Scenario, robot: RobotSpec) -> dict:
 def graph_nodes(scenario: Scenario, directory: Path, bag: Path | None = None) -> list[NodeSpec]:
     """Every node: the recorder (when recording), obstacles and sensors, plants, controllers.
 
-    Plants only of robots whose plant is not external. `directory` receives the files nodes read
-    (obstacles.yaml).
+    Plants only of robots whose plant is not external, their sampling phases spread over the
+    period (in realtime, plants sampling at once would wait for each other's callbacks on a
+    shared CPU). `directory` receives the files nodes read (obstacles.yaml).
     """
     recorder = [recorder_node(scenario, bag)] if bag is not None else []
-    plants = [plant_node(scenario, robot) for robot in scenario.robots if robot.plant == 'sim']
+    simulated = [robot for robot in scenario.robots if robot.plant == 'sim']
+    plants = [plant_node(scenario, robot, index / len(simulated))
+              for index, robot in enumerate(simulated)]
     return (recorder + obstacle_nodes(scenario, directory) + plants
             + [controller_node(scenario, robot) for robot in scenario.robots])
 
