@@ -12,7 +12,7 @@ excluded throughout. The core row has no percentiles or RSS.
 
 `--realtime` runs the team in realtime instead and reports, per layout, the timing of the
 sampling instants read back from the bag (report.timing): period jitter, command latency, missed
-and skipped instants.
+(at the plant), late (at the recorder) and skipped instants.
 """
 
 import argparse
@@ -153,7 +153,8 @@ def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path) -> list
             rows.append({'layout': layout, 'robots': len(scenario.robots),
                          'failure': first_line(error)})
             continue
-        timing = realtime_timing(result.bag, scenario.dt)
+        timing = realtime_timing(result.bag, scenario.dt, {
+            robot.name: robot.plant_model.max_wheel_torque for robot in scenario.robots})
         rows.append({'layout': layout, **asdict(timing),
                      'cpu_percent': 100 * result.cpu_time / result.wall_time,
                      'rss_mb': result.rss_bytes / 2 ** 20, 'failure': ''})
@@ -163,13 +164,14 @@ def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path) -> list
 
 def realtime_table(rows: list[dict]) -> str:
     lines = [f'{"layout":<10}{"robots":>7}{"instants":>9}{"jitter p50/p99/max ms":>23}'
-             f'{"latency p50/p99/max ms":>24}{"missed":>7}{"skipped":>8}{"CPU %":>7}'
+             f'{"latency p50/p99/max ms":>24}{"missed":>7}{"late":>6}{"skipped":>8}{"CPU %":>7}'
              f'{"RSS MB":>8}']
     lines += [f'{r["layout"]:<10}{r["robots"]:>7}  failed: {r["failure"]}' if r['failure']
               else f'{r["layout"]:<10}{r["robots"]:>7}{r["instants"]:>9}'
               f'{r["jitter_ms_p50"]:>9.3f}/{r["jitter_ms_p99"]:.3f}/{r["jitter_ms_max"]:.2f}'
               f'{r["latency_ms_p50"]:>10.3f}/{r["latency_ms_p99"]:.3f}/{r["latency_ms_max"]:.2f}'
-              f'{r["missed"]:>7}{r["skipped"]:>8}{r["cpu_percent"]:>7.0f}{r["rss_mb"]:>8.1f}'
+              f'{r["missed"]:>7}{r["late"]:>6}{r["skipped"]:>8}{r["cpu_percent"]:>7.0f}'
+              f'{r["rss_mb"]:>8.1f}'
               for r in rows]
     return '\n'.join(lines)
 
