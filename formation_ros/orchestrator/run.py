@@ -188,7 +188,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     collector = ScenarioMetrics(scenario)
     stop = _StopFlag()
     children: list[Child] = []
-    composed: list[Node] = []
+    composed: list[Node] = []  # the driver first, then the nodes composed in this process
     context = rclpy.context.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     process = intra.enable(context)
@@ -200,10 +200,11 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                         sum(node.executable == 'plant' for node in nodes), scenario.dt_ns,
                         scenario.steps, scenario.clock == 'lockstep', collector,
                         options.timeouts, recorder=bag is not None, context=context)
+        composed.append(driver)
         here = [_in_this_process(options.layout, node) for node in nodes]
-        composed = _compose([item for item, local in zip(hosted, here) if local], context)
+        composed += _compose([item for item, local in zip(hosted, here) if local], context)
         process.connect()
-        for node in [driver] + composed:
+        for node in composed:
             executor.add_node(node)
         outside = [pair for pair, local in zip(zip(nodes, hosted), here) if not local]
         children = [start_child(name, command, env, run_dir / 'logs') for name, command
@@ -218,8 +219,8 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         raise RunFailure(message, failure.nodes) from None
     finally:
         stopped = stop_children(children)
-        for node in composed:
-            executor.remove_node(node)
+        for node in composed:  # every node before the context: one left to the garbage
+            executor.remove_node(node)  # collector can hang Fast DDS at exit (docs/benchmarks.md)
             node.destroy_node()
         executor.shutdown()
         rclpy.try_shutdown(context=context)
