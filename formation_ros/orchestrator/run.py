@@ -17,6 +17,7 @@ import time
 from typing import Callable
 
 import rclpy
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 import yaml
@@ -218,12 +219,10 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         message = _with_logs(str(failure), failure.nodes, children)
         raise RunFailure(message, failure.nodes) from None
     finally:
-        stopped = stop_children(children)
-        for node in composed:  # every node before the context: one left to the garbage
-            executor.remove_node(node)  # collector can hang Fast DDS at exit (docs/benchmarks.md)
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
+        try:
+            _close_this_process(composed, executor, context)
+        finally:
+            stopped = stop_children(children)
         stop.restore()
         remove_stale_shared_memory(int(env['ROS_DOMAIN_ID']), started)
         if bag is not None and bag.is_dir():
@@ -238,6 +237,21 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                        cpu_time)
     (run_dir / 'summary.json').write_text(json.dumps(result.summary(), indent=2))
     return result
+
+
+def _close_this_process(nodes: list[Node], executor: Executor,
+                        context: rclpy.context.Context) -> None:
+    """Destroy this process's nodes, then its context, before the children are stopped.
+
+    In that order Fast DDS never waits on a child: a node left to the garbage collector hung it
+    at exit, and a child killed while it held a shared-memory port's lock hung the destruction
+    of a node that still sent to that port (docs/benchmarks.md).
+    """
+    for node in nodes:
+        executor.remove_node(node)
+        node.destroy_node()
+    executor.shutdown()
+    rclpy.try_shutdown(context=context)
 
 
 def _compose(hosted: list[HostedNode], context: rclpy.context.Context) -> list[Node]:
