@@ -189,7 +189,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     collector = ScenarioMetrics(scenario)
     stop = _StopFlag()
     children: list[Child] = []
-    composed: list[Node] = []  # the driver first, then the nodes composed in this process
+    own_nodes: list[Node] = []  # this process's: the driver, then the nodes composed here
     context = rclpy.context.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     process = intra.enable(context)
@@ -201,11 +201,11 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                         sum(node.executable == 'plant' for node in nodes), scenario.dt_ns,
                         scenario.steps, scenario.clock == 'lockstep', collector,
                         options.timeouts, recorder=bag is not None, context=context)
-        composed.append(driver)
+        own_nodes.append(driver)
         here = [_in_this_process(options.layout, node) for node in nodes]
-        composed += _compose([item for item, local in zip(hosted, here) if local], context)
+        own_nodes += _compose([item for item, local in zip(hosted, here) if local], context)
         process.connect()
-        for node in composed:
+        for node in own_nodes:
             executor.add_node(node)
         outside = [pair for pair, local in zip(zip(nodes, hosted), here) if not local]
         children = [start_child(name, command, env, run_dir / 'logs') for name, command
@@ -220,7 +220,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         raise RunFailure(message, failure.nodes) from None
     finally:
         try:
-            _close_this_process(composed, executor, context)
+            _close_this_process(own_nodes, executor, context)
         finally:
             stopped = stop_children(children)
         stop.restore()

@@ -80,6 +80,14 @@ def _applied_as_commanded(applied: Efforts | None, commanded: Efforts, limit: fl
     return all(a == min(max(c, -limit), limit) for a, c in zip(applied, commanded))
 
 
+def _missed(robot: _Robot, stamp: int, next_stamp: int, late: bool, limit: float) -> bool:
+    """Whether the plant did not apply the command of `stamp` over the period to `next_stamp`."""
+    commanded = robot.commanded.get(stamp)
+    if not commanded:  # never recorded, or a velocity command: no effort to compare
+        return late
+    return not _applied_as_commanded(robot.applied.get(next_stamp), commanded, limit)
+
+
 def _robot_figures(robot: _Robot, dt_ns: int,
                    limit: float) -> tuple[np.ndarray, np.ndarray, int, int, int]:
     """Jitter [ns], latencies [ns], missed, late and skipped instants of one robot."""
@@ -93,9 +101,8 @@ def _robot_figures(robot: _Robot, dt_ns: int,
     answered = stamps[:-1]  # the last instant's command may come after the recording ended
     receipts = np.array([robot.receipts.get(int(s), -1) for s in answered], dtype=np.int64)
     is_late = (receipts < 0) | (receipts >= stamps[1:])
-    missed = sum(late if not robot.commanded.get(int(a)) else not _applied_as_commanded(
-        robot.applied.get(int(b)), robot.commanded[int(a)], limit)
-        for a, b, late in zip(answered, stamps[1:], is_late))
+    missed = sum(_missed(robot, int(a), int(b), bool(late), limit)
+                 for a, b, late in zip(answered, stamps[1:], is_late))
     latencies = (receipts - answered)[receipts >= 0]
     return (np.abs(periods - dt_ns), latencies, int(missed), int(np.sum(is_late)),
             int(np.sum(periods > _SKIP * dt_ns)))
