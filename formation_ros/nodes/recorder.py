@@ -21,7 +21,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
 from rosbags.interfaces import QosTime
-from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2 import WriterError
 from rosbags.rosbag2.writer import Connection
 from rosbags.typesys import get_typestore, Stores
 from rosgraph_msgs.msg import Clock
@@ -29,6 +29,7 @@ from sensor_msgs.msg import JointState, LaserScan
 from visualization_msgs.msg import MarkerArray
 
 from formation_ros.nodes import intra
+from formation_ros.nodes.bag_writer import BagWriter
 from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC,
                                         PROGRESS_TOPIC, run_node, scan_qos, set_sim_time,
                                         STATE_QOS)
@@ -86,9 +87,9 @@ class RecorderNode(Node):
             raise ParameterError('bag: must name the bag directory to create')
         if not robots or any(not name.strip('/') for name in robots):
             raise ParameterError(f'robots: needs robot namespaces, got {robots}')
-        self.writer: Writer | None = None
+        self.writer: BagWriter | None = None
         try:
-            writer = Writer(Path(bag), version=9, storage_plugin=StoragePlugin.MCAP)
+            writer = BagWriter(Path(bag))
             writer.open()
         except WriterError as error:
             raise ParameterError(f'bag: {error}') from None
