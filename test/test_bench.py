@@ -27,9 +27,10 @@ def test_bench_prints_and_saves_every_layout_and_team_size(iso: Isolated) -> Non
     assert [(row['layout'], row['robots']) for row in rows] == [
         (layout, n) for n in (1, 3) for layout in BENCH_LAYOUTS]
     assert all(row['real_time_factor'] > 0 and row['steps'] == 20 for row in rows)
+    assert all(0 <= row['steal_percent'] <= 100 for row in rows)  # the machine's, from /proc
     graph = [row for row in rows if row['layout'] != 'core']
     assert all(row['rss_mb'] > 0 and row['wall_ms_p99'] >= row['wall_ms_p50'] for row in graph)
-    assert 'RTF' in result.stdout and 'p99 ms' in result.stdout
+    assert 'RTF' in result.stdout and 'p99 ms' in result.stdout and 'steal %' in result.stdout
 
 
 def test_bench_realtime_reports_the_timing_of_each_layout(iso: Isolated) -> None:
@@ -43,6 +44,7 @@ def test_bench_realtime_reports_the_timing_of_each_layout(iso: Isolated) -> None
         assert row['instants'] > 2 * 50  # two robots answered for at least 0.5 s at 100 Hz
         assert 0 <= row['jitter_ms_p50'] <= row['jitter_ms_p99'] <= row['jitter_ms_max']
         assert 0 < row['latency_ms_p50'] <= row['latency_ms_p99'] <= row['latency_ms_max']
+        assert 0 <= row['steal_percent'] <= 100
     assert 'jitter p50/p99/max ms' in result.stdout
 
 

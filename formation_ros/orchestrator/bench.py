@@ -8,7 +8,9 @@ leader and reference, followers in two chains at its first follower's separation
 each starting in its slot. Figures are medians over the repeats: real-time factor, CPU per step
 (every process of the run, from the clock's start), wall time per step (median, and p50 / p99 of
 the single instants), resident memory of all the run's processes at its end; start-up is
-excluded throughout. The core row has no percentiles or RSS.
+excluded throughout. The core row has no percentiles or RSS. Every row also has the share of the
+machine's CPU time the hypervisor stole during its runs (start-up included; /proc/stat), the
+first thing to look at when figures differ between two days on the same machine.
 
 `--realtime` runs the team in realtime instead and reports, per layout, the timing of the
 sampling instants read back from the bag (report.timing): period jitter, command latency, missed
@@ -23,6 +25,7 @@ from pathlib import Path
 import statistics
 import tempfile
 import time
+from typing import Callable, TypeVar
 
 import numpy as np
 
@@ -38,6 +41,7 @@ from formation_ros.resources import config_file
 
 # The benchmark times steady stepping: start-up may take long (40+ processes on 2 cores).
 TIMEOUTS = Timeouts(startup=300.0)
+T = TypeVar('T')
 
 
 @dataclass(frozen=True)
@@ -49,6 +53,7 @@ class Sample:
     steps: int
     step_walls: tuple[float, ...] = ()  # [s] per instant (graph layouts)
     rss_bytes: int = 0
+    steal_percent: float = math.nan  # of the machine's CPU time, during the run
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,7 @@ class Figures:
     rss_mb: float
     messages: int = 0  # published per step
     failure: str = ''  # why the runs failed (then the figures are NaN)
+    steal_percent: float = math.nan  # median over the runs
 
 
 def generated_team(base: Scenario, robots: int) -> Scenario:
@@ -92,20 +98,40 @@ def generated_team(base: Scenario, robots: int) -> Scenario:
     return parse_scenario(data, f'{base.source} ({robots} robots)')
 
 
+def machine_cpu_ticks() -> tuple[int, int]:
+    """The machine's CPU time so far: stolen by the hypervisor, and in all [clock ticks]."""
+    try:
+        with open('/proc/stat') as stat:
+            fields = [int(value) for value in stat.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return 0, 0
+    return fields[7], sum(fields)  # user nice system idle iowait irq softirq steal
+
+
+def with_steal(run: Callable[[], T]) -> tuple[T, float]:
+    """run()'s result and the share of the machine's CPU time stolen meanwhile [%]."""
+    stolen, total = machine_cpu_ticks()
+    result = run()
+    stolen_after, total_after = machine_cpu_ticks()
+    elapsed = total_after - total
+    return result, 100 * (stolen_after - stolen) / elapsed if elapsed > 0 else math.nan
+
+
 def time_core(scenario: Scenario) -> Sample:
     """The floor: the pure core steps the team in one loop."""
     simulation = TeamSimulation(scenario.team_members(), scenario.dt_ns)
     cpu, start = time.process_time(), time.perf_counter()
-    simulation.run(scenario.steps)
-    return Sample(time.perf_counter() - start, time.process_time() - cpu, scenario.steps)
+    _, steal = with_steal(lambda: simulation.run(scenario.steps))
+    return Sample(time.perf_counter() - start, time.process_time() - cpu, scenario.steps,
+                  steal_percent=steal)
 
 
 def time_graph(scenario: Scenario, layout: str, run_dir: Path) -> Sample:
     """One lockstep run of the node graph (start-up excluded from the wall time)."""
-    result = run_scenario(scenario, RunOptions(layout=layout, run_dir=run_dir, progress=False,
-                                               timeouts=TIMEOUTS))
+    result, steal = with_steal(lambda: run_scenario(scenario, RunOptions(
+        layout=layout, run_dir=run_dir, progress=False, timeouts=TIMEOUTS)))
     return Sample(result.wall_time, result.cpu_time, result.steps, result.step_walls,
-                  result.rss_bytes)
+                  result.rss_bytes, steal)
 
 
 def messages_per_step(scenario: Scenario) -> int:
@@ -124,20 +150,21 @@ def figures(layout: str, scenario: Scenario, samples: list[Sample]) -> Figures:
                    1e3 * wall, 1e3 * cpu, 1e3 * float(np.percentile(walls, 50)),
                    1e3 * float(np.percentile(walls, 99)),
                    statistics.median(s.rss_bytes for s in samples) / 2 ** 20,
-                   messages_per_step(scenario))
+                   messages_per_step(scenario),
+                   steal_percent=statistics.median(s.steal_percent for s in samples))
 
 
 def table(rows: list[Figures]) -> str:
     """The lockstep figures; per robot and per published message from CPU per step."""
     lines = [f'{"layout":<10}{"robots":>7}{"steps":>7}{"RTF":>9}{"wall ms/step":>14}'
              f'{"CPU ms/step":>13}{"p50 ms":>9}{"p99 ms":>9}{"RSS MB":>9}'
-             f'{"CPU ms/robot":>14}{"CPU us/msg":>12}']
+             f'{"CPU ms/robot":>14}{"CPU us/msg":>12}{"steal %":>9}']
     lines += [f'{r.layout:<10}{r.robots:>7}  failed: {r.failure}' if r.failure
               else f'{r.layout:<10}{r.robots:>7}{r.steps:>7}{r.real_time_factor:>8.2f}x'
               f'{r.wall_ms_per_step:>14.3f}{r.cpu_ms_per_step:>13.3f}{r.wall_ms_p50:>9.3f}'
               f'{r.wall_ms_p99:>9.3f}{r.rss_mb:>9.1f}{r.cpu_ms_per_step / r.robots:>14.3f}'
               f'{1e3 * r.cpu_ms_per_step / r.messages if r.messages else math.nan:>12.1f}'
-              for r in rows]
+              f'{r.steal_percent:>9.1f}' for r in rows]
     return '\n'.join(lines)
 
 
@@ -147,8 +174,9 @@ def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path) -> list
     for layout in layouts:
         run_dir = scratch / f'{scenario.name}_{layout}_realtime'
         try:
-            result = run_scenario(scenario.with_overrides(clock='realtime'), RunOptions(
-                layout=layout, run_dir=run_dir, progress=False, timeouts=TIMEOUTS))
+            result, steal = with_steal(lambda: run_scenario(
+                scenario.with_overrides(clock='realtime'), RunOptions(
+                    layout=layout, run_dir=run_dir, progress=False, timeouts=TIMEOUTS)))
         except RunFailure as error:
             rows.append({'layout': layout, 'robots': len(scenario.robots),
                          'failure': first_line(error)})
@@ -157,7 +185,8 @@ def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path) -> list
             robot.name: robot.plant_model.max_wheel_torque for robot in scenario.robots})
         rows.append({'layout': layout, **asdict(timing),
                      'cpu_percent': 100 * result.cpu_time / result.wall_time,
-                     'rss_mb': result.rss_bytes / 2 ** 20, 'failure': ''})
+                     'rss_mb': result.rss_bytes / 2 ** 20, 'steal_percent': steal,
+                     'failure': ''})
         print(f'{scenario.name} {layout} realtime: done', flush=True)
     return rows
 
@@ -165,14 +194,13 @@ def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path) -> list
 def realtime_table(rows: list[dict]) -> str:
     lines = [f'{"layout":<10}{"robots":>7}{"instants":>9}{"jitter p50/p99/max ms":>23}'
              f'{"latency p50/p99/max ms":>24}{"missed":>7}{"late":>6}{"skipped":>8}{"CPU %":>7}'
-             f'{"RSS MB":>8}']
+             f'{"RSS MB":>8}{"steal %":>9}']
     lines += [f'{r["layout"]:<10}{r["robots"]:>7}  failed: {r["failure"]}' if r['failure']
               else f'{r["layout"]:<10}{r["robots"]:>7}{r["instants"]:>9}'
               f'{r["jitter_ms_p50"]:>9.3f}/{r["jitter_ms_p99"]:.3f}/{r["jitter_ms_max"]:.2f}'
               f'{r["latency_ms_p50"]:>10.3f}/{r["latency_ms_p99"]:.3f}/{r["latency_ms_max"]:.2f}'
               f'{r["missed"]:>7}{r["late"]:>6}{r["skipped"]:>8}{r["cpu_percent"]:>7.0f}'
-              f'{r["rss_mb"]:>8.1f}'
-              for r in rows]
+              f'{r["rss_mb"]:>8.1f}{r["steal_percent"]:>9.1f}' for r in rows]
     return '\n'.join(lines)
 
 
