@@ -44,7 +44,7 @@ def test_bench_realtime_reports_the_timing_of_each_layout(iso: Isolated) -> None
         assert row['instants'] > 2 * 50  # two robots answered for at least 0.5 s at 100 Hz
         assert 0 <= row['jitter_ms_p50'] <= row['jitter_ms_p99'] <= row['jitter_ms_max']
         assert 0 < row['latency_ms_p50'] <= row['latency_ms_p99'] <= row['latency_ms_max']
-        assert 0 <= row['steal_percent'] <= 100
+        assert 0 <= row['steal_percent'] <= 100 and row['core_ms_per_step'] > 0
     assert 'jitter p50/p99/max ms' in result.stdout
 
 

@@ -14,7 +14,9 @@ first thing to look at when figures differ between two days on the same machine.
 
 `--realtime` runs the team in realtime instead and reports, per layout, the timing of the
 sampling instants read back from the bag (report.timing): period jitter, command latency, missed
-(at the plant), late (at the recorder) and skipped instants.
+(at the plant), late (at the recorder) and skipped instants; and, as the machine's speed at the
+time, the core step of the same team timed just before the run (`core ms`: a realtime run's CPU
+share and timing scale with it).
 """
 
 import argparse
@@ -41,6 +43,7 @@ from formation_ros.resources import config_file
 
 # The benchmark times steady stepping: start-up may take long (40+ processes on 2 cores).
 TIMEOUTS = Timeouts(startup=300.0)
+REFERENCE_DURATION = 5.0  # [s] simulated by the core before each realtime run, as a yardstick
 T = TypeVar('T')
 
 
@@ -171,8 +174,10 @@ def table(rows: list[Figures]) -> str:
 def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path) -> list[dict]:
     """One realtime run per layout: its timing figures, CPU share and RSS."""
     rows = []
+    reference = scenario.with_overrides(duration=min(scenario.duration, REFERENCE_DURATION))
     for layout in layouts:
         run_dir = scratch / f'{scenario.name}_{layout}_realtime'
+        core = time_core(reference)
         try:
             result, steal = with_steal(lambda: run_scenario(
                 scenario.with_overrides(clock='realtime'), RunOptions(
@@ -186,7 +191,7 @@ def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path) -> list
         rows.append({'layout': layout, **asdict(timing),
                      'cpu_percent': 100 * result.cpu_time / result.wall_time,
                      'rss_mb': result.rss_bytes / 2 ** 20, 'steal_percent': steal,
-                     'failure': ''})
+                     'core_ms_per_step': 1e3 * core.wall / core.steps, 'failure': ''})
         print(f'{scenario.name} {layout} realtime: done', flush=True)
     return rows
 
@@ -194,13 +199,14 @@ def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path) -> list
 def realtime_table(rows: list[dict]) -> str:
     lines = [f'{"layout":<10}{"robots":>7}{"instants":>9}{"jitter p50/p99/max ms":>23}'
              f'{"latency p50/p99/max ms":>24}{"missed":>7}{"late":>6}{"skipped":>8}{"CPU %":>7}'
-             f'{"RSS MB":>8}{"steal %":>9}']
+             f'{"RSS MB":>8}{"steal %":>9}{"core ms":>9}']
     lines += [f'{r["layout"]:<10}{r["robots"]:>7}  failed: {r["failure"]}' if r['failure']
               else f'{r["layout"]:<10}{r["robots"]:>7}{r["instants"]:>9}'
               f'{r["jitter_ms_p50"]:>9.3f}/{r["jitter_ms_p99"]:.3f}/{r["jitter_ms_max"]:.2f}'
               f'{r["latency_ms_p50"]:>10.3f}/{r["latency_ms_p99"]:.3f}/{r["latency_ms_max"]:.2f}'
               f'{r["missed"]:>7}{r["late"]:>6}{r["skipped"]:>8}{r["cpu_percent"]:>7.0f}'
-              f'{r["rss_mb"]:>8.1f}{r["steal_percent"]:>9.1f}' for r in rows]
+              f'{r["rss_mb"]:>8.1f}{r["steal_percent"]:>9.1f}{r["core_ms_per_step"]:>9.3f}'
+              for r in rows]
     return '\n'.join(lines)
 
 
