@@ -22,6 +22,7 @@ from formation_ros.core.follower import FollowerController, FollowerGains, Slot
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import Disturbance, Plant, PlantState, RobotModel, TorqueCommand
 from formation_ros.core.timing import seconds
+from formation_ros.nodes.common import now_ns, set_sim_time
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.plant import PlantNode
 from rostest_support import isolated_graph
@@ -303,3 +304,12 @@ def test_lockstep_clocks_follow_the_instants_without_a_clock_subscription_each(g
                                  for plant in plants), TIMEOUT, 'the plant clocks at 70 ms')
     graph.spin_until(lambda: follower.get_clock().now().nanoseconds == stamp, TIMEOUT,
                      "the follower's clock at the stamp of its odometry, 70 ms")
+
+
+def test_now_ns_reads_the_sim_time_in_lockstep_and_the_system_clock_otherwise(graph) -> None:
+    plant = graph.start(PlantNode, '/robot1', **LOCKSTEP)
+    set_sim_time(plant, 7 * DT)
+    assert now_ns(plant) == 7 * DT == plant.get_clock().now().nanoseconds
+    before = graph.tester.get_clock().now().nanoseconds  # no sim time: the system clock
+    reading = now_ns(graph.tester)
+    assert before <= reading <= graph.tester.get_clock().now().nanoseconds

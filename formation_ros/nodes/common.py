@@ -98,6 +98,17 @@ def set_sim_time(node: Node, stamp_ns: int) -> None:
                                                 clock_type=ClockType.ROS_TIME))
 
 
+def now_ns(node: Node) -> int:
+    """The node's clock [ns]: its ROS time, read without building a Time where it can be.
+
+    Without an active sim time a ROS-time clock reads the system clock, as time.time_ns() does
+    (CLOCK_REALTIME); 2.5 µs against 13 µs for Clock.now() here, which the realtime hot paths
+    call a few dozen times per sampling instant.
+    """
+    clock = node.get_clock()
+    return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
+
+
 def finish_setup(node: Node, optional: Sequence[str] = ()) -> None:
     """End of a node's constructor: refuse unknown parameters, then join the start-up barrier.
 

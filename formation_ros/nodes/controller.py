@@ -12,7 +12,6 @@ from typing import Sequence
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -22,7 +21,7 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import Command, TorqueCommand, VelocityCommand, ZERO_TORQUE
 from formation_ros.core.nn import NNTorque
 from formation_ros.nodes import intra
-from formation_ros.nodes.common import declare_common, set_sim_time, STATE_QOS
+from formation_ros.nodes.common import declare_common, now_ns, set_sim_time, STATE_QOS
 from formation_ros.params import (build, declare_bool, declare_float, declare_model, declare_nn,
                                   declare_string)
 from formation_ros.wire import (decode_odometry, encode_command, JointStateEncoder,
@@ -61,7 +60,7 @@ class ControllerNode(Node):
                                                      'effort_commands', STATE_QOS)
         self.sent_stamp: int | None = None
         self.sent: list[tuple[intra.AnyPublisher, object]] = []
-        self.last_odom_time: Time | None = None  # none yet: waiting, not braking
+        self.last_odom_time: int | None = None  # [ns]; none yet: waiting, not braking
         self.braking = False
         if not self.lockstep:
             self.create_timer(self.odom_timeout / 2.0, self.watchdog)
@@ -102,7 +101,7 @@ class ControllerNode(Node):
         """Fresh odometry of instant stamp_ns arrived: lockstep sim time, realtime watchdog."""
         if self.lockstep:
             set_sim_time(self, stamp_ns)
-        self.last_odom_time = self.get_clock().now()
+        self.last_odom_time = now_ns(self)
         if self.braking:
             self.braking = False
             self.get_logger().info('odometry is back: controlling again')
@@ -141,14 +140,14 @@ class ControllerNode(Node):
     def watchdog(self) -> None:
         if self.last_odom_time is None:
             return
-        age = (self.get_clock().now() - self.last_odom_time).nanoseconds * 1e-9
+        now = now_ns(self)
+        age = (now - self.last_odom_time) * 1e-9
         if age <= self.odom_timeout:
             return
         self.braking = True
         self.get_logger().warning(f'no odometry for {age:.2f} s: braking (zero command)',
                                   throttle_duration_sec=WARN_PERIOD)
-        stamp = self.get_clock().now().nanoseconds
-        self.torque_pub.publish(self.command_bytes(self.zero_command(), stamp))
+        self.torque_pub.publish(self.command_bytes(self.zero_command(), now))
 
 
 def stamp_of(msg: object) -> int:

@@ -11,7 +11,6 @@ import math
 from typing import Sequence
 
 from nav_msgs.msg import Odometry
-from rclpy.time import Time
 from sensor_msgs.msg import JointState, LaserScan
 
 from formation_ros.conversions import CommandError, scan_from_message, torque_from_message
@@ -19,7 +18,7 @@ from formation_ros.core.avoidance import Avoidance
 from formation_ros.core.follower import FollowerController, Slot
 from formation_ros.core.timing import seconds
 from formation_ros.nodes import intra
-from formation_ros.nodes.common import finish_setup, run_node, scan_qos, STATE_QOS
+from formation_ros.nodes.common import finish_setup, now_ns, run_node, scan_qos, STATE_QOS
 from formation_ros.nodes.controller import (ControllerNode, read_state, stamp_of, UnusableInput,
                                             WARN_PERIOD)
 from formation_ros.params import (build, declare_avoidance, declare_float, declare_follower_gains,
@@ -67,7 +66,7 @@ class FollowerNode(ControllerNode):
         self.pending: dict[int, list] = {}
         self.inputs = 4 if avoidance else 3
         self.latest: list = [None, None, None]  # realtime: leader state, torque, scan
-        self.latest_time: list[Time | None] = [None, None]
+        self.latest_time: list[int | None] = [None, None]  # [ns] of receipt
         intra.create_subscription(self, Odometry, 'odom', self.on_odom, STATE_QOS)
         intra.create_subscription(self, Odometry, f'{self.leader_ns}/formation/state',
                                   lambda data: self.on_leader(data, 1), STATE_QOS)
@@ -76,7 +75,7 @@ class FollowerNode(ControllerNode):
         if avoidance:
             intra.create_subscription(self, LaserScan, 'scan', self.on_scan,
                                       scan_qos(self.lockstep), raw=False)
-        self.scan_time: Time | None = None
+        self.scan_time: int | None = None  # [ns]
         finish_setup(self, optional=() if self.lockstep else (self.resolve_topic_name('scan'),))
 
     def on_odom(self, data: bytes) -> None:
@@ -87,8 +86,8 @@ class FollowerNode(ControllerNode):
         if self.lockstep:
             self.join(stamp, 0, data)
             return
-        now = self.get_clock().now()
-        age = max(math.inf if t is None else (now - t).nanoseconds * 1e-9
+        now = now_ns(self)
+        age = max(math.inf if t is None else (now - t) * 1e-9
                   for t in self.latest_time)
         if math.isinf(age):
             self.get_logger().info(f'waiting for leader {self.leader_ns}: zero command until its '
@@ -104,7 +103,7 @@ class FollowerNode(ControllerNode):
         """The leader's formation/state (slot 1) or wheel_torques (slot 2), raw."""
         if not self.lockstep:
             self.latest[slot - 1] = data
-            self.latest_time[slot - 1] = self.get_clock().now()
+            self.latest_time[slot - 1] = now_ns(self)
             return
         stamp = stamp_ns(data)
         if self.sent_stamp is None or stamp > self.sent_stamp:
@@ -112,7 +111,7 @@ class FollowerNode(ControllerNode):
 
     def on_scan(self, msg: LaserScan) -> None:
         if not self.lockstep:
-            self.latest[2], self.scan_time = msg, self.get_clock().now()
+            self.latest[2], self.scan_time = msg, now_ns(self)
             return
         stamp = stamp_of(msg)
         if self.sent_stamp is None or stamp > self.sent_stamp:
@@ -122,7 +121,7 @@ class FollowerNode(ControllerNode):
         """realtime: the latest scan, unless older than leader_timeout (then nothing is seen)."""
         if self.scan_time is None:
             return None
-        age = (self.get_clock().now() - self.scan_time).nanoseconds * 1e-9
+        age = (now_ns(self) - self.scan_time) * 1e-9
         return self.latest[2] if age <= self.leader_timeout else None
 
     def join(self, stamp: int, slot: int, msg: object) -> None:

@@ -26,8 +26,8 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import ObstacleField
 from formation_ros.core.timing import period_ns, seconds
 from formation_ros.nodes import intra
-from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC, run_node,
-                                        set_sim_time, STATE_QOS)
+from formation_ros.nodes.common import (declare_common, finish_setup, now_ns, OBSTACLES_TOPIC,
+                                        run_node, set_sim_time, STATE_QOS)
 from formation_ros.nodes.obstacle_sensor import declare_sensor
 from formation_ros.orchestrator.scenario import parse_obstacles, ScenarioError
 from formation_ros.params import declare_float, declare_floats, declare_string, declare_strings
@@ -131,7 +131,7 @@ class ObstacleWorldNode(Node):
         self.published, self.pending_clock = stamp, None
 
     def on_tick(self) -> None:
-        now = self.get_clock().now().nanoseconds
+        now = now_ns(self)
         if self.start_ns is None:
             self.start_ns = now
         self.pub.publish(fill_obstacles(self.msg, self.field.shapes(seconds(now - self.start_ns)),

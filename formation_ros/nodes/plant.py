@@ -23,8 +23,8 @@ from formation_ros.core.model import (Command, Disturbance, Plant, PlantState, T
                                       ZERO_TORQUE)
 from formation_ros.core.timing import period_ns, seconds
 from formation_ros.nodes import intra
-from formation_ros.nodes.common import (declare_common, finish_setup, run_node, set_sim_time,
-                                        STATE_QOS)
+from formation_ros.nodes.common import (declare_common, finish_setup, now_ns, run_node,
+                                        set_sim_time, STATE_QOS)
 from formation_ros.params import (build, declare_float, declare_floats, declare_int, declare_model,
                                   ParameterError)
 from formation_ros.wire import (decode_clock, decode_joint_state, JointStateEncoder,
@@ -77,8 +77,7 @@ class PlantNode(Node):
             intra.create_subscription(self, ClockMsg, '/clock', self.on_clock, STATE_QOS)
         else:
             self.command: Command = ZERO_TORQUE
-            self.command_time = self.get_clock().now()
-            self.last_tick = self.get_clock().now()
+            self.command_time = self.last_tick = now_ns(self)
             self.phase_attempts = 0
             self.alignment: Timer | None = None
             self.schedule_sampling_start(self.until_phase())
@@ -106,7 +105,7 @@ class PlantNode(Node):
         stamp, command = self.decode(data)
         if not self.lockstep:
             self.command = command
-            self.command_time = self.get_clock().now()
+            self.command_time = now_ns(self)
             return
         if stamp != self.stamp_ns or self.next_state is not None:
             return  # a re-sent command, or one for an instant this plant is not at
@@ -148,7 +147,7 @@ class PlantNode(Node):
     def until_phase(self) -> int:
         """Time from now to the next sampling instant of this plant's phase [ns]."""
         phase = round(self.sampling_phase * self.dt_ns)
-        return (phase - self.get_clock().now().nanoseconds) % self.dt_ns
+        return (phase - now_ns(self)) % self.dt_ns
 
     def schedule_sampling_start(self, delay_ns: int) -> None:
         """A one-shot timer that calls start_sampling in delay_ns."""
@@ -167,24 +166,23 @@ class PlantNode(Node):
         if late and self.phase_attempts < _PHASE_ATTEMPTS:
             self.schedule_sampling_start(wait)
             return
-        self.last_tick = self.get_clock().now()
+        self.last_tick = now_ns(self)
         self.create_timer(seconds(self.dt_ns), self.on_tick)
 
     def on_tick(self) -> None:
-        now = self.get_clock().now()
-        elapsed = min(max((now - self.last_tick).nanoseconds, 0), 5 * self.dt_ns)
+        now = now_ns(self)
+        elapsed = min(max(now - self.last_tick, 0), 5 * self.dt_ns)
         self.last_tick = now
         command = self.command
-        if (now - self.command_time).nanoseconds > self.command_timeout * 1e9:
+        if now - self.command_time > self.command_timeout * 1e9:
             if command != ZERO_TORQUE:
                 self.get_logger().warning(
                     f'no wheel_torques for {self.command_timeout} s: applying zero torque',
                     throttle_duration_sec=_WARN_PERIOD)
             command = ZERO_TORQUE
-        self.state = self.plant.step(self.state, command, seconds(now.nanoseconds),
-                                     seconds(elapsed))
+        self.state = self.plant.step(self.state, command, seconds(now), seconds(elapsed))
         self.applied = command
-        self.publish(now.nanoseconds)
+        self.publish(now)
 
     def publish(self, stamp_ns: int) -> None:
         robot = self.state.robot

@@ -30,7 +30,7 @@ from visualization_msgs.msg import MarkerArray
 
 from formation_ros.nodes import intra
 from formation_ros.nodes.bag_writer import BagWriter
-from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC,
+from formation_ros.nodes.common import (declare_common, finish_setup, now_ns, OBSTACLES_TOPIC,
                                         PROGRESS_TOPIC, run_node, scan_qos, set_sim_time,
                                         STATE_QOS)
 from formation_ros.params import declare_string, declare_strings, ParameterError
@@ -125,7 +125,7 @@ class RecorderNode(Node):
                 set_sim_time(self, stamp)
             log_time = stamp
         else:
-            log_time = self.get_clock().now().nanoseconds
+            log_time = now_ns(self)
         if channel.connection is None:
             channel.connection = self.writer.add_connection(
                 channel.topic, message_type_name(channel.msg_class), typestore=TYPESTORE,
