@@ -5,10 +5,13 @@ The follower starts on the thesis' defaults, bad parameters are refused at start
 """
 
 import math
+import os
 from pathlib import Path
+import signal
 import sys
 import time
 
+from nav_msgs.msg import Odometry
 import pytest
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters
@@ -104,6 +107,24 @@ def test_follower_starts_on_thesis_defaults_and_waits(processes, monkeypatch):
     assert 'waiting for /robot2/odom, /robot1/formation/state, /robot1/wheel_torques' in output
     for bad in ('ERROR', 'FATAL', 'Traceback', 'WARN'):
         assert bad not in output, output
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_a_node_busy_in_a_callback_stops_cleanly_on_a_signal(processes, monkeypatch, signum):
+    # the plant integrates nearly all the time (2 ms period, 3000 RK4 substeps a tick), so the
+    # signal lands inside a callback: that callback finishes and publishes, then the node stops
+    with isolated_graph(monkeypatch) as graph:
+        odom = graph.recorder(Odometry, '/odom')
+        plant = processes([executable('plant'), '--ros-args', '-p', 'dt:=0.002',
+                           '-p', 'physics_substeps:=3000'], graph.domain_id)
+        graph.spin_until(lambda: len(odom) >= 3, START_TIMEOUT, "the plant's odometry")
+    os.killpg(plant.pgid, signum)
+    started = time.monotonic()
+    code = plant.wait(EXIT_PROMPTLY)
+    assert time.monotonic() - started < EXIT_PROMPTLY
+    assert code == 0, plant.output
+    for bad in ('FATAL', 'Traceback', 'context is invalid'):
+        assert bad not in plant.output, plant.output
 
 
 FOLLOWER = ('-r', '__ns:=/robot2', '-p', 'leader:=robot1')

@@ -6,7 +6,8 @@ recorder's thread, once a second: in a realtime composed run every plant of the 
 its sampling instant at each chunk close. `BagWriter` writes the same bytes (test_bag_writer
 compares them with rosbags' own) with one struct pack per record and its index entry, and
 without copying the chunk: closing a chunk 9.5 -> 0.9 ms, a message 12 -> 6 us
-(docs/benchmarks.md).
+(docs/benchmarks.md). It builds on rosbags' McapWriter internals (PendingChunk, its chunk and
+index lists): requirements.txt pins rosbags, and test_bag_writer fails if they change.
 """
 
 from collections import defaultdict

@@ -16,6 +16,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from std_msgs.msg import String
 
@@ -170,25 +171,30 @@ def make_executor(context: Context | None = None) -> Executor:
 
 
 def spin_forever(executor: Executor, process: intra.IntraProcess,
-                 context: Context | None = None) -> None:
-    """Spin until the context shuts down (always with a timeout: see make_executor)."""
-    while rclpy.ok(context=context):
+                 stop: Callable[[], bool]) -> None:
+    """Spin until stop() or the context shuts down (with a timeout: see make_executor)."""
+    while rclpy.ok() and not stop():
         process.spin_once(executor, _SPIN_TIMEOUT)
 
 
-def _quiet_sigint(spinning: Callable[[], bool]) -> None:
-    """While spinning, make the first SIGINT end the node through rclpy alone.
+def _stop_on_signals(spinning: Callable[[], bool]) -> Callable[[], bool]:
+    """While spinning, make the first SIGINT or SIGTERM stop the nodes between two callbacks.
 
-    rclpy's handler (installed by rclpy.init, chaining to this one) shuts the context down, which
-    ends spin_forever; Python's default KeyboardInterrupt would instead be raised inside whatever
-    callback runs at that moment, which EventsExecutor reports as a FATAL exception. Before the
-    node spins, and from the second SIGINT on, SIGINT raises KeyboardInterrupt as usual.
+    Returns whether a stop was asked for. rclpy's own handlers (not installed: see run_nodes)
+    shut the context down inside the signal handler, i.e. in the middle of whatever callback runs
+    at that moment, whose next publish then fails ('publisher's context is invalid') and which
+    EventsExecutor reports as a FATAL exception. Before the nodes spin, and from the second
+    signal on, the signal raises KeyboardInterrupt.
     """
+    asked: list[int] = []
+
     def handler(signum: int, frame: object) -> None:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        if not spinning():
+        if asked or not spinning():
             raise KeyboardInterrupt
-    signal.signal(signal.SIGINT, handler)
+        asked.append(signum)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, handler)
+    return lambda: bool(asked)
 
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
@@ -204,8 +210,8 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
     refuses a parameter (printed with its name); the nodes already made are destroyed then too.
     """
     spinning = False
-    _quiet_sigint(lambda: spinning)  # before rclpy.init, whose handler chains to it
-    rclpy.init(args=args)
+    stop = _stop_on_signals(lambda: spinning)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
     executor = None
     try:
@@ -221,7 +227,7 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
         for node in nodes:
             executor.add_node(node)
         spinning = True
-        spin_forever(executor, process)
+        spin_forever(executor, process, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
