@@ -1,8 +1,9 @@
 """In-process delivery between the nodes of one process (formation_ros.nodes.intra).
 
 Local subscribers get the published CDR bytes without DDS, in publication order and never
-inside a publish; every message still goes out on DDS for other processes; a topic no node of
-the process publishes stays an ordinary DDS subscription; remapping is honoured.
+inside a publish; every message still goes out on DDS while another process subscribes (and
+only then, as in rclcpp); a topic no node of the process publishes stays an ordinary DDS
+subscription; remapping is honoured.
 """
 
 import time
@@ -18,7 +19,7 @@ from sensor_msgs.msg import JointState
 from formation_ros.conversions import Frames, odometry_message
 from formation_ros.core.geometry import RobotState
 from formation_ros.nodes import intra
-from formation_ros.nodes.common import STATE_QOS
+from formation_ros.nodes.common import READY_QOS, STATE_QOS
 from formation_ros.wire import decode_odometry, OdometryEncoder
 from rostest_support import isolated_graph
 
@@ -93,6 +94,57 @@ def test_local_subscribers_get_the_bytes_and_other_processes_still_see_every_mes
     assert seen == sent
     assert typed == [deserialize_message(data, Odometry) for data in sent]
     assert decode_odometry(raw[3])[0] == 30_000_000
+
+
+def count_dds_writes(monkeypatch, publisher: intra.IntraPublisher) -> list[bytes]:
+    """The messages `publisher` writes to DDS from now on (still written)."""
+    written = []
+    write = publisher.publisher.publish
+
+    def counted(msg: object) -> None:
+        written.append(msg)
+        write(msg)
+    monkeypatch.setattr(publisher.publisher, 'publish', counted)
+    return written
+
+
+def test_dds_is_written_only_while_another_process_subscribes(
+        graph, other_process, monkeypatch) -> None:
+    process = intra.enable(graph.context)
+    talker = graph.add(Node('talker', context=graph.context))
+    received = []
+    intra.create_subscription(talker, Odometry, '/robot1/odom', received.append, STATE_QOS)
+    publisher = intra.create_publisher(talker, Odometry, '/robot1/odom', STATE_QOS)
+    unheard = intra.create_publisher(talker, Odometry, '/robot1/unheard', STATE_QOS)
+    process.connect()
+    written, unheard_written = (count_dds_writes(monkeypatch, pub) for pub in (publisher, unheard))
+    for index in range(3):
+        publisher.publish(odometry(index))
+        unheard.publish(odometry(index))
+    spin_until(graph, process, lambda: len(received) == 3, 'the local messages')
+    assert (written, unheard_written) == ([], []), 'no DDS reader, no DDS write'
+
+    observer, observer_executor = other_process
+    seen = []
+    observer.create_subscription(Odometry, '/robot1/odom', seen.append, STATE_QOS, raw=True)
+    spin_until(graph, process, lambda: publisher.publisher.get_subscription_count() == 1,
+               'the other process to match', observer_executor)
+    publisher.publish(odometry(3))
+    spin_until(graph, process, lambda: seen, 'the message in the other process',
+               observer_executor)
+    assert written == seen == [odometry(3)]
+    assert received == [odometry(index) for index in range(4)]
+
+
+def test_a_transient_local_publisher_always_writes_for_readers_that_come_later(
+        graph, monkeypatch) -> None:
+    process = intra.enable(graph.context)
+    node = graph.add(Node('announcer', context=graph.context))
+    publisher = intra.create_publisher(node, Odometry, '/robot1/latched', READY_QOS)
+    process.connect()
+    written = count_dds_writes(monkeypatch, publisher)
+    publisher.publish(odometry(1))
+    assert written == [odometry(1)]
 
 
 def test_a_topic_published_elsewhere_stays_a_dds_subscription(graph, other_process) -> None:

@@ -5,8 +5,8 @@ between two nodes of one process costs ~10 µs of CPU (publish, take, executor d
 ~1 µs for a Python call. When a process hosts several nodes (the composed and robot layouts,
 `python -m formation_ros.orchestrator.host`), their hot topics go through an `IntraProcess`:
 
-- every publisher still publishes on DDS, so other processes (Foxglove, `ros2 topic echo`, a
-  recorder elsewhere) see every message as before;
+- every publisher still publishes on DDS whenever a DDS subscription is matched, so other
+  processes (Foxglove, `ros2 topic echo`, a recorder elsewhere) see every message as before;
 - a subscription to a topic that a node of the same process publishes takes the bytes from this
   process's queue instead of a DDS subscription (the same CDR bytes, deserialised for a typed
   callback); a subscription to any other topic is an ordinary DDS subscription.
@@ -26,7 +26,7 @@ from rclpy.context import Context
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.publisher import Publisher
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
 
 EXECUTOR_POLL = 0.01  # [s] longest the executor waits for its turn while local messages flow
@@ -122,20 +122,28 @@ class IntraProcess:
 
 
 class IntraPublisher:
-    """A DDS publisher that also queues each message for this process's local subscribers."""
+    """A DDS publisher that also queues each message for this process's local subscribers.
+
+    Like rclcpp's intra-process publisher, it writes to DDS only when a DDS subscription is
+    matched (a volatile writer's sample reaches no reader that matches later), the rest of the
+    time ~10 µs of CPU per message for nothing.
+    """
 
     def __init__(self, process: IntraProcess, publisher: Publisher) -> None:
         self.process = process
         self.publisher = publisher
         self.topic_name = publisher.topic_name
+        # A transient-local writer keeps its samples for readers that match later.
+        self.keeps_history = (publisher.qos_profile.durability
+                              == DurabilityPolicy.TRANSIENT_LOCAL)
 
     def publish(self, msg: object) -> None:
         subscriptions = self.process.local.get(self.topic_name)
         if subscriptions:
             data = msg if isinstance(msg, bytes) else serialize_message(msg)
-            self.publisher.publish(data)
             self.process.queue.append((subscriptions, data))
-        else:
+            msg = data
+        if self.keeps_history or self.publisher.get_subscription_count():
             self.publisher.publish(msg)
 
     def get_subscription_count(self) -> int:
