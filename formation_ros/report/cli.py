@@ -13,7 +13,6 @@ from typing import Callable, Sequence
 from formation_ros.report.analysis import (analyse, Analysis, DEFAULT_BODY_RADIUS,
                                            DEFAULT_FRONT_OFFSET, team_of, TeamOptions)
 from formation_ros.report.bag import read_bag, ReportError
-from formation_ros.report.figures import write_comparison, write_figures
 
 METRICS_FILE = 'metrics.json'
 
@@ -101,6 +100,10 @@ def _follower(analysis: Analysis, name: str | None) -> str | None:
 def write_report(bags: Sequence[Path], out: Path, options: TeamOptions = TeamOptions(),
                  follower: str | None = None) -> list[Analysis]:
     """Analyse the bags, then write metrics.json and the figures of the first (and overlays)."""
+    # matplotlib is imported here, not at the top: it is half of `formation`'s start-up time
+    # (1.3 of 2.9 s on a slow day), which every `formation run` without a report would pay.
+    from formation_ros.report.figures import write_comparison, write_figures
+
     _check_out(out)
     analyses = [analyse(bag, team_of(bag, options)) for bag in map(read_bag, bags)]
     chosen = _follower(analyses[0], follower)
