@@ -30,7 +30,9 @@ def test_bench_prints_and_saves_every_layout_and_team_size(iso: Isolated) -> Non
     assert all(0 <= row['steal_percent'] <= 100 for row in rows)  # the machine's, from /proc
     graph = [row for row in rows if row['layout'] != 'core']
     assert all(row['rss_mb'] > 0 and row['wall_ms_p99'] >= row['wall_ms_p50'] for row in graph)
-    assert 'RTF' in result.stdout and 'p99 ms' in result.stdout and 'steal %' in result.stdout
+    assert all(row['core_ratio'] > 0 for row in graph)  # against the core timed before each run
+    assert all(row['core_ratio'] is None for row in rows if row['layout'] == 'core')
+    assert all(heading in result.stdout for heading in ('RTF', 'p99 ms', 'steal %', 'x core'))
 
 
 def test_bench_realtime_reports_the_timing_of_each_layout(iso: Isolated) -> None:

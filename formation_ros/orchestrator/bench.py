@@ -8,7 +8,9 @@ leader and reference, followers in two chains at its first follower's separation
 each starting in its slot. Figures are medians over the repeats: real-time factor, CPU per step
 (every process of the run, from the clock's start), wall time per step (median, and p50 / p99 of
 the single instants), resident memory of all the run's processes at its end; start-up is
-excluded throughout. The core row has no percentiles or RSS. Every row also has the share of the
+excluded throughout. `x core` is a graph run's wall time per step over the core's, timed just
+before that run: the middleware's cost, and the figure least moved by the machine's speed of the
+hour. The core row has no percentiles, RSS or `x core`. Every row also has the share of the
 machine's CPU time the hypervisor stole during its runs (start-up included; /proc/stat), the
 first thing to look at when figures differ between two days on the same machine.
 
@@ -43,7 +45,7 @@ from formation_ros.resources import config_file
 
 # The benchmark times steady stepping: start-up may take long (40+ processes on 2 cores).
 TIMEOUTS = Timeouts(startup=300.0)
-REFERENCE_DURATION = 5.0  # [s] simulated by the core before each realtime run, as a yardstick
+REFERENCE_DURATION = 5.0  # [s] simulated by the core before each graph run, as a yardstick
 T = TypeVar('T')
 
 
@@ -57,6 +59,7 @@ class Sample:
     step_walls: tuple[float, ...] = ()  # [s] per instant (graph layouts)
     rss_bytes: int = 0
     steal_percent: float = math.nan  # of the machine's CPU time, during the run
+    core_step: float = math.nan  # [s] the core's wall time per step, timed just before
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,7 @@ class Figures:
     messages: int = 0  # published per step
     failure: str = ''  # why the runs failed (then the figures are NaN)
     steal_percent: float = math.nan  # median over the runs
+    core_ratio: float = math.nan  # median of each run's wall per step / its core_step
 
 
 def generated_team(base: Scenario, robots: int) -> Scenario:
@@ -129,12 +133,24 @@ def time_core(scenario: Scenario) -> Sample:
                   steal_percent=steal)
 
 
+def reference_of(scenario: Scenario) -> Scenario:
+    """The team stepped by the core before each graph run, to time the machine's speed."""
+    return scenario.with_overrides(duration=min(scenario.duration, REFERENCE_DURATION))
+
+
+def core_step(scenario: Scenario) -> float:
+    """The core's wall time per step of the team's reference [s]."""
+    core = time_core(reference_of(scenario))
+    return core.wall / core.steps
+
+
 def time_graph(scenario: Scenario, layout: str, run_dir: Path) -> Sample:
     """One lockstep run of the node graph (start-up excluded from the wall time)."""
+    reference = core_step(scenario)
     result, steal = with_steal(lambda: run_scenario(scenario, RunOptions(
         layout=layout, run_dir=run_dir, progress=False, timeouts=TIMEOUTS)))
     return Sample(result.wall_time, result.cpu_time, result.steps, result.step_walls,
-                  result.rss_bytes, steal)
+                  result.rss_bytes, steal, reference)
 
 
 def messages_per_step(scenario: Scenario) -> int:
@@ -154,30 +170,30 @@ def figures(layout: str, scenario: Scenario, samples: list[Sample]) -> Figures:
                    1e3 * float(np.percentile(walls, 99)),
                    statistics.median(s.rss_bytes for s in samples) / 2 ** 20,
                    messages_per_step(scenario),
-                   steal_percent=statistics.median(s.steal_percent for s in samples))
+                   steal_percent=statistics.median(s.steal_percent for s in samples),
+                   core_ratio=statistics.median(s.wall / s.steps / s.core_step for s in samples))
 
 
 def table(rows: list[Figures]) -> str:
     """The lockstep figures; per robot and per published message from CPU per step."""
     lines = [f'{"layout":<10}{"robots":>7}{"steps":>7}{"RTF":>9}{"wall ms/step":>14}'
              f'{"CPU ms/step":>13}{"p50 ms":>9}{"p99 ms":>9}{"RSS MB":>9}'
-             f'{"CPU ms/robot":>14}{"CPU us/msg":>12}{"steal %":>9}']
+             f'{"CPU ms/robot":>14}{"CPU us/msg":>12}{"steal %":>9}{"x core":>8}']
     lines += [f'{r.layout:<10}{r.robots:>7}  failed: {r.failure}' if r.failure
               else f'{r.layout:<10}{r.robots:>7}{r.steps:>7}{r.real_time_factor:>8.2f}x'
               f'{r.wall_ms_per_step:>14.3f}{r.cpu_ms_per_step:>13.3f}{r.wall_ms_p50:>9.3f}'
               f'{r.wall_ms_p99:>9.3f}{r.rss_mb:>9.1f}{r.cpu_ms_per_step / r.robots:>14.3f}'
               f'{1e3 * r.cpu_ms_per_step / r.messages if r.messages else math.nan:>12.1f}'
-              f'{r.steal_percent:>9.1f}' for r in rows]
+              f'{r.steal_percent:>9.1f}{r.core_ratio:>8.2f}' for r in rows]
     return '\n'.join(lines)
 
 
 def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path) -> list[dict]:
     """One realtime run per layout: its timing figures, CPU share and RSS."""
     rows = []
-    reference = scenario.with_overrides(duration=min(scenario.duration, REFERENCE_DURATION))
     for layout in layouts:
         run_dir = scratch / f'{scenario.name}_{layout}_realtime'
-        core = time_core(reference)
+        reference = core_step(scenario)
         try:
             result, steal = with_steal(lambda: run_scenario(
                 scenario.with_overrides(clock='realtime'), RunOptions(
@@ -191,7 +207,7 @@ def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path) -> list
         rows.append({'layout': layout, **asdict(timing),
                      'cpu_percent': 100 * result.cpu_time / result.wall_time,
                      'rss_mb': result.rss_bytes / 2 ** 20, 'steal_percent': steal,
-                     'core_ms_per_step': 1e3 * core.wall / core.steps, 'failure': ''})
+                     'core_ms_per_step': 1e3 * reference, 'failure': ''})
         print(f'{scenario.name} {layout} realtime: done', flush=True)
     return rows
 
