@@ -222,12 +222,20 @@ class Plant:
         model = self.model
         force, moment = model.generalized_forces(torque.left, torque.right)  # held: ZOH
         mass, inertia = model.mass, model.axle_inertia
+        mu1, mu2, mu3, mu4 = model.friction
+        band = model.sign_band
         disturbance = self.disturbance
+        disturbed = disturbance.amplitude != (0.0, 0.0)
 
         def accelerations(v: float, w: float, at: float) -> tuple[float, float]:
-            fric_v, fric_w = model.friction_forces(v, w)
-            d_v, d_w = disturbance.at(at)
-            return ((force - fric_v - d_v) / mass, (moment - fric_w - d_w) / inertia)
+            # F̄(v) of RobotModel.friction_forces, inlined (40 calls per step); `- 0.0` of an
+            # absent disturbance left out, which changes no bit
+            fric_v = mu1 * (math.tanh(v / band) if band > 0.0 else smooth_sign(v, band)) + mu2 * v
+            fric_w = mu3 * (math.tanh(w / band) if band > 0.0 else smooth_sign(w, band)) + mu4 * w
+            if disturbed:
+                d_v, d_w = disturbance.at(at)
+                return ((force - fric_v - d_v) / mass, (moment - fric_w - d_w) / inertia)
+            return ((force - fric_v) / mass, (moment - fric_w) / inertia)
 
         h = dt / self.substeps
         half, sixth = 0.5 * h, h / 6.0
