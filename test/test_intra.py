@@ -2,8 +2,8 @@
 
 Local subscribers get the published CDR bytes without DDS, in publication order and never
 inside a publish; every message still goes out on DDS while another process subscribes (and
-only then, as in rclcpp); a topic no node of the process publishes stays an ordinary DDS
-subscription; remapping is honoured.
+only then, as in rclcpp); a topic no node of the process publishes is one DDS subscription
+per process, shared by its nodes; remapping is honoured.
 """
 
 import time
@@ -13,6 +13,7 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
@@ -163,6 +164,38 @@ def test_a_topic_published_elsewhere_stays_a_dds_subscription(graph, other_proce
     publisher.publish(msg)
     spin_until(graph, process, lambda: received, 'the message from the other process')
     assert received == [msg]
+
+
+def test_nodes_of_a_process_share_one_dds_subscription_to_a_topic_published_elsewhere(
+        graph, other_process) -> None:
+    process = intra.enable(graph.context)
+    recorder = graph.add(Node('recorder', context=graph.context))
+    driver = graph.add(Node('driver', context=graph.context))
+    raw, typed, deep = [], [], []
+    intra.create_subscription(recorder, Odometry, '/robot2/formation/state', raw.append,
+                              STATE_QOS)
+    intra.create_subscription(driver, Odometry, '/robot2/formation/state', typed.append,
+                              STATE_QOS, raw=False)
+    other_qos = QoSProfile(depth=7)
+    intra.create_subscription(driver, Odometry, '/robot2/formation/state', deep.append,
+                              other_qos)
+    process.connect()
+    assert [sub.topic_name for sub in recorder.subscriptions] == ['/robot2/formation/state']
+    assert [sub.qos_profile.depth for sub in driver.subscriptions] == [7], \
+        'another QoS, another DDS subscription'
+    shared = intra.dds_subscriptions(driver)
+    assert [sub.qos_profile.depth for sub in shared] == [7, STATE_QOS.depth]
+    observer, observer_executor = other_process
+    publisher = observer.create_publisher(Odometry, '/robot2/formation/state', STATE_QOS)
+    spin_until(graph, process, lambda: publisher.get_subscription_count() == 2,
+               'both DDS subscriptions to match', observer_executor)
+    sent = [odometry(index) for index in range(3)]
+    for data in sent:
+        publisher.publish(data)
+    spin_until(graph, process, lambda: len(raw) == len(typed) == len(deep) == 3,
+               'every message at every subscriber', observer_executor)
+    assert raw == deep == sent
+    assert typed == [deserialize_message(data, Odometry) for data in sent]
 
 
 def test_a_callback_that_publishes_runs_its_subscribers_after_it_returns(graph) -> None:

@@ -140,7 +140,7 @@ class ReadyAnnouncer:
 
     def _check(self) -> None:
         lockstep = self._node.get_parameter('lockstep').value
-        subscriptions = [sub for sub in self._node.subscriptions
+        subscriptions = [sub for sub in intra.dds_subscriptions(self._node)
                          if sub.topic_name not in self._optional
                          and (sub.topic_name != '/clock' or lockstep)]
         unmatched = sorted({sub.topic_name for sub in subscriptions

@@ -9,7 +9,9 @@ between two nodes of one process costs ~10 µs of CPU (publish, take, executor d
   processes (Foxglove, `ros2 topic echo`, a recorder elsewhere) see every message as before;
 - a subscription to a topic that a node of the same process publishes takes the bytes from this
   process's queue instead of a DDS subscription (the same CDR bytes, deserialised for a typed
-  callback); a subscription to any other topic is an ordinary DDS subscription.
+  callback); a topic published elsewhere gets one DDS subscription per process, whatever the
+  number of its nodes that subscribe to it (with the same message type and QoS), and each DDS
+  message taken is handed to every one of them.
 
 Which is which is decided by `connect()` once every node of the process exists, before spinning.
 Messages are delivered in publication order by `spin_once`, between executor callbacks, never
@@ -28,6 +30,7 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.subscription import Subscription
 
 EXECUTOR_POLL = 0.01  # [s] longest the executor waits for its turn while local messages flow
 _PROCESSES: 'WeakKeyDictionary[Context, IntraProcess]' = WeakKeyDictionary()
@@ -46,12 +49,31 @@ class _Subscription:
         self.callback(data if self.raw else deserialize_message(data, self.msg_class))
 
 
+class _SharedSubscription:
+    """The one DDS subscription of a process to a topic published elsewhere, for its nodes."""
+
+    def __init__(self, first: _Subscription) -> None:
+        self.msg_class, self.qos = first.msg_class, first.qos
+        self.subscriptions = [first]
+        self.dds = first.node.create_subscription(first.msg_class, first.topic, self.deliver,
+                                                  first.qos, raw=True)
+
+    def serves(self, subscription: _Subscription) -> bool:
+        """Whether `subscription` can share it: same message type and QoS."""
+        return subscription.msg_class is self.msg_class and subscription.qos == self.qos
+
+    def deliver(self, data: bytes) -> None:
+        for subscription in self.subscriptions:
+            subscription.deliver(data)
+
+
 class IntraProcess:
     """The local topics of one rclpy context and their queue of undelivered messages."""
 
     def __init__(self) -> None:
         self.publishers: dict[str, type] = {}  # topic -> message type of its local publishers
         self.local: dict[str, list[_Subscription]] = {}
+        self.remote: dict[str, list[_SharedSubscription]] = {}  # topics published elsewhere
         self.pending: list[_Subscription] = []
         self.connected = False
         self.queue: deque[tuple[list[_Subscription], bytes]] = deque()
@@ -79,15 +101,24 @@ class IntraProcess:
     def _connect(self, subscription: _Subscription) -> None:
         published = self.publishers.get(subscription.topic)
         if published is None:
-            subscription.node.create_subscription(
-                subscription.msg_class, subscription.topic, subscription.callback,
-                subscription.qos, raw=subscription.raw)
+            shared = self.remote.setdefault(subscription.topic, [])
+            serving = next((dds for dds in shared if dds.serves(subscription)), None)
+            if serving is None:
+                shared.append(_SharedSubscription(subscription))
+            else:
+                serving.subscriptions.append(subscription)
             return
         if published is not subscription.msg_class:
             raise ValueError(f'{subscription.topic}: {subscription.node.get_name()} subscribes '
                              f'with {subscription.msg_class.__name__}, published as '
                              f'{published.__name__}')
         self.local.setdefault(subscription.topic, []).append(subscription)
+
+    def dds_subscriptions(self, node: Node) -> list[Subscription]:
+        """The DDS subscriptions that deliver to the node: its own and those it shares."""
+        shared = [dds.dds for subscriptions in self.remote.values() for dds in subscriptions
+                  if any(sub.node is node for sub in dds.subscriptions)]
+        return list(node.subscriptions) + [sub for sub in shared if sub not in node.subscriptions]
 
     def topics_of(self, node: Node) -> list[str]:
         """The topics the node subscribes to here, not connected yet or delivered locally."""
@@ -173,6 +204,12 @@ def create_publisher(node: Node, msg_class: type, topic: str,
         return publisher
     process.add_publisher(publisher.topic_name, msg_class)
     return IntraPublisher(process, publisher)
+
+
+def dds_subscriptions(node: Node) -> list[Subscription]:
+    """The DDS subscriptions that deliver to `node` (those it shares with nodes of its process)."""
+    process = of(node)
+    return process.dds_subscriptions(node) if process else list(node.subscriptions)
 
 
 def create_subscription(node: Node, msg_class: type, topic: str,

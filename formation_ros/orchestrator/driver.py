@@ -208,6 +208,7 @@ class Driver(Node):
         """Every node announced, and the clock reaches every plant (lockstep)."""
         if not self.expected <= self.ready:
             return False
-        subscribers_known = all(sub.get_publisher_count() > 0 for sub in self.subscriptions)
+        subscribers_known = all(sub.get_publisher_count() > 0
+                                for sub in intra.dds_subscriptions(self))
         return subscribers_known and (
             not self.lockstep or self.clock_pub.get_subscription_count() >= self.plants)
