@@ -155,9 +155,9 @@ class IntraProcess:
 class IntraPublisher:
     """A DDS publisher that also queues each message for this process's local subscribers.
 
-    Like rclcpp's intra-process publisher, it writes to DDS only when a DDS subscription is
-    matched (a volatile writer's sample reaches no reader that matches later), the rest of the
-    time ~10 µs of CPU per message for nothing.
+    Like rclcpp's intra-process publisher, it writes to DDS only while a DDS subscription is
+    matched: a volatile writer's sample reaches no reader that matches later, and an unread
+    write costs ~10 µs of CPU.
     """
 
     def __init__(self, process: IntraProcess, publisher: Publisher) -> None:

@@ -133,14 +133,10 @@ def time_core(scenario: Scenario) -> Sample:
                   steal_percent=steal)
 
 
-def reference_of(scenario: Scenario) -> Scenario:
-    """The team stepped by the core before each graph run, to time the machine's speed."""
-    return scenario.with_overrides(duration=min(scenario.duration, REFERENCE_DURATION))
-
-
 def core_step(scenario: Scenario) -> float:
-    """The core's wall time per step of the team's reference [s]."""
-    core = time_core(reference_of(scenario))
+    """The core's wall time per step of the team [s], over its first REFERENCE_DURATION."""
+    core = time_core(scenario.with_overrides(
+        duration=min(scenario.duration, REFERENCE_DURATION)))
     return core.wall / core.steps
 
 
