@@ -9,8 +9,8 @@ each starting in its slot. Figures are medians over the repeats: real-time facto
 (every process of the run, from the clock's start), wall time per step (median, and p50 / p99 of
 the single instants), resident memory of all the run's processes at its end; start-up is
 excluded throughout. `x core` is a graph run's wall time per step over the core's, timed just
-before that run: the middleware's cost, and the figure least moved by the machine's speed of the
-hour. The core row has no percentiles, RSS or `x core`. Every row also has the share of the
+before that run: the middleware's cost, which the machine's speed of the hour moves less than
+the RTF. The core row has no percentiles, RSS or `x core`. Every row also has the share of the
 machine's CPU time the hypervisor stole during its runs (start-up included; /proc/stat), the
 first thing to look at when figures differ between two days on the same machine.
 
