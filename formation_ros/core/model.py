@@ -230,8 +230,8 @@ class Plant:
         def accelerations(v: float, w: float, at: float) -> tuple[float, float]:
             # F̄(v) of RobotModel.friction_forces, inlined (40 calls per step); `- 0.0` of an
             # absent disturbance left out, which changes no bit
-            fric_v = mu1 * (math.tanh(v / band) if band > 0.0 else smooth_sign(v, band)) + mu2 * v
-            fric_w = mu3 * (math.tanh(w / band) if band > 0.0 else smooth_sign(w, band)) + mu4 * w
+            fric_v = mu1 * smooth_sign(v, band) + mu2 * v
+            fric_w = mu3 * smooth_sign(w, band) + mu4 * w
             if disturbed:
                 d_v, d_w = disturbance.at(at)
                 return ((force - fric_v - d_v) / mass, (moment - fric_w - d_w) / inertia)
