@@ -1,16 +1,19 @@
 """`formation bench` keeps working: a tiny run of every layout (timings are not asserted)."""
 
 import json
+import math
 from pathlib import Path
 
 import pytest
 
-from formation_ros.orchestrator.bench import generated_team
+from formation_ros.orchestrator import bench
+from formation_ros.orchestrator.bench import generated_team, median_measured, with_steal
 from formation_ros.orchestrator.cli import BENCH_LAYOUTS
 from formation_ros.orchestrator.scenario import load_scenario
 from run_support import CONFIG, Isolated, isolated_environment
 
 pytestmark = pytest.mark.ros
+TICKS_MS = 50  # a few of /proc/stat's 10 ms ticks, shared by the machine's CPUs
 
 
 @pytest.fixture
@@ -27,7 +30,11 @@ def test_bench_prints_and_saves_every_layout_and_team_size(iso: Isolated) -> Non
     assert [(row['layout'], row['robots']) for row in rows] == [
         (layout, n) for n in (1, 3) for layout in BENCH_LAYOUTS]
     assert all(row['real_time_factor'] > 0 and row['steps'] == 20 for row in rows)
-    assert all(0 <= row['steal_percent'] <= 100 for row in rows)  # the machine's, from /proc
+    for row in rows:  # the machine's, from /proc; a core run shorter than its tick has none
+        if row['layout'] == 'core' and row['steal_percent'] is None:
+            assert row['steps'] * row['wall_ms_per_step'] < TICKS_MS
+        else:
+            assert 0 <= row['steal_percent'] <= 100
     graph = [row for row in rows if row['layout'] != 'core']
     assert all(row['rss_mb'] > 0 and row['wall_ms_p99'] >= row['wall_ms_p50'] for row in graph)
     assert all(row['core_ratio'] > 0 for row in graph)  # against the core timed before each run
@@ -61,3 +68,12 @@ def test_generated_teams_start_in_formation() -> None:
         assert abs(output.separation - robot.slot.separation) < 1e-9
     with pytest.raises(ValueError, match='--robots'):
         generated_team(base, 0)
+
+
+def test_steal_is_unmeasured_when_no_clock_tick_passed(monkeypatch: pytest.MonkeyPatch) -> None:
+    ticks = iter([(3, 1000), (3, 1000), (3, 1000), (5, 1100)])
+    monkeypatch.setattr(bench, 'machine_cpu_ticks', lambda: next(ticks))
+    assert math.isnan(with_steal(lambda: None)[1])
+    assert with_steal(lambda: None)[1] == pytest.approx(2.0)
+    assert median_measured([math.nan, 4.0, 1.0, math.nan]) == 2.5
+    assert math.isnan(median_measured([math.nan]))

@@ -29,7 +29,7 @@ from pathlib import Path
 import statistics
 import tempfile
 import time
-from typing import Callable, TypeVar
+from typing import Callable, Iterable, TypeVar
 
 import numpy as np
 
@@ -116,7 +116,10 @@ def machine_cpu_ticks() -> tuple[int, int]:
 
 
 def with_steal(run: Callable[[], T]) -> tuple[T, float]:
-    """run()'s result and the share of the machine's CPU time stolen meanwhile [%]."""
+    """run()'s result and the share of the machine's CPU time stolen meanwhile [%].
+
+    NaN when the run took less than one of /proc/stat's clock ticks: nothing was measured.
+    """
     stolen, total = machine_cpu_ticks()
     result = run()
     stolen_after, total_after = machine_cpu_ticks()
@@ -166,8 +169,14 @@ def figures(layout: str, scenario: Scenario, samples: list[Sample]) -> Figures:
                    1e3 * float(np.percentile(walls, 99)),
                    statistics.median(s.rss_bytes for s in samples) / 2 ** 20,
                    messages_per_step(scenario),
-                   steal_percent=statistics.median(s.steal_percent for s in samples),
+                   steal_percent=median_measured(s.steal_percent for s in samples),
                    core_ratio=statistics.median(s.wall / s.steps / s.core_step for s in samples))
+
+
+def median_measured(values: Iterable[float]) -> float:
+    """The median of the values that are not NaN; NaN if none is."""
+    measured = [value for value in values if not math.isnan(value)]
+    return statistics.median(measured) if measured else math.nan
 
 
 def table(rows: list[Figures]) -> str:
