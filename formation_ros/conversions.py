@@ -2,7 +2,7 @@
 
 from dataclasses import dataclass
 import math
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, PoseStamped
@@ -14,7 +14,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from formation_ros.core.geometry import quaternion_from_yaw, RobotState, yaw_from_quaternion
 from formation_ros.core.model import Command, RobotModel, TorqueCommand, VelocityCommand
-from formation_ros.core.obstacles import Circle, Polygon, Scan, Segment, Shape
+from formation_ros.core.obstacles import Circle, Point as Point2, Polygon, Scan, Segment, Shape
 from formation_ros.core.timing import NS_PER_S
 
 
@@ -203,52 +203,73 @@ def scan_from_message(msg: LaserScan) -> Scan:
 
 
 MARKER_KINDS = {Circle: 'circle', Segment: 'segment', Polygon: 'polygon'}
+OBSTACLE_COLOR = (0.5, 0.5, 0.5, 1.0)  # RGBA of every obstacle marker
 _OBSTACLE_HEIGHT = 0.5  # [m] drawn height of the obstacles (they are planar)
+_LINE_WIDTH = 0.05  # [m] of a segment's or polygon's LINE_STRIP
+
+
+class MarkerGeometry(NamedTuple):
+    """What marker k of /formation/obstacles carries of obstacle k."""
+
+    ns: str  # the kind: MARKER_KINDS
+    marker_type: int  # Marker.CYLINDER or LINE_STRIP
+    position: Point2  # [m] pose.position (x, y)
+    scale: tuple[float, float, float]  # [m]
+    points: tuple[Point2, ...]  # [m] (x, y) of the strip, closed for a polygon
+
+
+def marker_geometry(shape: Shape) -> MarkerGeometry:
+    """Circles are CYLINDERs (diameter in scale.x), segments and polygons LINE_STRIPs."""
+    if isinstance(shape, Circle):
+        diameter = 2.0 * shape.radius
+        return MarkerGeometry('circle', Marker.CYLINDER, shape.center,
+                              (diameter, diameter, _OBSTACLE_HEIGHT), ())
+    corners = ((shape.a, shape.b) if isinstance(shape, Segment)
+               else shape.vertices + shape.vertices[:1])
+    return MarkerGeometry(MARKER_KINDS[type(shape)], Marker.LINE_STRIP, (0.0, 0.0),
+                          (_LINE_WIDTH, 0.0, 0.0), corners)
+
+
+def obstacle_shape(index: int, ns: str, position: Point2, diameter: float,
+                   points: Sequence[Point2]) -> Shape:
+    """The shape of marker `index` (the inverse of marker_geometry); ValueError naming it."""
+    try:
+        if ns == 'circle':
+            return Circle(position, 0.5 * diameter)
+        if ns == 'segment' and len(points) == 2:
+            return Segment(*points)
+        if ns == 'polygon':
+            return Polygon(tuple(points[:-1]))
+    except ValueError as error:
+        raise ValueError(f'markers[{index}]: not a {ns}: {error}') from None
+    if ns == 'segment':
+        raise ValueError(f'markers[{index}]: a segment has 2 points, got {len(points)}')
+    raise ValueError(f'markers[{index}]: unknown obstacle kind {ns!r}')
 
 
 def fill_obstacles(msg: MarkerArray, shapes: Sequence[Shape], stamp_ns: int,
                    frame: str) -> MarkerArray:
-    """/formation/obstacles: marker k is obstacle k where it is at the stamp.
+    """/formation/obstacles: marker k is obstacle k where it is at the stamp (marker_geometry).
 
-    Circles are CYLINDERs (diameter in scale.x), segments and polygons LINE_STRIPs (a polygon's
-    strip is closed); `ns` names the kind, so that obstacles_from_message reads them back exactly.
+    `ns` names the kind, so that obstacles_from_message reads them back exactly.
     """
     if len(msg.markers) != len(shapes):
         msg.markers = [Marker(id=k, action=Marker.ADD) for k in range(len(shapes))]
     for marker, shape in zip(msg.markers, shapes):
+        geometry = marker_geometry(shape)
         set_stamp(marker.header, stamp_ns)
         marker.header.frame_id = frame
-        marker.ns = MARKER_KINDS[type(shape)]
+        marker.ns, marker.type = geometry.ns, geometry.marker_type
+        marker.pose.position.x, marker.pose.position.y = geometry.position
         marker.pose.orientation.w = 1.0
-        marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.5, 0.5, 0.5, 1.0
-        if isinstance(shape, Circle):
-            marker.type = Marker.CYLINDER
-            marker.pose.position.x, marker.pose.position.y = shape.center
-            marker.scale.x = marker.scale.y = 2.0 * shape.radius
-            marker.scale.z = _OBSTACLE_HEIGHT
-            marker.points = []
-        else:
-            marker.type = Marker.LINE_STRIP
-            marker.pose.position.x = marker.pose.position.y = 0.0
-            marker.scale.x = 0.05
-            corners = ((shape.a, shape.b) if isinstance(shape, Segment)
-                       else shape.vertices + shape.vertices[:1])
-            marker.points = [Point(x=x, y=y) for x, y in corners]
+        marker.scale.x, marker.scale.y, marker.scale.z = geometry.scale
+        marker.color.r, marker.color.g, marker.color.b, marker.color.a = OBSTACLE_COLOR
+        marker.points = [Point(x=x, y=y) for x, y in geometry.points]
     return msg
 
 
 def obstacles_from_message(msg: MarkerArray) -> list[Shape]:
     """The obstacle shapes of a /formation/obstacles message (see fill_obstacles)."""
-    shapes: list[Shape] = []
-    for marker in msg.markers:
-        if marker.ns == 'circle':
-            shapes.append(Circle((marker.pose.position.x, marker.pose.position.y),
-                                 0.5 * marker.scale.x))
-        elif marker.ns == 'segment':
-            a, b = marker.points[0], marker.points[1]
-            shapes.append(Segment((a.x, a.y), (b.x, b.y)))
-        elif marker.ns == 'polygon':
-            shapes.append(Polygon(tuple((p.x, p.y) for p in marker.points[:-1])))
-        else:
-            raise ValueError(f'markers[{marker.id}]: unknown obstacle kind {marker.ns!r}')
-    return shapes
+    return [obstacle_shape(k, marker.ns, (marker.pose.position.x, marker.pose.position.y),
+                           marker.scale.x, [(p.x, p.y) for p in marker.points])
+            for k, marker in enumerate(msg.markers)]

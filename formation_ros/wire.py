@@ -14,9 +14,13 @@ import math
 import struct
 from typing import NamedTuple, Sequence
 
-from formation_ros.conversions import Frames, planar_state
+from visualization_msgs.msg import Marker
+
+from formation_ros.conversions import (Frames, marker_geometry, OBSTACLE_COLOR, obstacle_shape,
+                                       planar_state)
 from formation_ros.core.geometry import quaternion_from_yaw, RobotState
 from formation_ros.core.model import Command, RobotModel, TorqueCommand
+from formation_ros.core.obstacles import Shape
 from formation_ros.core.timing import NS_PER_S
 
 CDR_LE = b'\x00\x01\x00\x00'  # encapsulation header: plain CDR, little-endian (rmw_fastrtps)
@@ -97,6 +101,15 @@ class _Reader:
             raise WireError(f'sequence of {count} doubles at byte {self.pos} does not fit')
         return self.doubles(count)
 
+    def skip_sequence(self, item_size: int, align: int) -> int:
+        """Move past a sequence of fixed-size items; returns their count."""
+        (count,) = self.unpack('I', 4, 4)
+        if count:
+            self.pos += -(self.pos - _HEADER) % align + item_size * count
+            if self.pos > len(self.data):
+                raise WireError(f'sequence of {count} items ends after the message')
+        return count
+
 
 class _Writer:
     """Builds a little-endian CDR message."""
@@ -120,6 +133,11 @@ class _Writer:
         self.pack('I', 4, len(values))
         if values:
             self.pack(f'{len(values)}d', 8, *values)
+
+    def empty(self, count: int) -> None:
+        """`count` empty sequences: each a zero length."""
+        for _ in range(count):
+            self.pack('I', 4, 0)
 
 
 def stamp_ns(data: bytes, offset: int = _HEADER) -> int:
@@ -259,3 +277,98 @@ def decode_pose_stamped(data: bytes) -> tuple[int, tuple[float, float, float]]:
 def decode_clock(data: bytes) -> int:
     """The time of a rosgraph_msgs/Clock, in integer nanoseconds."""
     return _Reader(data).stamp()
+
+
+def _empty_marker_tail() -> bytes:
+    """A Marker's fields after `points`, all empty: colors, texture, uv, text, mesh.
+
+    They start 4-aligned (after doubles or a count) and hold nothing that aligns to 8, so these
+    bytes are the same wherever they fall.
+    """
+    writer = _Writer()
+    writer.empty(1)  # colors
+    writer.string('')  # texture_resource
+    writer.pack('iI', 4, 0, 0)  # texture: header.stamp
+    writer.string('')  # texture.header.frame_id
+    writer.string('')  # texture.format
+    writer.empty(2)  # texture.data, uv_coordinates
+    writer.string('')  # text
+    writer.string('')  # mesh_resource
+    writer.string('')  # mesh_file.filename
+    writer.empty(1)  # mesh_file.data
+    writer.pack('?', 1, False)  # mesh_use_embedded_materials
+    return bytes(writer.buffer[_HEADER:])
+
+
+_MARKER_TAIL = _empty_marker_tail()
+
+
+class ObstaclesEncoder:
+    """/formation/obstacles: the MarkerArray of conversions.fill_obstacles, marker k obstacle k."""
+
+    def __init__(self, frame: str) -> None:
+        self.frame = frame
+
+    def encode(self, shapes: Sequence[Shape], stamp: int) -> bytes:
+        sec, nanosec = divmod(stamp, NS_PER_S)
+        writer = _Writer()
+        writer.pack('I', 4, len(shapes))
+        for k, shape in enumerate(shapes):
+            geometry = marker_geometry(shape)
+            writer.pack('iI', 4, sec, nanosec)
+            writer.string(self.frame)
+            writer.string(geometry.ns)
+            writer.pack('iii', 4, k, geometry.marker_type, Marker.ADD)
+            writer.pack('10d', 8, *geometry.position, 0.0, 0.0, 0.0, 0.0, 1.0, *geometry.scale)
+            writer.pack('4fiI?', 4, *OBSTACLE_COLOR, 0, 0, False)  # color, lifetime, locked
+            writer.pack('I', 4, len(geometry.points))
+            if geometry.points:
+                writer.pack(f'{3 * len(geometry.points)}d', 8,
+                            *(c for x, y in geometry.points for c in (x, y, 0.0)))
+            writer.buffer += _MARKER_TAIL
+        return bytes(writer.buffer)
+
+
+def _skip_marker_tail(reader: _Reader) -> None:
+    """Move past a Marker's fields after `points` (_empty_marker_tail's, with any content)."""
+    if reader.data[reader.pos:reader.pos + len(_MARKER_TAIL)] == _MARKER_TAIL:
+        reader.pos += len(_MARKER_TAIL)
+        return
+    reader.skip_sequence(16, 4)  # colors
+    reader.skip_string()  # texture_resource
+    reader.stamp()  # texture.header
+    for _ in range(2):  # texture.header.frame_id, texture.format
+        reader.skip_string()
+    reader.skip_sequence(1, 1)  # texture.data
+    reader.skip_sequence(8, 4)  # uv_coordinates
+    for _ in range(3):  # text, mesh_resource, mesh_file.filename
+        reader.skip_string()
+    reader.skip_sequence(1, 1)  # mesh_file.data
+    reader.unpack('?', 1, 1)  # mesh_use_embedded_materials
+
+
+def decode_obstacles(data: bytes) -> tuple[int | None, list[Shape]]:
+    """The first marker's stamp (None: no marker) and the shapes of /formation/obstacles.
+
+    Any MarkerArray is walked (textures, meshes and all); ValueError names a marker that is not
+    an obstacle (conversions.obstacle_shape), WireError bytes that are not a MarkerArray.
+    """
+    reader = _Reader(data)
+    (count,) = reader.unpack('I', 4, 4)
+    stamp, shapes = None, []
+    for k in range(count):
+        marker_stamp = reader.stamp()
+        stamp = marker_stamp if stamp is None else stamp
+        reader.skip_string()  # header.frame_id
+        ns = reader.string()
+        reader.unpack('iii', 12, 4)  # id, type, action
+        x, y, *_, scale_x, _, _ = reader.doubles(10)  # pose, scale
+        reader.unpack('4fiI?', 25, 4)  # color, lifetime, frame_locked
+        (points,) = reader.unpack('I', 4, 4)
+        if 3 * 8 * points > len(data):
+            raise WireError(f'markers[{k}]: {points} points do not fit in the message')
+        corners = reader.doubles(3 * points)
+        _skip_marker_tail(reader)
+        shapes.append(obstacle_shape(k, ns, (x, y), scale_x,
+                                     list(zip(corners[0::3], corners[1::3]))))
+    return stamp, shapes

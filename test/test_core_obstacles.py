@@ -258,9 +258,14 @@ def test_field_records_the_first_detection_only_and_moves_from_it():
         _, index = sensor.sense(field.shapes(t), state, 0.45)
         field.record_detections(t, index)
     assert field.detected_at == [0.0, None]  # the far one is beyond range_max
+    assert field.awaits_detection  # the far one (the world's lidars keep casting for it)
     assert field.shapes(1.5)[0].center == pytest.approx((3.0, 1.5))
     assert field.shapes(1.5)[1].center == (0.0, 9.0)
     assert field.velocities(1.0) == [(0.0, 1.0), (0.0, 0.0)]
+    field.record_detections(2.0, [1])
+    assert not field.awaits_detection
+    assert not ObstacleField((Obstacle(Circle((3.0, 0.0), 0.5), Motion((0.0, 1.0), 2.0)),
+                              Circle((0.0, 9.0), 0.5))).awaits_detection  # timed, static
     field.reset()
     assert field.detected_at == [None, None] and field.shapes(1.5)[0].center == (3.0, 0.0)
 

@@ -10,16 +10,20 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray, UVCoordinate
 
-from formation_ros.conversions import (command_message, Frames, odometry_message, robot_state,
+from formation_ros.conversions import (command_message, fill_obstacles, Frames,
+                                       obstacles_from_message, odometry_message, robot_state,
                                        set_stamp, target_message, target_pose, time_from_ns,
                                        WheelJoints)
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import RobotModel, TorqueCommand, VelocityCommand
-from formation_ros.wire import (decode_clock, decode_joint_state, decode_odometry,
-                                decode_pose_stamped, encode_clock, encode_command,
-                                JointStateEncoder, odometry_or_unknown, OdometryEncoder,
-                                PoseStampedEncoder, stamp_ns, WireError)
+from formation_ros.core.obstacles import Circle, Polygon, Segment
+from formation_ros.wire import (decode_clock, decode_joint_state, decode_obstacles,
+                                decode_odometry, decode_pose_stamped, encode_clock,
+                                encode_command, JointStateEncoder, ObstaclesEncoder,
+                                odometry_or_unknown, OdometryEncoder, PoseStampedEncoder,
+                                stamp_ns, WireError)
 
 # Frame names of every length modulo 8, so that each alignment case of the doubles occurs.
 FRAME_NAMES = ['', 'w', 'ab', 'abc', 'odom', 'world', 'robot1/base_link', 'r12/base_linkx']
@@ -113,6 +117,45 @@ def test_clock_round_trips_through_rclpy(stamp: int) -> None:
     assert decode_clock(serialize_message(msg)) == stamp == stamp_ns(serialize_message(msg))
 
 
+SHAPES = [Circle((6.55, -10.0), 0.4), Polygon(((10.1, 12.7), (10.7, 12.7), (10.7, 13.3))),
+          Segment((4.62, 14.0), (5.32, 14.4))]
+
+
+@pytest.mark.parametrize('frame', FRAME_NAMES)
+def test_obstacles_round_trip_through_rclpy(frame: str) -> None:
+    for stamp in STAMPS:
+        for shapes in (SHAPES, SHAPES[::-1], SHAPES[1:2], SHAPES[2:], []):
+            msg = fill_obstacles(MarkerArray(), shapes, stamp, frame)
+            assert deserialize_message(ObstaclesEncoder(frame).encode(shapes, stamp),
+                                       MarkerArray) == msg
+            assert decode_obstacles(serialize_message(msg)) == (
+                stamp if shapes else None, shapes)
+            assert obstacles_from_message(msg) == shapes
+
+
+def test_decode_obstacles_walks_any_marker_content() -> None:
+    msg = fill_obstacles(MarkerArray(), SHAPES, 5, 'world')
+    first, last = msg.markers[0], msg.markers[-1]
+    first.text, first.colors, first.frame_locked = 'rock', [first.color] * 3, True
+    first.texture.data, first.texture.format = b'\x01\x02\x03', 'png'
+    last.mesh_file.data, last.mesh_resource = b'\x07' * 5, 'package://m.dae'
+    msg.markers[1].uv_coordinates = [UVCoordinate(u=0.5, v=0.25)] * 2
+    assert decode_obstacles(serialize_message(msg)) == (5, SHAPES)
+
+
+@pytest.mark.parametrize('change, match', [
+    (lambda m: setattr(m, 'ns', 'tree'), r"markers\[0\]: unknown obstacle kind 'tree'"),
+    (lambda m: setattr(m.scale, 'x', 0.0), r'markers\[0\]: not a circle: radius'),
+])
+def test_a_marker_that_is_no_obstacle_is_named(change, match: str) -> None:
+    msg = fill_obstacles(MarkerArray(), SHAPES, 5, 'world')
+    change(msg.markers[0])
+    with pytest.raises(ValueError, match=match):
+        decode_obstacles(serialize_message(msg))
+    with pytest.raises(ValueError, match=match):
+        obstacles_from_message(msg)
+
+
 def test_big_endian_messages_are_read() -> None:
     clock = b'\x00\x00\x00\x00' + struct.pack('>iI', 3, 250)
     assert decode_clock(clock) == stamp_ns(clock) == 3_000_000_250
@@ -122,12 +165,13 @@ def test_big_endian_messages_are_read() -> None:
 
 
 @pytest.mark.parametrize('decode', [decode_odometry, decode_joint_state, decode_pose_stamped,
-                                    decode_clock])
+                                    decode_clock, decode_obstacles])
 def test_truncated_or_foreign_bytes_raise_wire_error(decode) -> None:
     whole = {decode_odometry: OdometryEncoder(Frames('w', 'b')).encode(RobotState(1, 2, 3), 5),
              decode_joint_state: JointStateEncoder(['a', 'b']).encode(5, effort=(1.0, 2.0)),
              decode_pose_stamped: PoseStampedEncoder('world').encode((1.0, 2.0, 0.5), 5),
-             decode_clock: encode_clock(5)}[decode]
+             decode_clock: encode_clock(5),
+             decode_obstacles: ObstaclesEncoder('world').encode(SHAPES, 5)}[decode]
     decode(whole)
     for cut in range(len(whole)):
         with pytest.raises(WireError):

@@ -30,6 +30,7 @@ the distance between that capsule and the nearest obstacle (<= 0 means contact).
 """
 
 from dataclasses import dataclass, field
+from functools import cached_property
 import math
 from typing import Iterable, Mapping, Sequence
 import zlib
@@ -126,8 +127,7 @@ class Circle:
             return np.zeros(len(directions))
         b = directions[:, 0] * ox + directions[:, 1] * oy  # D·(o - c)
         disc = b * b - c
-        with np.errstate(invalid='ignore'):
-            t = -b - np.sqrt(disc)  # the nearer root; both roots share its sign since c > 0
+        t = -b - np.sqrt(np.maximum(disc, 0.0))  # the nearer root (both share its sign: c > 0)
         return np.where((disc >= 0.0) & (b <= 0.0), t, np.inf)
 
 
@@ -426,10 +426,14 @@ def ray_cast_hits(origin: Point, heading: float, angles: Sequence[float] | np.nd
               if _bound_distance(shape, origin) <= reach]
     if not shapes:
         return np.full(len(directions), np.inf), np.full(len(directions), -1)
-    all_hits = np.stack([shape.ray_distances(origin, directions) for _, shape in shapes])
-    nearest = np.argmin(all_hits, axis=0)
-    distances = all_hits[nearest, np.arange(len(directions))]
-    index = np.array([k for k, _ in shapes])[nearest]
+    if len(shapes) == 1:
+        (k, shape), = shapes
+        distances, index = shape.ray_distances(origin, directions), np.full(len(directions), k)
+    else:
+        all_hits = np.stack([shape.ray_distances(origin, directions) for _, shape in shapes])
+        nearest = np.argmin(all_hits, axis=0)
+        distances = all_hits[nearest, np.arange(len(directions))]
+        index = np.array([k for k, _ in shapes])[nearest]
     index = np.where(distances <= range_max, index, -1)
     ranges = np.where(distances <= range_max, distances, np.inf)
     ranges = np.where(ranges < range_min, -np.inf, ranges)
@@ -560,6 +564,12 @@ class ObstacleField:
         """(ranges, obstacle index per beam) at time t; does not record detections."""
         return ray_cast_hits(origin, heading, angles, self.shapes(t), 0.0, range_min, range_max)
 
+    @property
+    def awaits_detection(self) -> bool:
+        """Whether an obstacle still waits for its first detection to start moving."""
+        return any(item.motion.start == DETECTION and when is None
+                   for item, when in zip(self.obstacles, self.detected_at))
+
     def record_detections(self, t: float, indices: Iterable[int]) -> None:
         """Obstacles `indices` (-1 ignored) were seen at t: the first time is kept."""
         if all(when is not None for when in self.detected_at):
@@ -676,9 +686,12 @@ class ScanSensor:
             return 2.0 * math.pi / self.beams
         return 0.0 if self.beams == 1 else self.fov / (self.beams - 1)
 
-    @property
+    @cached_property
     def angles(self) -> np.ndarray:
-        return self.angle_min + self.angle_increment * np.arange(self.beams)
+        """Beam angles [rad] relative to the heading (computed once, read-only)."""
+        angles = self.angle_min + self.angle_increment * np.arange(self.beams)
+        angles.flags.writeable = False
+        return angles
 
     def sense(self, shapes: Sequence[Shape], state: RobotState, front_offset: float,
               robot: str = '', stamp_ns: int = 0) -> tuple[Scan, np.ndarray]:

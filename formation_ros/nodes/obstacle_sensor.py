@@ -19,16 +19,16 @@ from rclpy.node import Node
 from sensor_msgs.msg import LaserScan
 from visualization_msgs.msg import MarkerArray
 
-from formation_ros.conversions import fill_scan, obstacles_from_message
+from formation_ros.conversions import fill_scan
 from formation_ros.core.geometry import RobotState
-from formation_ros.core.obstacles import robot_shapes, RobotBody, Scan, ScanSensor
+from formation_ros.core.obstacles import robot_shapes, RobotBody, Scan, ScanSensor, Shape
 from formation_ros.nodes import intra
 from formation_ros.nodes.common import (declare_common, finish_setup, OBSTACLES_TOPIC, robot_name,
                                         run_node, set_sim_time, STATE_QOS)
-from formation_ros.nodes.controller import stamp_of, WARN_PERIOD
+from formation_ros.nodes.controller import WARN_PERIOD
 from formation_ros.params import (build, declare_bool, declare_float, declare_floats, declare_int,
                                   declare_strings, ParameterError)
-from formation_ros.wire import odometry_or_unknown
+from formation_ros.wire import decode_obstacles, odometry_or_unknown
 
 
 def declare_sensor(node: Node, prefix: str = '') -> ScanSensor:
@@ -64,12 +64,12 @@ class ObstacleSensorNode(Node):
         self.msg.header.frame_id = f'{self.robot}/front_point' if self.robot else 'front_point'
         self.scan_pub = intra.create_publisher(self, LaserScan, 'scan', STATE_QOS)
         self.pending: dict[int, list] = {}  # lockstep: stamp -> [odom, obstacles, others]
-        self.obstacles: MarkerArray | None = None  # realtime: the latest
+        self.obstacles: list[Shape] | None = None  # realtime: the latest
         self.latest_others: dict[str, RobotState] = {}  # realtime
         self.sent_stamp: int | None = None
         intra.create_subscription(self, Odometry, 'odom', self.on_odom, STATE_QOS)
         intra.create_subscription(self, MarkerArray, OBSTACLES_TOPIC, self.on_obstacles,
-                                  STATE_QOS, raw=False)
+                                  STATE_QOS)
         for other in self.others:
             intra.create_subscription(self, Odometry, f'/{other}/odom',
                                       partial(self.on_other, other), STATE_QOS)
@@ -106,11 +106,17 @@ class ObstacleSensorNode(Node):
         elif self.obstacles is not None:
             self.cast(stamp, state, self.obstacles, self.latest_others)
 
-    def on_obstacles(self, msg: MarkerArray) -> None:
+    def on_obstacles(self, data: bytes) -> None:
+        try:
+            stamp, shapes = decode_obstacles(data)
+        except ValueError as error:  # WireError too
+            self.get_logger().error(f'{OBSTACLES_TOPIC}: not a list of obstacles ({error}): '
+                                    'ignored', throttle_duration_sec=WARN_PERIOD)
+            return
         if not self.lockstep:
-            self.obstacles = msg
-        elif msg.markers:
-            self.join(stamp_of(msg.markers[0]), 1, msg)
+            self.obstacles = shapes
+        elif stamp is not None:
+            self.join(stamp, 1, shapes)
         else:
             self.get_logger().error(f'{OBSTACLES_TOPIC} carries no marker: no stamp to join by',
                                     throttle_duration_sec=WARN_PERIOD)
@@ -133,11 +139,10 @@ class ObstacleSensorNode(Node):
                 del self.pending[old]
             self.cast(stamp, *inputs)
 
-    def cast(self, stamp: int, state: RobotState, obstacles: MarkerArray,
+    def cast(self, stamp: int, state: RobotState, obstacles: list[Shape],
              others: dict[str, RobotState]) -> None:
         if state.is_finite():
-            robots = robot_shapes(others, self.others, self.robot)
-            shapes = obstacles_from_message(obstacles) + robots
+            shapes = obstacles + robot_shapes(others, self.others, self.robot)
             scan, _ = self.sensor.sense(shapes, state, self.front_offset, self.robot, stamp)
         else:
             self.get_logger().warning('odometry is not finite: every beam of this scan is NaN '

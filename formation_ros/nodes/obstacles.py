@@ -21,7 +21,6 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from visualization_msgs.msg import MarkerArray
 import yaml
 
-from formation_ros.conversions import fill_obstacles
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import ObstacleField
 from formation_ros.core.timing import period_ns, seconds
@@ -32,7 +31,7 @@ from formation_ros.nodes.obstacle_sensor import declare_sensor
 from formation_ros.orchestrator.scenario import parse_obstacles, ScenarioError
 from formation_ros.params import declare_float, declare_floats, declare_string, declare_strings
 from formation_ros.params import ParameterError
-from formation_ros.wire import decode_clock, odometry_or_unknown
+from formation_ros.wire import decode_clock, ObstaclesEncoder, odometry_or_unknown
 
 
 def load_field(path: str) -> ObstacleField:
@@ -64,7 +63,8 @@ class ObstacleWorldNode(Node):
         self.sensor = declare_sensor(self, 'sensor.')
         self.dt_ns = period_ns(declare_float(self, 'dt', 0.01, 'Period of the obstacle '
                                              'updates [s] (the control period).', 1e-4, 1.0))
-        self.msg = MarkerArray()
+        self.encoder = ObstaclesEncoder(self.frames.world)
+        self.sent = b''  # lockstep: the message of the last instant published
         self.pub = intra.create_publisher(self, MarkerArray, OBSTACLES_TOPIC, STATE_QOS)
         self.odoms: dict[int, dict[str, RobotState]] = {}  # stamp -> robot -> state
         self.detected_through: int | None = None  # last instant whose detections are recorded
@@ -98,7 +98,9 @@ class ObstacleWorldNode(Node):
                 self.publish(self.pending_clock)
 
     def detect(self, t: float, stamp: int, states: dict[str, RobotState]) -> None:
-        """Record which obstacles the robots' lidars return from at t."""
+        """Record which obstacles the robots' lidars return from at t (if one waits for it)."""
+        if not self.field.awaits_detection:
+            return
         shapes = self.field.shapes(t)
         for robot, state in states.items():
             if state.is_finite():
@@ -110,7 +112,7 @@ class ObstacleWorldNode(Node):
         stamp = decode_clock(data)
         set_sim_time(self, stamp)
         if stamp == self.published:
-            self.pub.publish(self.msg)  # the orchestrator re-sent this instant
+            self.pub.publish(self.sent)  # the orchestrator re-sent this instant
         elif self.published is None or self.ready_for(stamp):
             self.publish(stamp)
         else:
@@ -126,16 +128,16 @@ class ObstacleWorldNode(Node):
                                    and self.detected_through >= stamp - self.dt_ns)
 
     def publish(self, stamp: int) -> None:
-        self.pub.publish(fill_obstacles(self.msg, self.field.shapes(seconds(stamp)), stamp,
-                                        self.frames.world))
+        self.sent = self.encoder.encode(self.field.shapes(seconds(stamp)), stamp)
+        self.pub.publish(self.sent)
         self.published, self.pending_clock = stamp, None
 
     def on_tick(self) -> None:
         now = now_ns(self)
         if self.start_ns is None:
             self.start_ns = now
-        self.pub.publish(fill_obstacles(self.msg, self.field.shapes(seconds(now - self.start_ns)),
-                                        now, self.frames.world))
+        self.pub.publish(self.encoder.encode(self.field.shapes(seconds(now - self.start_ns)),
+                                             now))
 
 
 def main(args: Sequence[str] | None = None) -> None:
