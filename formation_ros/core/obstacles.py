@@ -394,9 +394,10 @@ def _as_obstacle(item: 'Obstacle | Shape') -> Obstacle:
 def shapes_at(obstacles: Iterable['Obstacle | Shape'], t: float = 0.0,
               detected_at: Sequence[float | None] | None = None) -> list[Shape]:
     """Every obstacle's shape at time t (detected_at[k]: obstacle k's first detection)."""
-    items = [_as_obstacle(item) for item in obstacles]
+    items = list(obstacles)
     times = detected_at if detected_at is not None else [None] * len(items)
-    return [item.at(t, when) for item, when in zip(items, times)]
+    return [item if isinstance(item, (Circle, Segment, Polygon))  # a bare shape stands still
+            else _as_obstacle(item).at(t, when) for item, when in zip(items, times)]
 
 
 # ---- ray casting and clearance
@@ -622,15 +623,16 @@ def _float32(value: float) -> float:
     return float(np.float32(value))
 
 
-def as_laser_scan(scan: Scan) -> Scan:
+def as_laser_scan(angle_min: float, angle_increment: float, ranges: np.ndarray,
+                  range_min: float, range_max: float) -> Scan:
     """The scan as sensor_msgs/LaserScan carries it: every field rounded to float32.
 
     The simulated lidar reports this, so that a controller fed by the pure core sees exactly
     what one fed over ROS topics sees.
     """
-    return Scan(_float32(scan.angle_min), _float32(scan.angle_increment),
-                tuple(np.asarray(scan.ranges, dtype=np.float32).astype(float).tolist()),
-                _float32(scan.range_min), _float32(scan.range_max))
+    return Scan(_float32(angle_min), _float32(angle_increment),
+                tuple(ranges.astype(np.float32).astype(float).tolist()),
+                _float32(range_min), _float32(range_max))
 
 
 def _stable_key(name: str) -> int:
@@ -709,5 +711,5 @@ class ScanSensor:
         index = np.where(seen, index, -1)
         ranges = np.where(seen, distances, np.inf)
         ranges = np.where(ranges < self.range_min, -np.inf, ranges)
-        return as_laser_scan(Scan(self.angle_min, self.angle_increment, tuple(ranges.tolist()),
-                                  self.range_min, self.range_max)), index
+        return as_laser_scan(self.angle_min, self.angle_increment, ranges, self.range_min,
+                             self.range_max), index
