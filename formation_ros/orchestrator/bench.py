@@ -35,7 +35,6 @@ import numpy as np
 
 from formation_ros.core.follower import Slot, target_point
 from formation_ros.core.geometry import RobotState
-from formation_ros.core.team import TeamSimulation
 from formation_ros.orchestrator.cli import BENCH_LAYOUTS
 from formation_ros.orchestrator.driver import RunFailure, Timeouts
 from formation_ros.orchestrator.run import run_scenario, RunOptions
@@ -128,8 +127,8 @@ def with_steal(run: Callable[[], T]) -> tuple[T, float]:
 
 
 def time_core(scenario: Scenario) -> Sample:
-    """The floor: the pure core steps the team in one loop."""
-    simulation = TeamSimulation(scenario.team_members(), scenario.dt_ns)
+    """The floor: the pure core steps the team (obstacles and lidars included) in one loop."""
+    simulation = scenario.simulation()
     cpu, start = time.process_time(), time.perf_counter()
     _, steal = with_steal(lambda: simulation.run(scenario.steps))
     return Sample(time.perf_counter() - start, time.process_time() - cpu, scenario.steps,
