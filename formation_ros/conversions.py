@@ -233,18 +233,16 @@ def marker_geometry(shape: Shape) -> MarkerGeometry:
 def obstacle_shape(index: int, ns: str, position: Point2, diameter: float,
                    points: Sequence[Point2]) -> Shape:
     """The shape of marker `index` (the inverse of marker_geometry); ValueError naming it."""
+    if ns not in MARKER_KINDS.values():
+        raise ValueError(f'markers[{index}]: unknown obstacle kind {ns!r}')
+    if ns == 'segment' and len(points) != 2:
+        raise ValueError(f'markers[{index}]: a segment has 2 points, got {len(points)}')
     try:
         if ns == 'circle':
             return Circle(position, 0.5 * diameter)
-        if ns == 'segment' and len(points) == 2:
-            return Segment(*points)
-        if ns == 'polygon':
-            return Polygon(tuple(points[:-1]))
+        return Segment(*points) if ns == 'segment' else Polygon(tuple(points[:-1]))
     except ValueError as error:
         raise ValueError(f'markers[{index}]: not a {ns}: {error}') from None
-    if ns == 'segment':
-        raise ValueError(f'markers[{index}]: a segment has 2 points, got {len(points)}')
-    raise ValueError(f'markers[{index}]: unknown obstacle kind {ns!r}')
 
 
 def fill_obstacles(msg: MarkerArray, shapes: Sequence[Shape], stamp_ns: int,

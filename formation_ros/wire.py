@@ -95,20 +95,23 @@ class _Reader:
     def doubles(self, count: int) -> tuple[float, ...]:
         return self.unpack(f'{count}d', 8 * count, 8) if count else ()
 
-    def double_sequence(self) -> tuple[float, ...]:
+    def count(self, item_size: int) -> int:
+        """A sequence's length, refused when its items of `item_size` bytes cannot fit."""
         (count,) = self.unpack('I', 4, 4)
-        if 8 * count > len(self.data):
-            raise WireError(f'sequence of {count} doubles at byte {self.pos} does not fit')
-        return self.doubles(count)
+        if item_size * count > len(self.data):
+            raise WireError(f'sequence of {count} items at byte {self.pos} does not fit')
+        return count
 
-    def skip_sequence(self, item_size: int, align: int) -> int:
-        """Move past a sequence of fixed-size items; returns their count."""
-        (count,) = self.unpack('I', 4, 4)
+    def double_sequence(self) -> tuple[float, ...]:
+        return self.doubles(self.count(8))
+
+    def skip_sequence(self, item_size: int, align: int) -> None:
+        """Move past a sequence of fixed-size items."""
+        count = self.count(item_size)
         if count:
             self.pos += -(self.pos - _HEADER) % align + item_size * count
             if self.pos > len(self.data):
                 raise WireError(f'sequence of {count} items ends after the message')
-        return count
 
 
 class _Writer:
@@ -364,10 +367,7 @@ def decode_obstacles(data: bytes) -> tuple[int | None, list[Shape]]:
         reader.unpack('iii', 12, 4)  # id, type, action
         x, y, *_, scale_x, _, _ = reader.doubles(10)  # pose, scale
         reader.unpack('4fiI?', 25, 4)  # color, lifetime, frame_locked
-        (points,) = reader.unpack('I', 4, 4)
-        if 3 * 8 * points > len(data):
-            raise WireError(f'markers[{k}]: {points} points do not fit in the message')
-        corners = reader.doubles(3 * points)
+        corners = reader.doubles(3 * reader.count(3 * 8))  # points: x, y, z each
         _skip_marker_tail(reader)
         shapes.append(obstacle_shape(k, ns, (x, y), scale_x,
                                      list(zip(corners[0::3], corners[1::3]))))
