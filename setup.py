@@ -30,7 +30,7 @@ setup(
             'recorder = formation_ros.nodes.recorder:main',
             'obstacle_sensor = formation_ros.nodes.obstacle_sensor:main',
             'obstacles = formation_ros.nodes.obstacles:main',
-            'formation = formation_ros.orchestrator.cli:main',
+            'formation = formation_ros.orchestrator.cli:console_main',
         ],
     },
 )

@@ -12,7 +12,9 @@ from rosbags.typesys import get_typestore, Stores
 
 from formation_ros.core.model import TorqueCommand
 from formation_ros.core.team import TeamSimulation
+from formation_ros.nodes.recorder import RecorderNode
 from formation_ros.orchestrator.scenario import load_scenario
+from rostest_support import isolated_graph
 from run_support import BIN, finish, Isolated, isolated_environment, stop, summary, wait_for
 
 pytestmark = pytest.mark.ros
@@ -135,3 +137,29 @@ def test_a_failing_node_leaves_a_readable_bag(iso: Isolated) -> None:
         stop(process)
     assert result.returncode == 1 and '/robot2/plant exited' in result.stderr
     assert recorded_counts(run_dir / 'bag')['/robot1/odom'] > 10
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_a_signal_during_the_bags_close_waits_for_the_close(monkeypatch, tmp_path: Path,
+                                                            signum: int) -> None:
+    # a second Ctrl-C while the summary is written: the bag is closed first, then it interrupts
+    def interrupt(received: int, frame: object) -> None:
+        raise KeyboardInterrupt
+    previous = {each: signal.signal(each, interrupt) for each in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with isolated_graph(monkeypatch) as graph:
+            recorder = graph.start(RecorderNode, bag=str(tmp_path / 'bag'), robots=['robot1'])
+            close = recorder.writer.close
+
+            def close_while_signalled() -> None:
+                os.kill(os.getpid(), signum)
+                close()
+            monkeypatch.setattr(recorder.writer, 'close', close_while_signalled)
+            with pytest.raises(KeyboardInterrupt):
+                recorder.close()
+            assert recorder.writer is None
+    finally:
+        for each, handler in previous.items():
+            signal.signal(each, handler)
+    with Reader(tmp_path / 'bag') as reader:
+        assert reader.message_count == 0

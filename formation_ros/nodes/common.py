@@ -1,11 +1,14 @@
 """What every formation_ros node shares: QoS, the start-up barrier and the main() shape."""
 
+from contextlib import contextmanager
+import gc
 import os
 from pathlib import Path
 import signal
 import sys
+import threading
 import time
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -46,6 +49,7 @@ _READY_POLL = 0.02  # [s] steady time between checks of the subscriptions' match
 _SPIN_TIMEOUT = 0.1  # [s]
 _UNMATCHED_LOG_PERIOD = 2.0  # [s]
 EXECUTOR_ENV = 'FORMATION_EXECUTOR'
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def scan_qos(lockstep: bool) -> QoSProfile:
@@ -192,9 +196,44 @@ def _stop_on_signals(spinning: Callable[[], bool]) -> Callable[[], bool]:
         if asked or not spinning():
             raise KeyboardInterrupt
         asked.append(signum)
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    for signum in STOP_SIGNALS:
         signal.signal(signum, handler)
     return lambda: bool(asked)
+
+
+@contextmanager
+def signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM until the block ends, then act on the first one that came.
+
+    For work that a signal must not cut short, such as the writing of a bag's summary. Python
+    handles signals in the main thread only, and cannot put back a handler that it did not
+    install: in those cases the block runs unguarded.
+    """
+    previous = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
+    if threading.current_thread() is not threading.main_thread() or None in previous.values():
+        yield
+        return
+    held: list[int] = []
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, lambda received, _frame: held.append(received))
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if held:
+            signal.raise_signal(held[0])
+
+
+def skip_collection_at_exit() -> None:
+    """Leave every object out of the cyclic collections the interpreter runs as it exits.
+
+    Those collections walk the objects of rclpy, numpy and the message modules: measured, half
+    of a node's 0.25 s from its stop to its exit, and with a process per node on 2 cores they
+    made the stop of a whole graph take ~2 s (docs/benchmarks.md). Called once the nodes are
+    destroyed and the context shut down; the memory goes back to the system with the process.
+    """
+    gc.freeze()
 
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
@@ -236,4 +275,5 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
+        skip_collection_at_exit()
     return 0

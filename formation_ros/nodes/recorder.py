@@ -32,7 +32,7 @@ from formation_ros.nodes import intra
 from formation_ros.nodes.bag_writer import BagWriter
 from formation_ros.nodes.common import (declare_common, finish_setup, now_ns, OBSTACLES_TOPIC,
                                         PROGRESS_TOPIC, run_node, scan_qos, set_sim_time,
-                                        STATE_QOS)
+                                        signals_held, STATE_QOS)
 from formation_ros.params import declare_string, declare_strings, ParameterError
 from formation_ros.wire import encode_clock, stamp_ns
 
@@ -156,10 +156,15 @@ class RecorderNode(Node):
             self.progress_pub.publish(encode_clock(through))
 
     def close(self) -> None:
-        """Close the bag: metadata.yaml is written then (idempotent)."""
-        if self.writer is not None:
-            self.writer.close()
-            self.writer = None
+        """Close the bag: its summary and metadata.yaml are written then (idempotent).
+
+        A stop signal that comes meanwhile is held until the bag is closed, so that a second
+        Ctrl-C cannot leave a bag without its summary.
+        """
+        writer, self.writer = self.writer, None
+        if writer is not None:
+            with signals_held():
+                writer.close()
 
     def destroy_node(self) -> None:
         self.close()

@@ -7,8 +7,9 @@ scenario; 130 interrupted.
 import argparse
 from pathlib import Path
 import sys
-from typing import Sequence
+from typing import NoReturn, Sequence
 
+from formation_ros.nodes.common import skip_collection_at_exit
 from formation_ros.orchestrator.driver import RunFailure, Timeouts
 from formation_ros.orchestrator.run import (LAYOUTS, run_scenario, RunInterrupted, RunOptions,
                                             RunSetupError)
@@ -151,5 +152,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+def console_main() -> NoReturn:
+    """The `formation` console script: main(), then an exit without the final collections."""
+    code = main()
+    skip_collection_at_exit()
+    raise SystemExit(code)
+
+
 if __name__ == '__main__':
-    sys.exit(main())
+    console_main()

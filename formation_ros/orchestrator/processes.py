@@ -11,9 +11,25 @@ import sys
 import time
 from typing import IO, Iterator, Sequence
 
-# Escalation on shutdown: SIGINT, then SIGTERM, then SIGKILL, within 5 s in all.
-_GRACE = (('SIGINT', 3.0), ('SIGTERM', 1.5))
 _PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
+
+
+@dataclass(frozen=True)
+class Grace:
+    """How long a shutdown waits after SIGINT, then after SIGTERM, before SIGKILL [s].
+
+    Each wait grows with the processes stopping at once: they share the cores to tear down
+    (~0.1 s of CPU each, measured; a bag's summary more: docs/benchmarks.md).
+    """
+
+    interrupt: float = 3.0
+    terminate: float = 1.5
+    per_process: float = 0.2  # added for every process stopping beyond the first
+
+    def waits(self, processes: int) -> tuple[tuple[signal.Signals, float], ...]:
+        """(signal, wait) of each step of the escalation for that many processes."""
+        extra = self.per_process * max(0, processes - 1)
+        return ((signal.SIGINT, self.interrupt + extra), (signal.SIGTERM, self.terminate + extra))
 
 
 # LOCALHOST discovery makes Fast DDS probe 127.0.0.1 on the ports of participant ids below
@@ -122,15 +138,15 @@ def start_child(name: str, command: Sequence[str], env: dict[str, str], log_dir:
     return Child(name, process, log_path, log)
 
 
-def stop_children(children: Sequence[Child]) -> list[str]:
+def stop_children(children: Sequence[Child], grace: Grace = Grace()) -> list[str]:
     """Stop every child by PID with escalating signals; returns the names that needed SIGKILL."""
-    for signame, grace in _GRACE:
+    for signum, wait in grace.waits(sum(child.exit_code() is None for child in children)):
         alive = [child for child in children if child.exit_code() is None]
         if not alive:
             break
         for child in alive:
-            _signal_group(child, getattr(signal, signame))
-        deadline = time.monotonic() + grace
+            _signal_group(child, signum)
+        deadline = time.monotonic() + wait
         for child in alive:
             try:
                 child.process.wait(timeout=max(0.0, deadline - time.monotonic()))

@@ -1,0 +1,74 @@
+"""Stopping a run's processes: the escalation, waits that grow with their number, kills named."""
+
+from pathlib import Path
+import signal
+import sys
+import time
+
+import pytest
+
+from formation_ros.orchestrator.processes import Child, Grace, start_child, stop_children
+
+# A child that needs `delay` seconds to stop after SIGINT; `deaf` ignores SIGINT and SIGTERM.
+SLOW_TO_STOP = """
+import signal, sys, time
+def stop(signum, frame):
+    time.sleep({delay})
+    sys.exit(0)
+signal.signal(signal.SIGINT, signal.SIG_IGN if {deaf} else stop)
+if {deaf}:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+print('ready', flush=True)
+while True:
+    time.sleep(1.0)
+"""
+START_TIMEOUT = 20.0  # [s]
+
+
+def start_ready(name: str, tmp_path: Path, delay: float = 0.0, deaf: bool = False) -> Child:
+    """A child started and past the installation of its handlers."""
+    code = SLOW_TO_STOP.format(delay=delay, deaf=deaf)
+    child = start_child(name, [sys.executable, '-c', code], {}, tmp_path)
+    deadline = time.monotonic() + START_TIMEOUT
+    while 'ready' not in child.log_tail():
+        assert child.exit_code() is None and time.monotonic() < deadline, child.log_tail()
+        time.sleep(0.01)
+    return child
+
+
+@pytest.fixture
+def children(tmp_path: Path):
+    """Start children; every one left is killed at teardown."""
+    started: list[Child] = []
+
+    def start(count: int, **kwargs: object) -> list[Child]:
+        started.extend(start_ready(f'child{len(started)}', tmp_path, **kwargs)
+                       for _ in range(count))
+        return started[-count:]
+    yield start
+    stop_children(started, Grace(0.0, 0.0, 0.0))
+
+
+@pytest.mark.parametrize('per_process, exit_code', [(0.4, 0), (0.0, -signal.SIGTERM)],
+                         ids=['wait-grows', 'fixed-wait'])
+def test_children_stopping_together_get_a_wait_that_grows_with_their_number(
+        children, per_process: float, exit_code: int) -> None:
+    # each needs 0.6 s to stop: three of them are given 0.2 + 2 x 0.4 = 1.0 s after SIGINT,
+    # while a wait that does not grow sends SIGTERM after 0.2 s, which ends them mid-stop
+    slow = children(3, delay=0.6)
+    killed = stop_children(slow, Grace(interrupt=0.2, terminate=5.0, per_process=per_process))
+    assert killed == []
+    assert [child.exit_code() for child in slow] == [exit_code] * 3
+
+
+def test_a_child_deaf_to_sigint_and_sigterm_is_killed_and_named(children) -> None:
+    deaf, prompt = children(1, deaf=True) + children(1)
+    assert stop_children([deaf, prompt], Grace(0.2, 0.2, 0.1)) == [deaf.name]
+    assert deaf.exit_code() == -signal.SIGKILL
+    assert prompt.exit_code() == 0
+
+
+def test_the_waits_of_a_graph_grow_by_the_process() -> None:
+    assert Grace().waits(1) == ((signal.SIGINT, 3.0), (signal.SIGTERM, 1.5))
+    (_, interrupt), (_, terminate) = Grace().waits(16)
+    assert (interrupt, terminate) == pytest.approx((6.0, 4.5))
