@@ -13,7 +13,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence, TypeVar
 
 import yaml
 
@@ -21,6 +21,7 @@ REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / 'config'
 BIN = Path(sys.executable).parent
 _DOMAINS = itertools.count()
+T = TypeVar('T')
 
 
 def fresh_domain() -> int:
@@ -94,6 +95,21 @@ class Isolated:
         """Run `formation ARGS` to its end (stopped with SIGINT, then SIGKILL, on timeout)."""
         process = self.start([str(BIN / 'formation'), *args])
         return finish(process, timeout)
+
+    def formation_while(self, compute: Callable[[], T], *args: str,
+                        timeout: float = 300.0) -> tuple[subprocess.CompletedProcess, T]:
+        """Run `formation ARGS` to its end and meanwhile compute() here; both results.
+
+        For a reference stepped by the pure core: a composed run keeps one of the 2 cores busy,
+        and the core's steps take the other instead of adding their time to the test's.
+        """
+        process = self.start([str(BIN / 'formation'), *args])
+        try:
+            value = compute()
+        except BaseException:
+            stop(process)
+            raise
+        return finish(process, timeout), value
 
     def node_pid(self, namespace: str, executable: str) -> int | None:
         """The PID of a node process of this domain, found by its command line."""

@@ -48,13 +48,13 @@ CASES += [('wedge_nn_obstacles.yaml', 'bounded', 1.5),
 def test_followers_avoid_every_obstacle_and_return_to_their_slots(
         iso: Isolated, config: str, law: str, s_d: float) -> None:
     scenario_path = with_avoidance(iso, config, law, s_d)
+    scenario = load_scenario(scenario_path)
     run_dir = iso.tmp / 'run'
-    result = iso.formation('run', str(scenario_path), '--composed', '--quiet', '--run-dir',
-                           str(run_dir), timeout=600)
+    result, records = iso.formation_while(
+        lambda: scenario.simulation().run(scenario.steps), 'run', str(scenario_path),
+        '--composed', '--quiet', '--run-dir', str(run_dir), timeout=600)
     assert result.returncode == 0, result.stderr
 
-    scenario = load_scenario(scenario_path)
-    records = scenario.simulation().run(scenario.steps)
     final = {name: [s.x, s.y, s.yaw, s.v, s.w] for name, s in records[-1].states.items()}
     assert summary(run_dir)['final_states'] == final, 'the node graph differs from the core'
 

@@ -344,10 +344,15 @@ class ObstacleRun:
         self.run_dir = iso.tmp / 'obstacles'
         self.bag = self.run_dir / 'bag'
         self.out = self.run_dir / 'report'
-        run = iso.formation('run', str(CONFIG / 'wedge_obstacles.yaml'), '--composed',
-                            '--quiet', '--run-dir', str(self.run_dir), timeout=150.0)
+        scenario = load_scenario(CONFIG / 'wedge_obstacles.yaml')
+        run, self.records = iso.formation_while(
+            lambda: scenario.simulation().run(scenario.steps), 'run',
+            str(CONFIG / 'wedge_obstacles.yaml'), '--composed', '--quiet', '--run-dir',
+            str(self.run_dir), timeout=150.0)  # the core's records of the run, meanwhile
         assert run.returncode == 0, run.stderr
         self.steps = json.loads((self.run_dir / 'summary.json').read_text())['steps']
+        assert self.steps == scenario.steps
+        assert load_scenario(self.bag / 'scenario.yaml').data == scenario.data
         (self.analysis,) = write_report([self.bag], self.out)  # (--report: the wedge's run)
         self.metrics = json.loads((self.out / 'metrics.json').read_text())
 
@@ -367,11 +372,9 @@ def test_body_clearance_of_every_robot_is_positive_and_the_pure_cores(
         obstacle_run: ObstacleRun) -> None:
     body = obstacle_run.metrics['body_clearance']
     assert body['body_radius_m'] == 0.25 and 'gap between robot body' in body['meaning']
-    records = load_scenario(obstacle_run.bag / 'scenario.yaml').simulation().run(
-        obstacle_run.steps)
     assert list(body['robots']) == list(ROBOTS)
     for name, found in body['robots'].items():
-        core = [record.clearances[name] for record in records]
+        core = [record.clearances[name] for record in obstacle_run.records]
         assert found['min_m'] > 0.0, name  # no contact
         assert found['min_m'] == pytest.approx(min(core), rel=0.0, abs=1e-12), name
         assert found['t_s'] == pytest.approx(core.index(min(core)) * 0.01, abs=1e-9), name
