@@ -38,8 +38,11 @@ def test_bench_prints_and_saves_every_layout_and_team_size(iso: Isolated) -> Non
     graph = [row for row in rows if row['layout'] != 'core']
     assert all(row['rss_mb'] > 0 and row['wall_ms_p99'] >= row['wall_ms_p50'] for row in graph)
     assert all(row['core_ratio'] > 0 for row in graph)  # against the core timed before each run
-    assert all(row['core_ratio'] is None for row in rows if row['layout'] == 'core')
-    assert all(heading in result.stdout for heading in ('RTF', 'p99 ms', 'steal %', 'x core'))
+    assert all(row['startup_s'] > 0 and row['shutdown_s'] > 0 for row in graph)  # per-run cost
+    core = [row for row in rows if row['layout'] == 'core']
+    assert all(row['core_ratio'] is None and row['startup_s'] is None for row in core)
+    assert all(heading in result.stdout for heading in ('RTF', 'p99 ms', 'steal %', 'x core',
+                                                        'start s', 'stop s'))
 
 
 def test_bench_realtime_reports_the_timing_of_each_layout(iso: Isolated) -> None:

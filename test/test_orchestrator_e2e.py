@@ -49,6 +49,7 @@ def test_wedge_lockstep_converges_over_the_last_third(iso: Isolated) -> None:
     assert result.returncode == 0, result.stderr
     data = summary(run_dir)
     assert data['steps'] == 3000
+    assert data['startup_s'] > 0 and data['shutdown_s'] > 0
     assert_formed(data['metrics'], SEPARATION_BOUND, BEARING_BOUND)
     assert 'robot5' in result.stdout and 'leader tracking error' in result.stdout
 

@@ -59,6 +59,8 @@ class Sample:
     rss_bytes: int = 0
     steal_percent: float = math.nan  # of the machine's CPU time, during the run
     core_step: float = math.nan  # [s] the core's wall time per step, timed just before
+    startup: float = math.nan  # [s] until the start-up barrier completed (graph layouts)
+    shutdown: float = math.nan  # [s] from the last instant to every process stopped
 
 
 @dataclass(frozen=True)
@@ -78,6 +80,8 @@ class Figures:
     failure: str = ''  # why the runs failed (then the figures are NaN)
     steal_percent: float = math.nan  # median over the runs
     core_ratio: float = math.nan  # median of each run's wall per step / its core_step
+    startup_s: float = math.nan  # median, graph layouts: what each run costs on top of its steps
+    shutdown_s: float = math.nan
 
 
 def generated_team(base: Scenario, robots: int) -> Scenario:
@@ -148,7 +152,7 @@ def time_graph(scenario: Scenario, layout: str, run_dir: Path) -> Sample:
     result, steal = with_steal(lambda: run_scenario(scenario, RunOptions(
         layout=layout, run_dir=run_dir, progress=False, timeouts=TIMEOUTS)))
     return Sample(result.wall_time, result.cpu_time, result.steps, result.step_walls,
-                  result.rss_bytes, steal, reference)
+                  result.rss_bytes, steal, reference, result.startup_time, result.shutdown_time)
 
 
 def messages_per_step(scenario: Scenario) -> int:
@@ -169,7 +173,9 @@ def figures(layout: str, scenario: Scenario, samples: list[Sample]) -> Figures:
                    statistics.median(s.rss_bytes for s in samples) / 2 ** 20,
                    messages_per_step(scenario),
                    steal_percent=median_measured(s.steal_percent for s in samples),
-                   core_ratio=statistics.median(s.wall / s.steps / s.core_step for s in samples))
+                   core_ratio=statistics.median(s.wall / s.steps / s.core_step for s in samples),
+                   startup_s=statistics.median(s.startup for s in samples),
+                   shutdown_s=statistics.median(s.shutdown for s in samples))
 
 
 def median_measured(values: Iterable[float]) -> float:
@@ -182,13 +188,15 @@ def table(rows: list[Figures]) -> str:
     """The lockstep figures; per robot and per published message from CPU per step."""
     lines = [f'{"layout":<10}{"robots":>7}{"steps":>7}{"RTF":>9}{"wall ms/step":>14}'
              f'{"CPU ms/step":>13}{"p50 ms":>9}{"p99 ms":>9}{"RSS MB":>9}'
-             f'{"CPU ms/robot":>14}{"CPU us/msg":>12}{"steal %":>9}{"x core":>8}']
+             f'{"CPU ms/robot":>14}{"CPU us/msg":>12}{"steal %":>9}{"x core":>8}'
+             f'{"start s":>9}{"stop s":>8}']
     lines += [f'{r.layout:<10}{r.robots:>7}  failed: {r.failure}' if r.failure
               else f'{r.layout:<10}{r.robots:>7}{r.steps:>7}{r.real_time_factor:>8.2f}x'
               f'{r.wall_ms_per_step:>14.3f}{r.cpu_ms_per_step:>13.3f}{r.wall_ms_p50:>9.3f}'
               f'{r.wall_ms_p99:>9.3f}{r.rss_mb:>9.1f}{r.cpu_ms_per_step / r.robots:>14.3f}'
               f'{1e3 * r.cpu_ms_per_step / r.messages if r.messages else math.nan:>12.1f}'
-              f'{r.steal_percent:>9.1f}{r.core_ratio:>8.2f}' for r in rows]
+              f'{r.steal_percent:>9.1f}{r.core_ratio:>8.2f}{r.startup_s:>9.2f}'
+              f'{r.shutdown_s:>8.2f}' for r in rows]
     return '\n'.join(lines)
 
 

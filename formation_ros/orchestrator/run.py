@@ -132,6 +132,8 @@ class RunResult:
     step_walls: tuple[float, ...] = ()  # [s] lockstep: wall time of each instant after the first
     rss_bytes: int = 0  # resident memory of every process of the run, at its end
     cpu_time: float = 0.0  # [s] CPU of every process of the run from the clock's start
+    startup_time: float = 0.0  # [s] from the call to the start-up barrier's completion
+    shutdown_time: float = 0.0  # [s] from the last instant to every process stopped
 
     @property
     def real_time_factor(self) -> float:
@@ -141,7 +143,8 @@ class RunResult:
         """JSON-ready summary: final poses (exact floats), metrics, timing."""
         return {'scenario': self.scenario.name, 'clock': self.scenario.clock,
                 'steps': self.steps, 'wall_time_s': self.wall_time,
-                'real_time_factor': self.real_time_factor,
+                'real_time_factor': self.real_time_factor, 'startup_s': self.startup_time,
+                'shutdown_s': self.shutdown_time,
                 'final_states': {name: [s.x, s.y, s.yaw, s.v, s.w]
                                  for name, s in self.final_states.items()},
                 'metrics': self.metrics.as_dict()}
@@ -173,6 +176,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     """Run the scenario's node graph to its end. Raises RunFailure or RunInterrupted."""
     if options.layout not in LAYOUTS:
         raise RunSetupError(f'layout: unknown {options.layout!r}; expected one of {LAYOUTS}')
+    called = time.monotonic()
     run_dir = Path(options.run_dir or default_run_dir(scenario))
     bag = Path(options.bag or run_dir / 'bag') if options.record else None
     if bag is not None and bag.exists():
@@ -214,6 +218,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         wall_time, cpu_time = _loop(driver, lambda: process.spin_once(executor, _CHECK_PERIOD),
                                     children, stop, options.progress, scenario,
                                     lambda: cpu_seconds(pids))
+        ended = time.monotonic()
         rss = resident_bytes(pids)
     except RunFailure as failure:
         message = _with_logs(str(failure), failure.nodes, children)
@@ -223,6 +228,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
             _close_this_process(own_nodes, executor, context)
         finally:
             stopped = stop_children(children)
+        all_stopped = time.monotonic()
         stop.restore()
         remove_stale_shared_memory(int(env['ROS_DOMAIN_ID']), started)
         if bag is not None and bag.is_dir():
@@ -234,7 +240,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     times = driver.answered_at
     result = RunResult(scenario, collector.metrics, collector.history, final, steps, wall_time,
                        run_dir, bag, tuple(b - a for a, b in zip(times, times[1:])), rss,
-                       cpu_time)
+                       cpu_time, driver.started - called, all_stopped - ended)
     (run_dir / 'summary.json').write_text(json.dumps(result.summary(), indent=2))
     return result
 
