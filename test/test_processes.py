@@ -7,7 +7,8 @@ import time
 
 import pytest
 
-from formation_ros.orchestrator.processes import Child, Grace, start_child, stop_children
+from formation_ros.orchestrator.processes import (Child, Grace, isolated_environment,
+                                                  start_child, stop_children)
 
 # A child that needs `delay` seconds to stop after SIGINT; `deaf` ignores SIGINT and SIGTERM.
 SLOW_TO_STOP = """
@@ -25,14 +26,18 @@ while True:
 START_TIMEOUT = 20.0  # [s]
 
 
+def wait_for_output(child: Child, text: str) -> None:
+    deadline = time.monotonic() + START_TIMEOUT
+    while text not in child.log_tail():
+        assert child.exit_code() is None and time.monotonic() < deadline, child.log_tail()
+        time.sleep(0.01)
+
+
 def start_ready(name: str, tmp_path: Path, delay: float = 0.0, deaf: bool = False) -> Child:
     """A child started and past the installation of its handlers."""
     code = SLOW_TO_STOP.format(delay=delay, deaf=deaf)
     child = start_child(name, [sys.executable, '-c', code], {}, tmp_path)
-    deadline = time.monotonic() + START_TIMEOUT
-    while 'ready' not in child.log_tail():
-        assert child.exit_code() is None and time.monotonic() < deadline, child.log_tail()
-        time.sleep(0.01)
+    wait_for_output(child, 'ready')
     return child
 
 
@@ -72,3 +77,18 @@ def test_the_waits_of_a_graph_grow_by_the_process() -> None:
     assert Grace().waits(1) == ((signal.SIGINT, 3.0), (signal.SIGTERM, 1.5))
     (_, interrupt), (_, terminate) = Grace().waits(16)
     assert (interrupt, terminate) == pytest.approx((6.0, 4.5))
+
+
+@pytest.mark.ros
+def test_the_runs_fast_dds_profile_is_accepted_as_written(monkeypatch, tmp_path: Path) -> None:
+    # Fast DDS ignores a profile it cannot parse (a misspelt element included), saying so
+    for name in ('FASTDDS_DEFAULT_PROFILES_FILE', 'FASTRTPS_DEFAULT_PROFILES_FILE'):
+        monkeypatch.delenv(name, raising=False)
+    env = isolated_environment(None, False, tmp_path)
+    assert Path(env['FASTRTPS_DEFAULT_PROFILES_FILE']).parent == tmp_path
+    plant = start_child('plant', [str(Path(sys.executable).parent / 'plant')], env, tmp_path)
+    try:
+        wait_for_output(plant, 'waiting for /wheel_torques')
+    finally:
+        stop_children([plant])
+    assert 'XMLPARSER' not in plant.log_path.read_text(), plant.log_tail()
