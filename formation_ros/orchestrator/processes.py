@@ -36,8 +36,8 @@ class Grace:
 # maxInitialPeersRange (default 4): with more processes than that, some pairs never meet. This
 # default profile raises the range; SHM stays the transport between processes of one machine.
 # A graph's processes start over several seconds on 2 cores, after the first ones' initial
-# announcements (5 in 0.5 s by default, then one every 3 s): announcing 20 times, then every
-# second, the node layout's start-up took 6.8-7.5 s instead of 8.4-8.9 (docs/benchmarks.md).
+# announcements (5 in 0.5 s, then one every 3 s): announcing every second, the node layout's
+# start-up took 7.0-7.6 s instead of 8.4-8.9 (docs/benchmarks.md).
 FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -57,10 +57,6 @@ FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
         <builtin>
           <discovery_config>
             <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
-            <initialAnnouncements>
-              <count>20</count>
-              <period><nanosec>100000000</nanosec></period>
-            </initialAnnouncements>
           </discovery_config>
         </builtin>
         <userTransports>
