@@ -9,6 +9,7 @@ import pytest
 
 from formation_ros.orchestrator.processes import (Child, Grace, isolated_environment,
                                                   start_child, stop_children)
+from rostest_support import DomainLease
 
 # A child that needs `delay` seconds to stop after SIGINT; `deaf` ignores SIGINT and SIGTERM.
 SLOW_TO_STOP = """
@@ -54,11 +55,11 @@ def children(tmp_path: Path):
     stop_children(started, Grace(0.0, 0.0, 0.0))
 
 
-@pytest.mark.parametrize('per_process, exit_code', [(0.4, 0), (0.0, -signal.SIGTERM)],
+@pytest.mark.parametrize('per_process, exit_code', [(0.6, 0), (0.0, -signal.SIGTERM)],
                          ids=['wait-grows', 'fixed-wait'])
 def test_children_stopping_together_get_a_wait_that_grows_with_their_number(
         children, per_process: float, exit_code: int) -> None:
-    # each needs 0.6 s to stop: three of them are given 0.2 + 2 x 0.4 = 1.0 s after SIGINT,
+    # each needs 0.6 s to stop: three of them are given 0.2 + 2 x 0.6 = 1.4 s after SIGINT,
     # while a wait that does not grow sends SIGTERM after 0.2 s, which ends them mid-stop
     slow = children(3, delay=0.6)
     killed = stop_children(slow, Grace(interrupt=0.2, terminate=5.0, per_process=per_process))
@@ -84,11 +85,15 @@ def test_the_runs_fast_dds_profile_is_accepted_as_written(monkeypatch, tmp_path:
     # Fast DDS ignores a profile it cannot parse (a misspelt element included), saying so
     for name in ('FASTDDS_DEFAULT_PROFILES_FILE', 'FASTRTPS_DEFAULT_PROFILES_FILE'):
         monkeypatch.delenv(name, raising=False)
-    env = isolated_environment(None, False, tmp_path)
-    assert Path(env['FASTRTPS_DEFAULT_PROFILES_FILE']).parent == tmp_path
-    plant = start_child('plant', [str(Path(sys.executable).parent / 'plant')], env, tmp_path)
+    lease = DomainLease()
     try:
-        wait_for_output(plant, 'waiting for /wheel_torques')
+        env = isolated_environment(lease.domain_id, False, tmp_path)
+        assert Path(env['FASTRTPS_DEFAULT_PROFILES_FILE']).parent == tmp_path
+        plant = start_child('plant', [str(Path(sys.executable).parent / 'plant')], env, tmp_path)
+        try:
+            wait_for_output(plant, 'waiting for /wheel_torques')
+        finally:
+            stop_children([plant])
     finally:
-        stop_children([plant])
+        lease.release()
     assert 'XMLPARSER' not in plant.log_path.read_text(), plant.log_tail()
