@@ -93,8 +93,7 @@ class Isolated:
 
     def formation(self, *args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
         """Run `formation ARGS` to its end (stopped with SIGINT, then SIGKILL, on timeout)."""
-        process = self.start([str(BIN / 'formation'), *args])
-        return finish(process, timeout)
+        return self.formation_while(lambda: None, *args, timeout=timeout)[0]
 
     def formation_while(self, compute: Callable[[], T], *args: str,
                         timeout: float = 300.0) -> tuple[subprocess.CompletedProcess, T]:

@@ -3,13 +3,13 @@
 from pathlib import Path
 import signal
 import sys
-import time
 
 import pytest
 
 from formation_ros.orchestrator.processes import (Child, Grace, isolated_environment,
                                                   start_child, stop_children)
 from rostest_support import DomainLease
+from run_support import wait_for
 
 # A child that needs `delay` seconds to stop after SIGINT; `deaf` ignores SIGINT and SIGTERM.
 SLOW_TO_STOP = """
@@ -28,10 +28,9 @@ START_TIMEOUT = 20.0  # [s]
 
 
 def wait_for_output(child: Child, text: str) -> None:
-    deadline = time.monotonic() + START_TIMEOUT
-    while text not in child.log_tail():
-        assert child.exit_code() is None and time.monotonic() < deadline, child.log_tail()
-        time.sleep(0.01)
+    wait_for(lambda: text in child.log_tail() or child.exit_code() is not None, START_TIMEOUT,
+             f'{text!r} from {child.name}', period=0.01)
+    assert text in child.log_tail(), child.log_tail()
 
 
 def start_ready(name: str, tmp_path: Path, delay: float = 0.0, deaf: bool = False) -> Child:
