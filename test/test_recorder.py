@@ -12,8 +12,10 @@ from rosbags.typesys import get_typestore, Stores
 
 from formation_ros.core.model import TorqueCommand
 from formation_ros.core.team import TeamSimulation
+from formation_ros.nodes import definitions
 from formation_ros.nodes.recorder import RecorderNode
 from formation_ros.orchestrator.scenario import load_scenario
+from formation_ros.params import ParameterError
 from rostest_support import isolated_graph
 from run_support import BIN, finish, Isolated, isolated_environment, stop, summary, wait_for
 
@@ -163,3 +165,21 @@ def test_a_signal_during_the_bags_close_waits_for_the_close(monkeypatch, tmp_pat
             signal.signal(each, handler)
     with Reader(tmp_path / 'bag') as reader:
         assert reader.message_count == 0
+
+
+def test_a_type_without_an_installed_definition_is_refused_before_the_bag_exists(
+        monkeypatch, tmp_path: Path) -> None:
+    # a bag must describe its topics: without visualization_msgs' .msg files it cannot
+    share = definitions.package_share
+    monkeypatch.setattr(definitions, 'package_share', lambda package: (
+        None if package == 'visualization_msgs' else share(package)))
+    definitions.type_definition.cache_clear()
+    try:
+        with isolated_graph(monkeypatch) as graph:
+            with pytest.raises(ParameterError, match='bag: cannot describe MarkerArray in it: '
+                               'visualization_msgs/msg/MarkerArray: the interface package '
+                               'visualization_msgs is not installed'):
+                graph.start(RecorderNode, bag=str(tmp_path / 'bag'), robots=['robot1'])
+    finally:
+        definitions.type_definition.cache_clear()
+    assert not (tmp_path / 'bag').exists()

@@ -5,14 +5,15 @@ from pathlib import Path
 import pytest
 from rclpy.serialization import serialize_message
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
 
 from formation_ros.conversions import command_message, Frames, odometry_message, WheelJoints
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import RobotModel, TorqueCommand
-from formation_ros.nodes.recorder import TYPESTORE
 from formation_ros.report.timing import realtime_timing
 
 MS = 1_000_000  # [ns]
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 START = 1_700_000_000_000 * MS
 
 

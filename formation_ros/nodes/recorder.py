@@ -1,8 +1,9 @@
 """recorder: writes the SPEC topics of a team to a rosbag2 bag (metadata v9 + one MCAP file).
 
 Messages are taken raw and written as the CDR bytes received: no deserialisation. A topic's
-connection is added at its first message, with the QoS its publishers offer, so a bag holds only
-topics that carried data (scan only where a sensor ran). In lockstep the log time is the stamp the
+connection is added at its first message, with the QoS its publishers offer and the type's
+installed definition (nodes/definitions), so a bag holds only topics that carried data (scan only
+where a sensor ran). In lockstep the log time is the stamp the
 message carries (sim time) and a re-sent instant is not written twice; in realtime it is the time
 of receipt. The recorder reports on /formation/recorded the stamp up to which every topic with
 publishers has been written, so that the orchestrator never lets it fall further behind than the
@@ -23,7 +24,6 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.interfaces import QosTime
 from rosbags.rosbag2 import WriterError
 from rosbags.rosbag2.writer import Connection
-from rosbags.typesys import get_typestore, Stores
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, LaserScan
 from visualization_msgs.msg import MarkerArray
@@ -33,6 +33,7 @@ from formation_ros.nodes.bag_writer import BagWriter
 from formation_ros.nodes.common import (declare_common, finish_setup, now_ns, OBSTACLES_TOPIC,
                                         PROGRESS_TOPIC, run_node, scan_qos, set_sim_time,
                                         signals_held, STATE_QOS)
+from formation_ros.nodes.definitions import DefinitionError, type_definition, TypeDefinition
 from formation_ros.params import declare_string, declare_strings, ParameterError
 from formation_ros.wire import encode_clock, stamp_ns
 
@@ -41,7 +42,6 @@ ROBOT_TOPICS = {'odom': Odometry, 'joint_states': JointState, 'wheel_torques': J
                 'formation/state': Odometry, 'formation/target': PoseStamped, 'scan': LaserScan,
                 'formation/nn_weights': JointState}
 OPTIONAL_TOPICS = ('scan', 'formation/nn_weights')  # only where a sensor / an NN runs
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
 def message_type_name(msg_class: type) -> str:
@@ -62,12 +62,25 @@ def bag_qos(profile: QoSProfile) -> Qos:
                profile.avoid_ros_namespace_conventions)
 
 
+def recorded_definitions() -> dict[type, TypeDefinition]:
+    """The definition of every type the recorder may record. Raises ParameterError."""
+    definitions = {}
+    for msg_class in (*ROBOT_TOPICS.values(), MarkerArray, Clock):
+        try:
+            definitions[msg_class] = type_definition(message_type_name(msg_class))
+        except DefinitionError as error:
+            raise ParameterError(f'bag: cannot describe {msg_class.__name__} in it: '
+                                 f'{error}') from None
+    return definitions
+
+
 @dataclass
 class Channel:
     """One recorded topic."""
 
     topic: str
     msg_class: type
+    definition: TypeDefinition
     stamp_offset: int = 4  # where stamp_ns finds the stamp
     connection: Connection | None = None
     latest: int = -1  # stamp of the last message written
@@ -88,6 +101,7 @@ class RecorderNode(Node):
         if not robots or any(not name.strip('/') for name in robots):
             raise ParameterError(f'robots: needs robot namespaces, got {robots}')
         self.writer: BagWriter | None = None
+        self.definitions = recorded_definitions()  # before the bag exists: a failure loses nothing
         try:
             writer = BagWriter(Path(bag))
             writer.open()
@@ -110,7 +124,8 @@ class RecorderNode(Node):
                                      or channel.topic == OBSTACLES_TOPIC])
 
     def subscribe(self, topic: str, msg_class: type) -> None:
-        channel = Channel(topic, msg_class, 8 if msg_class is MarkerArray else 4)
+        channel = Channel(topic, msg_class, self.definitions[msg_class],
+                          8 if msg_class is MarkerArray else 4)
         self.channels.append(channel)
         qos = scan_qos(self.lockstep) if msg_class is LaserScan else STATE_QOS
         intra.create_subscription(self, msg_class, topic,
@@ -128,7 +143,8 @@ class RecorderNode(Node):
             log_time = now_ns(self)
         if channel.connection is None:
             channel.connection = self.writer.add_connection(
-                channel.topic, message_type_name(channel.msg_class), typestore=TYPESTORE,
+                channel.topic, message_type_name(channel.msg_class),
+                msgdef=channel.definition.msgdef, rihs01=channel.definition.rihs01,
                 offered_qos_profiles=self.offered_qos(channel.topic))
         self.writer.write(channel.connection, log_time, data)
         lagging = channel.latest == self.recorded_through

@@ -12,6 +12,7 @@ markers, i.e. no obstacles, at its log time).
 """
 
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 import re
 from typing import Callable, Iterable
@@ -20,6 +21,8 @@ import numpy as np
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.rosbag2.reader import Connection
 from rosbags.serde import SerdeError
+from rosbags.typesys import get_typestore, Stores
+from rosbags.typesys.store import Typestore
 from visualization_msgs.msg import MarkerArray
 
 from formation_ros.conversions import (ns_from_time, obstacles_from_message, robot_state,
@@ -28,7 +31,7 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import Shape
 from formation_ros.core.timing import seconds
 from formation_ros.nodes.common import OBSTACLES_TOPIC
-from formation_ros.nodes.recorder import message_type_name, ROBOT_TOPICS, TYPESTORE
+from formation_ros.nodes.recorder import message_type_name, ROBOT_TOPICS
 from formation_ros.orchestrator.run import SCENARIO_FILE
 from formation_ros.orchestrator.scenario import load_scenario, Scenario, ScenarioError
 
@@ -209,6 +212,12 @@ def _wanted(connections: Iterable[Connection]) -> dict[int, tuple[str, str]]:
     return wanted
 
 
+@lru_cache(maxsize=1)
+def jazzy_typestore() -> Typestore:
+    """The Jazzy typestore of rosbags, which decodes the SPEC topics (built at first use)."""
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
 def _rows(reader: Reader, wanted: dict[int, tuple[str, str]]) -> dict[tuple[str, str], list]:
     """(robot, suffix) -> [(stamp, row), ...]; checks that every listed message was read."""
     rows: dict[tuple[str, str], list] = {key: [] for key in wanted.values()}
@@ -216,8 +225,9 @@ def _rows(reader: Reader, wanted: dict[int, tuple[str, str]]) -> dict[tuple[str,
     connections = [c for c in reader.connections if c.id in wanted]
     if not connections:
         return rows  # (messages() of no connections would be those of all)
+    typestore = jazzy_typestore()
     for connection, log_time, raw in reader.messages(connections=connections):
-        msg = TYPESTORE.deserialize_cdr(raw, connection.msgtype)
+        msg = typestore.deserialize_cdr(raw, connection.msgtype)
         counts[connection.id] += 1
         if wanted[connection.id] == OBSTACLES:
             rows[OBSTACLES].append(_obstacles_row(msg, log_time))
