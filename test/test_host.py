@@ -4,7 +4,10 @@ from pathlib import Path
 
 import pytest
 
-from formation_ros.orchestrator.host import HostedNode, main, read_host_file, write_host_file
+from rclpy.node import Node
+
+from formation_ros.orchestrator.host import (HostedNode, main, node_class, NODE_CLASSES,
+                                             read_host_file, write_host_file)
 
 
 def test_a_host_file_round_trips(tmp_path: Path) -> None:
@@ -31,3 +34,9 @@ def test_a_bad_host_file_is_refused_naming_the_problem(tmp_path: Path, text: str
 def test_the_host_takes_exactly_one_file() -> None:
     with pytest.raises(SystemExit, match='usage'):
         main([])
+
+
+@pytest.mark.parametrize('executable', sorted(NODE_CLASSES))
+def test_each_executable_is_the_node_class_of_its_console_script_module(executable: str) -> None:
+    cls = node_class(executable)
+    assert issubclass(cls, Node) and cls.__module__ == f'formation_ros.nodes.{executable}'

@@ -8,6 +8,7 @@ robot (its plant, controller and obstacle_sensor: what its onboard computer woul
 
 from dataclasses import asdict, dataclass
 from functools import partial
+from importlib import import_module
 import json
 from pathlib import Path
 import sys
@@ -17,16 +18,19 @@ from rclpy.context import Context
 from rclpy.node import Node
 
 from formation_ros.nodes.common import run_nodes
-from formation_ros.nodes.follower import FollowerNode
-from formation_ros.nodes.leader import LeaderNode
-from formation_ros.nodes.obstacle_sensor import ObstacleSensorNode
-from formation_ros.nodes.obstacles import ObstacleWorldNode
-from formation_ros.nodes.plant import PlantNode
-from formation_ros.nodes.recorder import RecorderNode
 
-NODE_CLASSES: dict[str, Callable[..., Node]] = {
-    'plant': PlantNode, 'leader': LeaderNode, 'follower': FollowerNode, 'recorder': RecorderNode,
-    'obstacle_sensor': ObstacleSensorNode, 'obstacles': ObstacleWorldNode}
+# executable -> its node class in formation_ros.nodes, imported when a host makes such a node
+# (a robot's host need not import the recorder's or the world's modules: less start-up CPU)
+NODE_CLASSES = {'plant': 'plant.PlantNode', 'leader': 'leader.LeaderNode',
+                'follower': 'follower.FollowerNode', 'recorder': 'recorder.RecorderNode',
+                'obstacle_sensor': 'obstacle_sensor.ObstacleSensorNode',
+                'obstacles': 'obstacles.ObstacleWorldNode'}
+
+
+def node_class(executable: str) -> Callable[..., Node]:
+    """The node class of an executable of NODE_CLASSES."""
+    module, name = NODE_CLASSES[executable].split('.')
+    return getattr(import_module(f'formation_ros.nodes.{module}'), name)
 
 
 @dataclass(frozen=True)
@@ -39,7 +43,7 @@ class HostedNode:
 
     def factory(self, context: Context | None = None) -> Callable[[], Node]:
         """Makes the node (in `context`, default rclpy's global one)."""
-        return partial(NODE_CLASSES[self.executable], cli_args=self.arguments, context=context)
+        return partial(node_class(self.executable), cli_args=self.arguments, context=context)
 
 
 def host_command(path: Path) -> list[str]:
