@@ -92,6 +92,9 @@ def isolated_environment(domain_id: int | None, network: bool,
     # Publish from the calling thread rather than through Fast DDS' asynchronous writer thread:
     # measured here, ~35 % less CPU per message between processes (see docs/benchmarks.md).
     env.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'SYNCHRONOUS')
+    # One BLAS thread per process: a node's matrices are small, and OpenBLAS' pool of a thread
+    # per core spins while numpy is imported, ~0.1 s of CPU in every process of the run.
+    env.setdefault('OPENBLAS_NUM_THREADS', '1')
     if not network:
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
