@@ -48,6 +48,7 @@ PROGRESS_TOPIC = '/formation/recorded'
 _READY_POLL = 0.02  # [s] steady time between checks of the subscriptions' matches
 _SPIN_TIMEOUT = 0.1  # [s]
 _UNMATCHED_LOG_PERIOD = 2.0  # [s]
+_CODE_GENERATOR = 'rosidl_generator_py.generate_py_impl'  # what that package imports if it can
 EXECUTOR_ENV = 'FORMATION_EXECUTOR'
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -225,6 +226,23 @@ def signals_held() -> Iterator[None]:
             signal.raise_signal(held[0])
 
 
+def import_type_support_without_generator() -> None:
+    """Import rosidl_generator_py, through which messages load their C type support, alone.
+
+    Importing that package also imports the Python code generator (rosidl_parser, lark, empy)
+    when it can: 65-140 ms of CPU in every process, for code that runs only when a package is
+    built (docs/benchmarks.md). Called before a process makes its first node, this makes that
+    one import fail, which the package expects; the generator stays importable afterwards.
+    """
+    if 'rosidl_generator_py' in sys.modules:
+        return
+    sys.modules[_CODE_GENERATOR] = None  # an import of a module set to None fails
+    try:
+        import rosidl_generator_py  # noqa: F401
+    finally:
+        del sys.modules[_CODE_GENERATOR]
+
+
 def skip_collection_at_exit() -> None:
     """Leave every object out of the cyclic collections the interpreter runs as it exits.
 
@@ -250,6 +268,7 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
     """
     spinning = False
     stop = _stop_on_signals(lambda: spinning)
+    import_type_support_without_generator()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
     executor = None

@@ -27,7 +27,7 @@ from formation_ros.core.metrics import (ErrorStats, FollowerMetrics, FormationMe
                                         leader_tracking_error, slot_errors)
 from formation_ros.core.timing import seconds
 from formation_ros.nodes import intra
-from formation_ros.nodes.common import make_executor
+from formation_ros.nodes.common import import_type_support_without_generator, make_executor
 from formation_ros.orchestrator.driver import Driver, RunFailure, Timeouts
 from formation_ros.orchestrator.graph import graph_nodes, node_arguments, NodeSpec, TEAM
 from formation_ros.orchestrator.graph import write_params_file
@@ -189,6 +189,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
               for node in nodes]
     env = isolated_environment(options.domain_id, options.network_discovery, run_dir)
     os.environ.update(env)  # this process hosts the driver (and, composed, every node)
+    import_type_support_without_generator()
     started = time.time()
     collector = ScenarioMetrics(scenario)
     stop = _StopFlag()
