@@ -2,14 +2,14 @@
 
 Messages are taken raw and written as the CDR bytes received: no deserialisation. A topic's
 connection is added at its first message, with the QoS its publishers offer and the type's
-installed definition (nodes/definitions), so a bag holds only topics that carried data (scan only
-where a sensor ran). In lockstep the log time is the stamp the
-message carries (sim time) and a re-sent instant is not written twice; in realtime it is the time
-of receipt. The recorder reports on /formation/recorded the stamp up to which every topic with
-publishers has been written, so that the orchestrator never lets it fall further behind than the
-topics' queues hold; a topic whose first message was lost (sent before its publisher had matched
-the recorder) holds it back until the orchestrator re-sends the first instant. The bag is closed
-on shutdown, whatever ended the run.
+installed definition (nodes/definitions), so a bag holds only topics that carried data (scan
+only where a sensor ran). In lockstep the log time is the stamp the message carries (sim time)
+and a re-sent instant is not written twice; in realtime it is the time of receipt. The recorder
+reports on /formation/recorded the stamp up to which every topic with publishers has been
+written, so that the orchestrator never lets it fall further behind than the topics' queues
+hold; a topic whose first message was lost (sent before its publisher had matched the recorder)
+holds it back until the orchestrator re-sends the first instant. The bag is closed on shutdown,
+whatever ended the run.
 """
 
 from dataclasses import dataclass
