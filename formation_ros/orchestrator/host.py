@@ -19,18 +19,16 @@ from rclpy.node import Node
 
 from formation_ros.nodes.common import run_nodes
 
-# executable -> its node class in formation_ros.nodes, imported when a host makes such a node
-# (a robot's host need not import the recorder's or the world's modules: less start-up CPU)
-NODE_CLASSES = {'plant': 'plant.PlantNode', 'leader': 'leader.LeaderNode',
-                'follower': 'follower.FollowerNode', 'recorder': 'recorder.RecorderNode',
-                'obstacle_sensor': 'obstacle_sensor.ObstacleSensorNode',
-                'obstacles': 'obstacles.ObstacleWorldNode'}
+# executable -> the name of its node class in formation_ros.nodes.<executable>, imported when a
+# host makes such a node (a robot's host need not import the recorder's or the world's modules)
+NODE_CLASSES = {'plant': 'PlantNode', 'leader': 'LeaderNode', 'follower': 'FollowerNode',
+                'recorder': 'RecorderNode', 'obstacle_sensor': 'ObstacleSensorNode',
+                'obstacles': 'ObstacleWorldNode'}
 
 
 def node_class(executable: str) -> Callable[..., Node]:
     """The node class of an executable of NODE_CLASSES."""
-    module, name = NODE_CLASSES[executable].split('.')
-    return getattr(import_module(f'formation_ros.nodes.{module}'), name)
+    return getattr(import_module(f'formation_ros.nodes.{executable}'), NODE_CLASSES[executable])
 
 
 @dataclass(frozen=True)
