@@ -7,14 +7,11 @@ are waited for by spinning until a condition holds or a deadline passes, never b
 """
 
 from contextlib import contextmanager
-import fcntl
-import itertools
 import math
 import os
 from pathlib import Path
 import signal
 import subprocess
-import tempfile
 import threading
 import time
 from typing import Callable, Iterator
@@ -27,44 +24,16 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from formation_ros.nodes.common import STATE_QOS
+from run_support import DomainLease
 
-# Inside 1..200 and away from the other users of this machine's domains: `formation run` derives
-# 1..100 from its pid, test/run_support.py uses 150..229, and 93..99 are taken by hand.
-DOMAIN_IDS = tuple(range(101, 150))
-_domain_counter = itertools.count()
-_LOCK_DIR = Path(tempfile.gettempdir()) / 'formation_ros_test_domains'
+DOMAIN_IDS = tuple(range(101, 150))  # in-process graphs; run_support's are 150..229
 SPIN_STEP = 0.05  # [s] timeout of one spin_once
 STOP_TIMEOUT = 5.0  # [s] SIGINT -> SIGKILL
 
 
-class DomainLease:
-    """A ROS_DOMAIN_ID held for one test.
-
-    Derived from the pid and a per-process counter, then the next one whose lock file no other
-    live process holds (flock, released on exit too). The lock keeps concurrent test sessions on
-    this machine (another engineer running the same tests) out of each other's domains.
-    """
-
-    def __init__(self) -> None:
-        _LOCK_DIR.mkdir(mode=0o777, exist_ok=True)
-        start = os.getpid() * 37 + next(_domain_counter)
-        for offset in range(len(DOMAIN_IDS)):
-            domain = DOMAIN_IDS[(start + offset) % len(DOMAIN_IDS)]
-            fd = os.open(_LOCK_DIR / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                continue
-            self.domain_id, self._fd = domain, fd
-            return
-        pytest.fail(f'every ROS domain in {DOMAIN_IDS[0]}..{DOMAIN_IDS[-1]} is in use')
-
-    def release(self) -> None:
-        if self._fd is not None:
-            fcntl.flock(self._fd, fcntl.LOCK_UN)
-            os.close(self._fd)
-            self._fd = None
+def domain_lease() -> DomainLease:
+    """A lease on one of DOMAIN_IDS."""
+    return DomainLease(DOMAIN_IDS)
 
 
 def ros_environment(domain_id: int) -> dict[str, str]:
@@ -190,7 +159,7 @@ class RosGraph:
 @contextmanager
 def isolated_graph(monkeypatch: pytest.MonkeyPatch) -> Iterator[RosGraph]:
     """A RosGraph in a fresh domain with localhost discovery, always shut down afterwards."""
-    lease = DomainLease()
+    lease = domain_lease()
     try:
         monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         monkeypatch.setenv('ROS_DOMAIN_ID', str(lease.domain_id))

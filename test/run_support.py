@@ -5,6 +5,7 @@ and checked for at teardown, even when the test fails.
 """
 
 from dataclasses import dataclass
+import fcntl
 import itertools
 import json
 import os
@@ -12,6 +13,7 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Callable, Iterator, Sequence, TypeVar
 
@@ -21,12 +23,41 @@ REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / 'config'
 BIN = Path(sys.executable).parent
 _DOMAINS = itertools.count()
+_LOCK_DIR = Path(tempfile.gettempdir()) / 'formation_ros_test_domains'
+# Inside 1..232 and away from the other users of this machine's domains: `formation run` derives
+# 1..100 from its pid, and 93..99 are taken by hand.
+PROCESS_DOMAINS = tuple(range(150, 230))  # tests that start `formation` or node executables
 T = TypeVar('T')
 
 
-def fresh_domain() -> int:
-    """Return a ROS domain id for one test (150..229), distinct within this test session."""
-    return 150 + (os.getpid() + next(_DOMAINS)) % 80
+class DomainLease:
+    """A ROS_DOMAIN_ID held for one test.
+
+    Derived from the pid and a per-process counter, then the next one whose lock file no other
+    live process holds (flock, released on exit too). The lock keeps concurrent test sessions on
+    this machine (another checkout running the same tests) out of each other's domains.
+    """
+
+    def __init__(self, domains: tuple[int, ...] = PROCESS_DOMAINS) -> None:
+        _LOCK_DIR.mkdir(mode=0o777, exist_ok=True)
+        start = os.getpid() * 37 + next(_DOMAINS)
+        for offset in range(len(domains)):
+            domain = domains[(start + offset) % len(domains)]
+            fd = os.open(_LOCK_DIR / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                continue
+            self.domain_id, self._fd = domain, fd
+            return
+        raise AssertionError(f'every ROS domain in {domains[0]}..{domains[-1]} is in use')
+
+    def release(self) -> None:
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
 
 
 def ros_environment(domain: int) -> dict[str, str]:
@@ -157,10 +188,15 @@ def stop(process: subprocess.Popen, grace: float = 5.0) -> tuple[str, str]:
 
 def isolated_environment(tmp_path: Path) -> Iterator[Isolated]:
     """Fixture body: yield an Isolated; at teardown kill and report anything left running."""
-    domain = fresh_domain()
-    yield Isolated(domain, ros_environment(domain), tmp_path)
-    left = kill_domain(domain)
-    assert not left, f'processes left running in ROS domain {domain}: {left}'
+    lease = DomainLease()
+    domain = lease.domain_id
+    try:
+        yield Isolated(domain, ros_environment(domain), tmp_path)
+        left = kill_domain(domain)
+        assert not left, f'processes left running in ROS domain {domain}: {left}'
+    finally:
+        kill_domain(domain)
+        lease.release()
 
 
 def summary(run_dir: Path) -> dict:

@@ -21,7 +21,7 @@ from rclpy.parameter import parameter_value_to_python
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.leader import LeaderNode
 from formation_ros.nodes.plant import PlantNode
-from rostest_support import DomainLease, isolated_graph, NodeProcess
+from rostest_support import domain_lease, isolated_graph, NodeProcess
 
 pytestmark = pytest.mark.ros
 
@@ -56,11 +56,11 @@ def executable(name: str) -> str:
 def processes():
     """Start node processes; each is stopped (SIGINT, then SIGKILL) and checked at teardown."""
     started: list[NodeProcess] = []
-    leases: list[DomainLease] = []
+    leases: list = []
 
     def start(argv: list[str], domain_id: int | None = None) -> NodeProcess:
         if domain_id is None:
-            leases.append(DomainLease())
+            leases.append(domain_lease())
             domain_id = leases[-1].domain_id
         process = NodeProcess(argv, domain_id, cwd=str(ROOT))
         started.append(process)

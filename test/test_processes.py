@@ -8,8 +8,7 @@ import pytest
 
 from formation_ros.orchestrator.processes import (Child, Grace, isolated_environment,
                                                   start_child, stop_children)
-from rostest_support import DomainLease
-from run_support import wait_for
+from run_support import DomainLease, wait_for
 
 # A child that needs `delay` seconds to stop after SIGINT; `deaf` ignores SIGINT and SIGTERM.
 SLOW_TO_STOP = """
