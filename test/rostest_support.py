@@ -9,7 +9,6 @@ are waited for by spinning until a condition holds or a deadline passes, never b
 from contextlib import contextmanager
 import math
 import os
-from pathlib import Path
 import signal
 import subprocess
 import threading

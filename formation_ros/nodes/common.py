@@ -25,6 +25,7 @@ from std_msgs.msg import String
 
 from formation_ros.conversions import Frames, WheelJoints
 from formation_ros.nodes import intra
+from formation_ros.nodes.usage import help_requested, print_help
 from formation_ros.params import (declare_bool, declare_string, ParameterError,
                                   reject_unknown_overrides)
 
@@ -254,9 +255,15 @@ def skip_collection_at_exit() -> None:
     gc.freeze()
 
 
-def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
-    """Initialise rclpy, spin one node, clean up; 2 when a parameter is refused."""
-    return run_nodes([(Path(sys.argv[0]).name, factory)], args)
+def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) -> int:
+    """Initialise rclpy, spin one node, clean up; 2 when a parameter is refused.
+
+    `--help` (before any --ros-args) prints what the node does, its topics and its parameters.
+    """
+    executable = Path(sys.argv[0]).name
+    if help_requested(args):
+        return print_help(executable, factory)
+    return run_nodes([(executable, factory)], args)
 
 
 def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
