@@ -4,7 +4,6 @@ from pathlib import Path
 import re
 
 import pytest
-from rclpy.parameter import Parameter
 
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.leader import LeaderNode
@@ -12,6 +11,7 @@ from formation_ros.nodes.obstacle_sensor import ObstacleSensorNode
 from formation_ros.nodes.obstacles import ObstacleWorldNode
 from formation_ros.nodes.plant import PlantNode
 from formation_ros.nodes.recorder import RecorderNode
+from formation_ros.nodes.usage import example_parameters
 from rostest_support import isolated_graph
 
 DOCS = Path(__file__).resolve().parent.parent / 'docs'
@@ -31,25 +31,17 @@ def context(monkeypatch: pytest.MonkeyPatch):
         yield graph.context
 
 
-def factories(tmp_path: Path) -> dict:
-    obstacles = tmp_path / 'obstacles.yaml'
-    obstacles.write_text('obstacles: [{type: circle, center: [5.0, 5.0], radius: 1.0}]\n')
-    return {
-        'plant': (PlantNode, []),
-        'leader': (LeaderNode, []),
-        'follower': (FollowerNode, [Parameter('leader', value='robot1')]),
-        'obstacle_sensor': (ObstacleSensorNode, []),
-        'obstacles': (ObstacleWorldNode, [Parameter('obstacles_file', value=str(obstacles))]),
-        'recorder': (RecorderNode, [Parameter('bag', value=str(tmp_path / 'bag')),
-                                    Parameter('robots', value=['robot1'])]),
-    }
+NODE_CLASSES = {'plant': PlantNode, 'leader': LeaderNode, 'follower': FollowerNode,
+                'obstacle_sensor': ObstacleSensorNode, 'obstacles': ObstacleWorldNode,
+                'recorder': RecorderNode}
 
 
 @pytest.mark.parametrize('name', ['plant', 'leader', 'follower', 'obstacle_sensor',
                                   'obstacles', 'recorder'])
 def test_every_parameter_is_documented(name: str, context, tmp_path: Path) -> None:
-    cls, overrides = factories(tmp_path)[name]
-    node = cls(context=context, namespace='/robot2', parameter_overrides=overrides)
+    cls = NODE_CLASSES[name]
+    node = cls(context=context, namespace='/robot2',
+               parameter_overrides=example_parameters(cls, tmp_path))
     try:
         declared = {p for p in node._parameters if p not in BUILTIN}
     finally:
