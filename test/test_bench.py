@@ -43,6 +43,29 @@ def test_bench_prints_and_saves_every_layout_and_team_size(iso: Isolated) -> Non
     assert all(row['core_ratio'] is None and row['startup_s'] is None for row in core)
     assert all(heading in result.stdout for heading in ('RTF', 'p99 ms', 'steal %', 'x core',
                                                         'start s', 'stop s'))
+    assert_only_progress(result.stdout, result.stderr)
+
+
+def assert_only_progress(stdout: str, stderr: str) -> None:
+    """The table on stdout, one progress line per row on stderr, and no node's log line."""
+    for text in (stdout, stderr):
+        assert '[INFO]' not in text and 'waiting for' not in text, text
+    assert stderr.splitlines() and all(line.endswith(': done') for line in stderr.splitlines())
+
+
+def test_bench_keeps_the_runs_and_their_logs_in_out(iso: Isolated) -> None:
+    out = iso.tmp / 'runs'
+    result = iso.formation('bench', '--robots', '2', '--repeats', '1', '--duration', '0.2',
+                           '--layouts', 'composed', 'robot', '--out', str(out))
+    assert result.returncode == 0, result.stderr
+    assert_only_progress(result.stdout, result.stderr)
+    runs = sorted(path.name for path in out.iterdir())
+    assert runs == ['wedge_2_composed0', 'wedge_2_robot0']
+    composed = (out / 'wedge_2_composed0' / 'logs' / 'orchestrator.log').read_text()
+    assert '[robot1.plant]: waiting for /robot1/wheel_torques' in composed
+    robot = out / 'wedge_2_robot0' / 'logs'
+    assert '[robot2.follower]: waiting for' in (robot / 'robot2.log').read_text()
+    assert all((out / run / 'summary.json').is_file() for run in runs)
 
 
 def test_bench_realtime_reports_the_timing_of_each_layout(iso: Isolated) -> None:
@@ -58,6 +81,7 @@ def test_bench_realtime_reports_the_timing_of_each_layout(iso: Isolated) -> None
         assert 0 < row['latency_ms_p50'] <= row['latency_ms_p99'] <= row['latency_ms_max']
         assert 0 <= row['steal_percent'] <= 100 and row['core_ms_per_step'] > 0
     assert 'jitter p50/p99/max ms' in result.stdout
+    assert_only_progress(result.stdout, result.stderr)
 
 
 def test_generated_teams_start_in_formation() -> None:

@@ -128,7 +128,7 @@ def test_a_missing_input_fails_the_start_up_naming_the_node(iso: Isolated) -> No
     assert result.returncode == 1
     first_line = result.stderr.splitlines()[0]
     assert '/robot3/follower not ready' in first_line, result.stderr
-    assert 'no publisher yet on /robot3/odom' in result.stderr
+    assert 'still no publisher on /robot3/odom after' in result.stderr
 
 
 def test_a_node_that_dies_fails_the_run_naming_it(iso: Isolated) -> None:

@@ -6,6 +6,7 @@ import sys
 
 import pytest
 
+from formation_ros.nodes.common import Reminder
 from formation_ros.orchestrator.processes import (Child, Grace, isolated_environment,
                                                   start_child, stop_children)
 from run_support import DomainLease, wait_for
@@ -95,3 +96,9 @@ def test_the_runs_fast_dds_profile_is_accepted_as_written(monkeypatch, tmp_path:
     finally:
         lease.release()
     assert 'XMLPARSER' not in plant.log_path.read_text(), plant.log_tail()
+
+
+def test_a_waiting_node_reminds_after_2_4_8_s_and_then_every_60_s() -> None:
+    reminder = Reminder()
+    due = [second for second in range(400) if reminder.due(float(second))]
+    assert due == [2, 4, 8, 16, 32, 64, 124, 184, 244, 304, 364]

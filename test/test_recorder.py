@@ -13,11 +13,14 @@ from rosbags.typesys import get_typestore, Stores
 from formation_ros.core.model import TorqueCommand
 from formation_ros.core.team import TeamSimulation
 from formation_ros.nodes import definitions
-from formation_ros.nodes.recorder import RecorderNode
+from formation_ros.nodes.common import OBSTACLES_TOPIC
+from formation_ros.nodes.recorder import recorded_topics, RecorderNode
+from formation_ros.orchestrator import graph
 from formation_ros.orchestrator.scenario import load_scenario
 from formation_ros.params import ParameterError
 from rostest_support import isolated_graph
-from run_support import BIN, finish, Isolated, isolated_environment, stop, summary, wait_for
+from run_support import (BIN, CONFIG, finish, Isolated, isolated_environment, stop, summary,
+                         wait_for)
 
 pytestmark = pytest.mark.ros
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -183,3 +186,34 @@ def test_a_type_without_an_installed_definition_is_refused_before_the_bag_exists
     finally:
         definitions.type_definition.cache_clear()
     assert not (tmp_path / 'bag').exists()
+
+
+@pytest.mark.parametrize('config, extras', [
+    ('wedge.yaml', set()),
+    ('wedge_nn.yaml', {'formation/nn_weights'}),
+    ('wedge_obstacles.yaml', {'scan'}),
+    ('wedge_nn_obstacles.yaml', {'scan', 'formation/nn_weights'})])
+def test_the_recorder_takes_only_the_topics_the_scenario_publishes(config: str,
+                                                                   extras: set[str]) -> None:
+    scenario = load_scenario(CONFIG / config)
+    topics = graph.recorder_node(scenario, Path('bag')).parameters['topics']
+    robots = [robot.name for robot in scenario.robots]
+    assert robots
+    per_robot = {topic.split('/', 2)[2] for topic in topics if topic.count('/') >= 2
+                 and topic.split('/')[1] in robots}
+    assert per_robot == set(PER_STEP) | extras
+    assert (OBSTACLES_TOPIC in topics) == bool(scenario.obstacles)
+    assert set(topics) <= recorded_topics(robots).keys()
+
+
+def test_the_recorder_waits_for_and_subscribes_to_only_its_topics(monkeypatch,
+                                                                  tmp_path: Path) -> None:
+    with isolated_graph(monkeypatch) as ros:
+        recorder = ros.start(RecorderNode, bag=str(tmp_path / 'bag'), robots=['robot1'],
+                             topics=['/robot1/odom', '/robot1/wheel_torques'])
+        assert [channel.topic for channel in recorder.channels] == ['/robot1/odom',
+                                                                    '/robot1/wheel_torques']
+        with pytest.raises(ParameterError, match=r"topics: \['/robot9/odom'\] are not topics "
+                           r"of the robots \['robot1'\]"):
+            ros.start(RecorderNode, bag=str(tmp_path / 'other'), robots=['robot1'],
+                      topics=['/robot1/odom', '/robot9/odom'])

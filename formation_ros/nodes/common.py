@@ -48,7 +48,8 @@ OBSTACLES_TOPIC = '/formation/obstacles'
 PROGRESS_TOPIC = '/formation/recorded'
 _READY_POLL = 0.02  # [s] steady time between checks of the subscriptions' matches
 _SPIN_TIMEOUT = 0.1  # [s]
-_UNMATCHED_LOG_PERIOD = 2.0  # [s]
+_FIRST_REMINDER = 2.0  # [s] after the 'waiting for' line; each reminder doubles the wait ...
+_LONGEST_REMINDER = 60.0  # [s] ... up to this
 _CODE_GENERATOR = 'rosidl_generator_py.generate_py_impl'  # what that package imports if it can
 EXECUTOR_ENV = 'FORMATION_EXECUTOR'
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -130,6 +131,20 @@ def finish_setup(node: Node, optional: Sequence[str] = ()) -> None:
     node.get_logger().info(f'waiting for {topics}')
 
 
+class Reminder:
+    """When to remind that a node still waits: after 2, 4, 8, ... s, then every 60 s."""
+
+    def __init__(self) -> None:
+        self.next = _FIRST_REMINDER  # [s] of waiting
+
+    def due(self, waited: float) -> bool:
+        """Whether a reminder is due after `waited` seconds; if so, the next one is scheduled."""
+        if waited < self.next:
+            return False
+        self.next += min(self.next, _LONGEST_REMINDER)
+        return True
+
+
 class ReadyAnnouncer:
     """Publishes the node's name on /formation/ready once every subscription has a publisher.
 
@@ -140,6 +155,7 @@ class ReadyAnnouncer:
         self._node = node
         self._optional = set(optional)
         self._since = time.monotonic()
+        self._reminder = Reminder()
         self._publisher = node.create_publisher(String, READY_TOPIC, READY_QOS)
         self._timer = node.create_timer(_READY_POLL, self._check,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -152,9 +168,10 @@ class ReadyAnnouncer:
         unmatched = sorted({sub.topic_name for sub in subscriptions
                             if sub.get_publisher_count() == 0})
         if unmatched:
-            if time.monotonic() - self._since > _UNMATCHED_LOG_PERIOD:
-                self._node.get_logger().info(f'no publisher yet on {", ".join(unmatched)}',
-                                             throttle_duration_sec=_UNMATCHED_LOG_PERIOD)
+            waited = time.monotonic() - self._since
+            if self._reminder.due(waited):
+                self._node.get_logger().info(f'still no publisher on {", ".join(unmatched)} '
+                                             f'after {waited:.0f} s')
         else:
             self._publisher.publish(String(data=self._node.get_fully_qualified_name()))
             self._timer.cancel()

@@ -74,6 +74,20 @@ def recorded_definitions() -> dict[type, TypeDefinition]:
     return definitions
 
 
+def recorded_topics(robots: Sequence[str], only: Sequence[str] = ()) -> dict[str, type]:
+    """Topic -> type of what the recorder takes: `only` of the robots' topics, else all.
+
+    Raises ParameterError naming a topic of `only` that is none of them.
+    """
+    known = {f'/{robot.strip("/")}/{name}': msg_class for robot in robots
+             for name, msg_class in ROBOT_TOPICS.items()}
+    known[OBSTACLES_TOPIC] = MarkerArray
+    unknown = sorted(set(only) - known.keys())
+    if unknown:
+        raise ParameterError(f'topics: {unknown} are not topics of the robots {list(robots)}')
+    return {topic: msg_class for topic, msg_class in known.items() if not only or topic in only}
+
+
 @dataclass
 class Channel:
     """One recorded topic."""
@@ -96,6 +110,9 @@ class RecorderNode(Node):
         bag = declare_string(self, 'bag', '', 'Bag directory to create (refused if it exists).')
         robots = declare_strings(self, 'robots', 'Namespaces of the robots whose topics are '
                                  'recorded (required).')
+        only = declare_strings(self, 'topics', 'The topics to record, fully qualified, each a '
+                               "robot's SPEC topic or /formation/obstacles (default: every one "
+                               'of them).')
         if not bag:
             raise ParameterError('bag: must name the bag directory to create')
         if not robots or any(not name.strip('/') for name in robots):
@@ -109,10 +126,8 @@ class RecorderNode(Node):
             raise ParameterError(f'bag: {error}') from None
         self.writer = writer
         self.channels: list[Channel] = []
-        for robot in robots:
-            for name, msg_class in ROBOT_TOPICS.items():
-                self.subscribe(f'/{robot.strip("/")}/{name}', msg_class)
-        self.subscribe(OBSTACLES_TOPIC, MarkerArray)
+        for topic, msg_class in recorded_topics(robots, only).items():
+            self.subscribe(topic, msg_class)
         if self.lockstep:
             self.subscribe('/clock', Clock)
         self.progress_pub = intra.create_publisher(self, Clock, PROGRESS_TOPIC, STATE_QOS)

@@ -22,14 +22,17 @@ share and timing scale with it).
 """
 
 import argparse
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 import json
 import math
+import os
 from pathlib import Path
 import statistics
+import sys
 import tempfile
 import time
-from typing import Callable, Iterable, TypeVar
+from typing import Callable, Iterable, Iterator, TypeVar
 
 import numpy as np
 
@@ -37,7 +40,7 @@ from formation_ros.core.follower import Slot, target_point
 from formation_ros.core.geometry import RobotState
 from formation_ros.orchestrator.cli import BENCH_LAYOUTS
 from formation_ros.orchestrator.driver import RunFailure, Timeouts
-from formation_ros.orchestrator.run import run_scenario, RunOptions
+from formation_ros.orchestrator.run import run_scenario, RunOptions, RunResult
 from formation_ros.orchestrator.scenario import load_scenario, parse_scenario, Scenario
 from formation_ros.report.timing import realtime_timing
 from formation_ros.resources import config_file
@@ -146,11 +149,37 @@ def core_step(scenario: Scenario) -> float:
     return core.wall / core.steps
 
 
+@contextmanager
+def output_to(log: Path) -> Iterator[None]:
+    """Send what this process prints on stderr (its nodes' log lines) to `log` meanwhile.
+
+    The nodes of the composed layout, and the base station's of the robot layout, log from
+    rcutils straight to file descriptor 2: the descriptor itself is redirected.
+    """
+    log.parent.mkdir(parents=True, exist_ok=True)
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(log, 'ab') as file:
+            os.dup2(file.fileno(), 2)
+            yield
+    finally:
+        sys.stderr.flush()
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def run_logged(scenario: Scenario, layout: str, run_dir: Path) -> RunResult:
+    """run_scenario with this process' log lines in <run_dir>/logs/orchestrator.log."""
+    with output_to(run_dir / 'logs' / 'orchestrator.log'):
+        return run_scenario(scenario, RunOptions(layout=layout, run_dir=run_dir,
+                                                 progress=False, timeouts=TIMEOUTS))
+
+
 def time_graph(scenario: Scenario, layout: str, run_dir: Path) -> Sample:
     """One lockstep run of the node graph (start-up excluded from the wall time)."""
     reference = core_step(scenario)
-    result, steal = with_steal(lambda: run_scenario(scenario, RunOptions(
-        layout=layout, run_dir=run_dir, progress=False, timeouts=TIMEOUTS)))
+    result, steal = with_steal(lambda: run_logged(scenario, layout, run_dir))
     return Sample(result.wall_time, result.cpu_time, result.steps, result.step_walls,
                   result.rss_bytes, steal, reference, result.startup_time, result.shutdown_time)
 
@@ -207,9 +236,8 @@ def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path) -> list
         run_dir = scratch / f'{scenario.name}_{layout}_realtime'
         reference = core_step(scenario)
         try:
-            result, steal = with_steal(lambda: run_scenario(
-                scenario.with_overrides(clock='realtime'), RunOptions(
-                    layout=layout, run_dir=run_dir, progress=False, timeouts=TIMEOUTS)))
+            result, steal = with_steal(lambda: run_logged(
+                scenario.with_overrides(clock='realtime'), layout, run_dir))
         except RunFailure as error:
             rows.append({'layout': layout, 'robots': len(scenario.robots),
                          'failure': first_line(error)})
@@ -220,7 +248,7 @@ def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path) -> list
                      'cpu_percent': 100 * result.cpu_time / result.wall_time,
                      'rss_mb': result.rss_bytes / 2 ** 20, 'steal_percent': steal,
                      'core_ms_per_step': 1e3 * reference, 'failure': ''})
-        print(f'{scenario.name} {layout} realtime: done', flush=True)
+        show_progress(f'{scenario.name} {layout} realtime: done')
     return rows
 
 
@@ -254,8 +282,14 @@ def lockstep_rows(teams: list[Scenario], layouts: list[str], repeats: int,
                                     first_line(error)))
                 continue
             rows.append(figures(layout, scenario, samples))
-            print(f'{scenario.name} {layout}: done', flush=True)
+            show_progress(f'{scenario.name} {layout}: done')
     return rows
+
+
+def show_progress(text: str) -> None:
+    """One progress line on stderr, rewritten in place on a terminal."""
+    end = '\r' if sys.stderr.isatty() else '\n'
+    print(f'\x1b[2K{text}' if end == '\r' else text, end=end, file=sys.stderr, flush=True)
 
 
 def first_line(error: Exception) -> str:
@@ -268,13 +302,24 @@ def without_nan(row: dict) -> dict:
             for key, value in row.items()}
 
 
+@contextmanager
+def run_directories(out: Path | None) -> Iterator[str]:
+    """Where the runs' directories go: `out` (kept), else a temporary directory."""
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix='formation-bench-') as scratch:
+            yield scratch
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    yield str(out)
+
+
 def bench_command(args: argparse.Namespace) -> int:
     """Run the benchmark and print (and optionally save) its table."""
     path = args.scenario or config_file('wedge.yaml')
     base = load_scenario(path).with_overrides(duration=args.duration, clock='lockstep')
     teams = [generated_team(base, n) for n in args.robots] if args.robots else [base]
     layouts = [layout for layout in BENCH_LAYOUTS if layout in args.layouts]
-    with tempfile.TemporaryDirectory(prefix='formation-bench-') as scratch:
+    with run_directories(args.out) as scratch:
         if args.realtime:
             rows = [row for scenario in teams for row in realtime_rows(
                 scenario, [layout for layout in layouts if layout != 'core'], Path(scratch))]

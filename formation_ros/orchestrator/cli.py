@@ -99,6 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help='measure the realtime timing (jitter, latency, missed instants) '
                             'of each layout instead; give --duration 60 for a full run')
     bench.add_argument('--json', type=Path, help='also write the figures as JSON here')
+    bench.add_argument('--out', type=Path, help="keep each run's directory (its summary, "
+                       "bag and every node's log) here (default: a temporary directory)")
     add_report_parser(verbs)
     return parser
 

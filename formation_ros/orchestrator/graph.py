@@ -9,6 +9,8 @@ from formation_ros.core.avoidance import AvoidanceParams
 from formation_ros.core.model import RobotModel
 from formation_ros.core.nn import NNParams
 from formation_ros.core.obstacles import ScanSensor
+from formation_ros.nodes.common import OBSTACLES_TOPIC
+from formation_ros.nodes.recorder import ROBOT_TOPICS
 from formation_ros.orchestrator.scenario import ReferenceSpec, RobotSpec, Scenario
 
 MODEL_FIELDS = tuple(f.name for f in fields(RobotModel))
@@ -109,9 +111,25 @@ def plant_node(scenario: Scenario, robot: RobotSpec, phase: float = 0.0) -> Node
 
 
 def recorder_node(scenario: Scenario, bag: Path) -> NodeSpec:
-    """The recorder of every robot's topics (log time = sim time in lockstep)."""
+    """The recorder of the topics the scenario publishes (log time = sim time in lockstep)."""
     return NodeSpec(TEAM, 'recorder', {**clock_parameters(scenario), 'bag': str(bag),
-                                       'robots': [robot.name for robot in scenario.robots]})
+                                       'robots': [robot.name for robot in scenario.robots],
+                                       'topics': published_topics(scenario)})
+
+
+def published_topics(scenario: Scenario) -> list[str]:
+    """Every SPEC topic the scenario's nodes publish.
+
+    scan only where a lidar runs, formation/nn_weights only of NN controllers,
+    /formation/obstacles only with obstacles.
+    """
+    lidars = {robot.name for robot in scenario.lidar_robots()}
+    topics = []
+    for robot in scenario.robots:
+        topics += [f'/{robot.name}/{name}' for name in ROBOT_TOPICS
+                   if (name != 'scan' or robot.name in lidars)
+                   and (name != 'formation/nn_weights' or robot.mode == 'nn')]
+    return topics + ([OBSTACLES_TOPIC] if scenario.obstacles else [])
 
 
 def sensor_parameters(sensor: ScanSensor, prefix: str = '') -> dict:
