@@ -3,6 +3,7 @@
 # and rounds two ≈50° corners at 0.5 rad/s (radius 2 m). Paper model and Table I gains (the core
 # defaults), computed torque. In the corners robot3's bearing strays by up to 3° (1.6° for robot2).
 # Followers start 0.3 m and 10° off their nominal slots (computed with every yaw = 0).
+# expect: in a 6 s run, from t = 2 s: every follower within 0.01 m and 0.5 deg of its slot
 name: column
 dt: 0.01
 duration: 40.0

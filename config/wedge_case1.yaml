@@ -9,6 +9,7 @@
 # The plants are wedge_nn's (same friction_seed and robot order: the same μ per robot), as are dt,
 # the start in the nominal slots and the 100 N·m limit. Case 1 does not form: the formation drifts
 # apart by tens of centimetres to metres and tens of degrees (test/test_core_nn.py).
+# expect: in a 6 s run, from t = 2 s: a follower more than 0.3 m and 10 deg off its slot
 name: wedge_case1
 dt: 0.005
 duration: 20.0

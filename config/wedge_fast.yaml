@@ -5,6 +5,7 @@
 # wedge.yaml at the thesis' 5 m/s: at t = 2 s (cart at x ≈ 10.5) the leader turns by 90° through
 # an angular acceleration of 0.5 rad/s² (peak yaw rate 0.89 rad/s: max_yaw_rate does not bind).
 # Followers start 0.5-0.54 m and 10-18° off their nominal slots (computed with every yaw = 0).
+# expect: in a 6 s run, from t = 2 s: every follower within 0.01 m and 0.5 deg of its slot
 name: wedge_fast
 dt: 0.01
 duration: 20.0

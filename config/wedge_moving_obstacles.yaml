@@ -11,6 +11,7 @@
 # The leader runs at 1 m/s; at t = 2 s (cart at x ≈ 2.5) it turns by 90° through an angular
 # acceleration of 0.1 rad/s² up to 0.2 rad/s.
 # Followers start 0.5-0.54 m and 10-18° off their nominal slots (computed with every yaw = 0).
+# expect: in a 6 s run, from t = 2 s: every follower within 0.01 m and 0.2 deg of its slot
 name: wedge_moving_obstacles
 dt: 0.01
 duration: 27.0  # the last follower is back in its slot by ~25 s

@@ -21,6 +21,7 @@
 # From wedge_fast's 0.5 m / 10-18° offsets the NN with the Table I gains asks for ~2.5 kN·m per
 # wheel in the first second (it has no M̄ v̇_c feed-forward until it has learnt one); with the
 # 100 N·m limit the second rank (F2, F4) is lost from offsets of ~0.1 m on.
+# expect: in a 6 s run, from t = 2 s: every follower within 0.025 m and 1.2 deg of its slot
 name: wedge_nn
 dt: 0.005
 duration: 20.0

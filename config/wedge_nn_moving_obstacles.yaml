@@ -5,6 +5,7 @@
 # from offsets the Table I gains ask far more torque than the 30 N m limit in the learning
 # transient (docs/theory.md). Measured: no contact (min body clearance 0.31 / 0.37 m), every
 # follower back within 5 mm of its slot by 25.5 s.
+# expect: in a 6 s run, from t = 2 s: every follower within 0.02 m and 0.5 deg of its slot
 name: wedge_nn_moving_obstacles
 dt: 0.01
 duration: 27.0
