@@ -1,0 +1,178 @@
+"""Every code block of README.md and docs/*.md runs in the suite as the docs show it.
+
+Each block is named here by the line it follows and run by a test (its commands verbatim; a
+`formation run` gets at most a `--run-dir` or `--duration` added), or listed with the reason it
+cannot run here. A block that is neither fails test_every_doc_block_is_run_or_listed.
+"""
+
+from pathlib import Path
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from doc_blocks import all_blocks, Block, block_after
+from formation_ros.orchestrator.cli import build_parser
+from formation_ros.orchestrator.scenario import load_scenario
+from run_support import BIN, Isolated, isolated_environment, REPO, stop, summary, wait_for
+
+pytestmark = pytest.mark.ros
+
+README = REPO / 'README.md'
+RUNNING = REPO / 'docs' / 'running.md'
+THEORY = REPO / 'docs' / 'theory.md'
+
+TWO_COMMANDS = block_after(README, '## The two commands')
+VENV_BY_HAND = block_after(RUNNING, '**pip only, no ROS install.**')
+VENV_FOLLOWER = block_after(RUNNING, 'The console scripts `plant`')
+COLCON = block_after(RUNNING, '**colcon, on a ROS 2 Jazzy machine**')
+RUN_USAGE = block_after(RUNNING, '## Scenarios and `formation run`')
+EXPECT_LINES = block_after(RUNNING, 'states what it promises in one comment line')
+CONFIG_RUN = block_after(RUNNING, '`test/test_examples.py` runs every file')
+REPORT_USAGE = block_after(RUNNING, '## Recording and the report')
+MIXED_TEAM = block_after(RUNNING, '## Mixed teams')
+BENCH_USAGE = block_after(RUNNING, '## Benchmark')
+EQUATION = block_after(THEORY, '## The model (eq 6 → eq 10)')
+
+RUN_HERE = {  # block -> the test of this file that runs it
+    TWO_COMMANDS: 'test_make_demo_runs_the_wedge_and_writes_its_report (make demo)',
+    VENV_BY_HAND: 'test_the_install_by_hand_gives_the_console_scripts',
+    VENV_FOLLOWER: 'test_the_install_by_hand_gives_the_console_scripts',
+    RUN_USAGE: 'test_every_option_of_a_usage_block_is_accepted',
+    CONFIG_RUN: 'test_the_documented_config_run_completes',
+    REPORT_USAGE: 'test_every_option_of_a_usage_block_is_accepted',
+    MIXED_TEAM: 'test_the_mixed_team_scenario_runs_with_its_external_plant_started_by_hand',
+    BENCH_USAGE: 'test_every_option_of_a_usage_block_is_accepted',
+}
+ELSEWHERE = {
+    COLCON: 'test_colcon.py runs the colcon recipe line by line',
+    EXPECT_LINES: 'test_examples.py: the `# expect:` lines a config carries (no command)',
+}
+NOT_RUN = {  # command -> why the suite does not run it
+    'make test': 'the whole suite, which this test is part of',
+}
+NOT_COMMANDS = {
+    EQUATION: 'an equation of docs/theory.md',
+}
+
+
+@pytest.fixture
+def iso(tmp_path: Path):
+    yield from isolated_environment(tmp_path)
+
+
+def test_every_doc_block_is_run_or_listed() -> None:
+    known = {**RUN_HERE, **ELSEWHERE, **NOT_COMMANDS}
+    for block in all_blocks():
+        assert block in known, f'{block.where}: a block that no test runs:\n{block.text}'
+    assert len(set(known)) == len(known) == len(all_blocks())
+
+
+def shell(command: str, cwd: Path, env: dict[str, str], timeout: float
+          ) -> subprocess.CompletedProcess:
+    """A command as a user's terminal runs it."""
+    return subprocess.run(['bash', '-c', command], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+
+
+def with_bin(env: dict[str, str]) -> dict[str, str]:
+    """The environment with the venv's console scripts on the PATH, as after activating it."""
+    return {**env, 'PATH': f'{BIN}:{env.get("PATH", "/usr/bin:/bin")}'}
+
+
+def test_make_demo_runs_the_wedge_and_writes_its_report(iso: Isolated) -> None:
+    assert TWO_COMMANDS.commands() == ['make demo', *NOT_RUN]
+    runs = REPO / 'runs'
+    before = set(runs.iterdir()) if runs.exists() else None
+    try:
+        result = shell('make demo', REPO, iso.env, timeout=900)
+        assert result.returncode == 0, result.stdout + result.stderr
+        run_dir = REPO / re.search(r'^run directory: (.+)$', result.stdout, re.M)[1]
+        assert summary(run_dir)['steps'] == 3000
+        assert (run_dir / 'report' / 'metrics.json').exists()
+        assert (run_dir / 'report' / 'trajectories.png').exists()
+    finally:
+        if before is None:
+            shutil.rmtree(runs, ignore_errors=True)
+        else:
+            for made in set(runs.iterdir()) - before:
+                shutil.rmtree(made, ignore_errors=True)
+
+
+def checkout_copy(target: Path) -> Path:
+    """The checkout as a fresh clone has it (no venv, no build output)."""
+    shutil.copytree(REPO, target, ignore=shutil.ignore_patterns(
+        '.venv', '.git', 'build', 'install', 'log', 'runs', '__pycache__', '*.egg-info',
+        '.pytest_cache'))
+    return target
+
+
+def test_the_install_by_hand_gives_the_console_scripts(iso: Isolated) -> None:
+    checkout = checkout_copy(iso.tmp / 'checkout')
+    for command in VENV_BY_HAND.commands():
+        result = shell(command, checkout, iso.env, timeout=900)
+        assert result.returncode == 0, f'{command}:\n{result.stdout}\n{result.stderr}'
+    for name in ('plant', 'leader', 'follower', 'formation'):
+        assert (checkout / '.venv' / 'bin' / name).exists(), name
+    [command] = VENV_FOLLOWER.commands()
+    log = iso.tmp / 'follower.log'
+    with open(log, 'wb') as output:
+        process = subprocess.Popen(['bash', '-c', f'exec {command}'], cwd=checkout, env=iso.env,
+                                   stdin=subprocess.DEVNULL, stdout=output,
+                                   stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        wait_for(lambda: process.poll() is not None or 'waiting for' in log.read_text(), 60.0,
+                 'the follower to start')
+        assert process.poll() is None, log.read_text()
+    finally:
+        stop(process)
+    assert process.returncode == 0, log.read_text()
+    assert 'waiting for /robot2/odom, /robot1/formation/state' in log.read_text()
+
+
+def options(block: Block) -> tuple[str, set[str]]:
+    """The verb of a usage block and the options it shows."""
+    [usage] = block.commands()
+    verb = usage.split()[1]
+    return verb, set(re.findall(r'(?<![\w-])--[a-z][a-z-]*', usage))
+
+
+@pytest.mark.parametrize('block', [RUN_USAGE, REPORT_USAGE, BENCH_USAGE],
+                         ids=lambda block: block.commands()[0].split()[1])
+def test_every_option_of_a_usage_block_is_accepted(block: Block) -> None:
+    verb, shown = options(block)
+    [verbs] = build_parser()._subparsers._group_actions  # `formation VERB --help`'s text
+    accepted = set(re.findall(r'(?<![\w-])--[a-z][a-z-]*', verbs.choices[verb].format_help()))
+    assert shown and shown <= accepted, shown - accepted
+
+
+def test_the_documented_config_run_completes(iso: Isolated) -> None:
+    [command] = CONFIG_RUN.commands()
+    run_dir = iso.tmp / 'run'
+    result = shell(f'{command} --run-dir {run_dir}', REPO, with_bin(iso.env), timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert 'after the transient (t >= 2 s):' in result.stdout
+    assert summary(run_dir)['steps'] == 600
+
+
+def test_the_mixed_team_scenario_runs_with_its_external_plant_started_by_hand(
+        iso: Isolated) -> None:
+    assert MIXED_TEAM.language == 'yaml'
+    path = iso.tmp / 'mixed_team.yaml'
+    path.write_text(MIXED_TEAM.text + '\n')
+    scenario = load_scenario(path)
+    assert [robot.plant for robot in scenario.robots] == ['sim', 'external']
+    assert scenario.clock == 'realtime'
+    # the robot's driver: the package's plant, in realtime, near robot2's slot
+    driver = iso.start([str(BIN / 'plant'), '--ros-args', '-r', '__ns:=/robot2',
+                        '-p', 'initial_pose:=[-1.45, 1.732, 0.0]'])
+    try:
+        run_dir = iso.tmp / 'run'
+        result = iso.formation('run', str(path), '--duration', '3', '--run-dir', str(run_dir),
+                               '--quiet')
+        assert result.returncode == 0, result.stdout + result.stderr
+    finally:
+        stop(driver)
+    followers = summary(run_dir)['metrics']['followers']
+    assert followers['robot2']['separation_m']['samples'] > 0
