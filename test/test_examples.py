@@ -17,9 +17,12 @@ from pathlib import Path
 import re
 
 import pytest
+import yaml
 
+from doc_blocks import block_after
+from formation_ros.orchestrator.graph import graph_nodes
 from formation_ros.orchestrator.scenario import load_scenario
-from run_support import CONFIG, Isolated, isolated_environment, summary
+from run_support import CONFIG, Isolated, isolated_environment, REPO, summary
 
 pytestmark = pytest.mark.ros
 
@@ -107,6 +110,21 @@ def test_the_shipped_configs_are_all_here() -> None:
     assert {'column.yaml', 'wedge.yaml'} <= {path.name for path in CONFIGS}
     for path in CONFIGS:
         promise(path)
+
+
+def test_the_documented_expect_lines_are_the_format_read_here() -> None:
+    block = block_after(REPO / 'docs' / 'running.md', 'what it promises in one comment line')
+    lines = block.text.splitlines()
+    assert len(lines) == 2 and all(EXPECT.fullmatch(line) for line in lines), block.text
+
+
+def test_a_waypoint_leader_gets_its_points_as_x_y_pairs(tmp_path: Path) -> None:
+    path = CONFIG / 'column.yaml'
+    [leader] = [node for node in graph_nodes(load_scenario(path), tmp_path)
+                if node.executable == 'leader']
+    points = yaml.safe_load(path.read_text())['robots'][0]['reference']['points']
+    assert leader.parameters['reference.waypoints'] == [c for point in points for c in point]
+    assert leader.parameters['reference.turn_rate'] == 0.5
 
 
 @pytest.mark.parametrize('path', CONFIGS, ids=[path.stem for path in CONFIGS])
