@@ -15,11 +15,13 @@ rates).
 from dataclasses import dataclass
 from pathlib import Path
 import re
+import textwrap
 
 import pytest
 import yaml
 
 from doc_blocks import block_after
+from formation_ros.orchestrator import scenario as scenario_format
 from formation_ros.orchestrator.graph import graph_nodes
 from formation_ros.orchestrator.scenario import load_scenario
 from run_support import CONFIG, Isolated, isolated_environment, REPO, summary
@@ -136,3 +138,18 @@ def test_a_config_runs_with_one_process_per_node_and_keeps_its_promise(iso: Isol
     path = CONFIG / NODE_LAYOUT_CONFIG
     assert_kept(promise(path), run_config(iso, path, 'node')['metrics'])
     assert len(list((iso.tmp / 'run' / 'logs').glob('*.log'))) > 1
+
+
+def test_the_scenario_formats_example_runs_composed(iso: Isolated) -> None:
+    # the example at the top of orchestrator/scenario.py, where docs/running.md points
+    example = textwrap.dedent(scenario_format.__doc__.split('\n\n')[1])
+    assert example.startswith('name: wedge'), example
+    path = iso.tmp / 'format_example.yaml'
+    path.write_text(example)
+    scenario = load_scenario(path)
+    run_dir = iso.tmp / 'run'
+    result, core = iso.formation_while(
+        lambda: core_final_states(path, scenario.duration), 'run', str(path), '--composed',
+        '--run-dir', str(run_dir), '--quiet')
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert summary(run_dir)['final_states'] == core
