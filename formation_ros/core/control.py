@@ -21,6 +21,51 @@ CONTROL_MODES = ('computed_torque', 'kinematic', 'nn', 'case1')
 
 
 @dataclass(frozen=True)
+class RestBand:
+    """When a robot holds still: an addition to the thesis, whose laws have no rest state.
+
+    A leader holds once its cart is at rest (v_r = ω_r = v̇_r = ω̇_r = 0 exactly) and |e_1| of
+    eq 49 is within `position`. A follower holds once its leader, having moved since the start,
+    has its speeds and accelerations (eq 39 from its torque) all within the speed and
+    acceleration bands, and its own front point is within `position` of the slot (|(e_1, e_2)|
+    of eq 21). Holding, a robot commands v_c = ω_c = 0 with v̇_c = ω̇_c = 0 through its torque
+    law, i.e. it brakes to rest and stays; it resumes the law as soon as a condition fails (its
+    leader or cart moves again).
+    """
+
+    position: float = 0.01  # [m]
+    speed: float = 1e-3  # [m/s] and [rad/s], the leader's v_i, ω_i
+    acceleration: float = 1e-2  # [m/s²] and [rad/s²], the leader's v̇_i, ω̇_i
+
+    def leader_holds(self, v_r: float, w_r: float, v_r_dot: float, w_r_dot: float,
+                     e1: float) -> bool:
+        """Whether a formation leader whose cart is as given holds still."""
+        return (v_r == 0.0 and w_r == 0.0 and v_r_dot == 0.0 and w_r_dot == 0.0
+                and abs(e1) <= self.position)
+
+
+class FollowerRest:
+    """A follower's hold decision (RestBand) and its memory: whether its leader has moved."""
+
+    def __init__(self, band: RestBand = RestBand()) -> None:
+        self.band = band
+        self.leader_moved = False  # a team at rest before its first move holds nothing
+
+    def fresh(self) -> 'FollowerRest':
+        """The same band, before the leader's first move."""
+        return FollowerRest(self.band)
+
+    def holds(self, v_i: float, w_i: float, v_i_dot: float, w_i_dot: float, e1: float,
+              e2: float) -> bool:
+        """Whether the follower holds still at this instant (updates the memory)."""
+        still = max(abs(v_i), abs(w_i)) <= self.band.speed
+        self.leader_moved = self.leader_moved or not still
+        return (self.leader_moved and still
+                and max(abs(v_i_dot), abs(w_i_dot)) <= self.band.acceleration
+                and math.hypot(e1, e2) <= self.band.position)
+
+
+@dataclass(frozen=True)
 class Demand:
     """What a kinematic controller hands its torque law at one sampling instant."""
 

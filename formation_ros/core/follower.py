@@ -6,11 +6,11 @@ v̇_jc carries the leader's acceleration, obtained from the leader's torque thro
 (eqs 39-40). v̇_jc is analytic: the chain rule through eq 26-28 with ė from eq 25.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 from typing import TYPE_CHECKING
 
-from formation_ros.core.control import Demand, TorqueLaw
+from formation_ros.core.control import Demand, FollowerRest, TorqueLaw
 from formation_ros.core.geometry import RobotState, wrap_angle
 from formation_ros.core.model import Command, RobotModel, TorqueCommand
 
@@ -157,7 +157,9 @@ class FollowerController:
     `leader_model` is what the follower knows of its leader's dynamics (Assumption 2).
     `avoidance` (core.avoidance.Avoidance) holds the avoidance law and its state between
     instants; None (the default) is the obstacle-free controller, unchanged to the bit.
-    During avoidance `error` is e_jo of eq 62 (eq 21 at the moved set point).
+    During avoidance `error` is e_jo of eq 62 (eq 21 at the moved set point). Without it, once
+    the leader has come to rest and the slot is reached the follower holds still (`rest`,
+    control.FollowerRest: state between instants, like `avoidance`).
     """
 
     model: RobotModel
@@ -166,6 +168,7 @@ class FollowerController:
     slot: Slot
     law: TorqueLaw
     avoidance: 'Avoidance | None' = None
+    rest: FollowerRest | None = field(default_factory=FollowerRest)  # None: thesis law
 
     def leader_acceleration(self, leader: RobotState,
                             torque: TorqueCommand | None) -> tuple[float, float]:
@@ -211,11 +214,15 @@ class FollowerController:
         if set_point is None or not set_point.law_active:
             e = formation_error(separation, bearing, self.slot,
                                 wrap_angle(leader.yaw - own.yaw))
-            v_c, w_c = velocity_command(e, self.slot, leader.v, leader.w, self.gains, d_j)
             e_dot = formation_error_rate(e, self.slot, leader.v, leader.w, own.v, own.w, d_j)
             v_i_dot, w_i_dot = self.leader_acceleration(leader, leader_torque)
-            v_c_dot, w_c_dot = velocity_command_rate(e, e_dot, self.slot, leader.v, leader.w,
-                                                     v_i_dot, w_i_dot, self.gains, d_j)
+            if self.rest is not None and self.rest.holds(
+                    leader.v, leader.w, v_i_dot, w_i_dot, e[0], e[1]):
+                v_c = w_c = v_c_dot = w_c_dot = 0.0
+            else:
+                v_c, w_c = velocity_command(e, self.slot, leader.v, leader.w, self.gains, d_j)
+                v_c_dot, w_c_dot = velocity_command_rate(
+                    e, e_dot, self.slot, leader.v, leader.w, v_i_dot, w_i_dot, self.gains, d_j)
             target = target_point(leader, self.slot)
             desired = (self.slot.separation, self.slot.bearing)
         else:

@@ -8,7 +8,7 @@ Erratum: eq 50 is the rear-axle error dynamics; for the front point of eq 15 ė_
 from dataclasses import dataclass
 import math
 
-from formation_ros.core.control import Demand, TorqueLaw
+from formation_ros.core.control import Demand, RestBand, TorqueLaw
 from formation_ros.core.geometry import RobotState, to_body_frame, wrap_angle
 from formation_ros.core.model import Command, RobotModel
 from formation_ros.core.trajectory import ReferenceSample, ReferenceTrajectory
@@ -79,21 +79,29 @@ class LeaderOutput:
 
 @dataclass(frozen=True)
 class LeaderController:
-    """Eqs 49-52 around a torque law (computed torque, or perfect velocity tracking)."""
+    """Eqs 49-52 around a torque law (computed torque, or perfect velocity tracking).
+
+    Once the cart is at rest and e_1 within `rest.position` it holds still (control.RestBand).
+    """
 
     model: RobotModel
     gains: LeaderGains
     trajectory: ReferenceTrajectory
     law: TorqueLaw
+    rest: RestBand | None = RestBand()  # None: the thesis law alone
 
     def update(self, t: float, state: RobotState) -> LeaderOutput:
         """Control for the sampling instant t [s] from the measured state."""
         ref = self.trajectory.sample(t)
         d = self.model.front_offset
         e = tracking_error(ref, state.front_point(d), state.yaw)
-        v_c, w_c = velocity_command(ref, e, self.gains)
-        e_dot = tracking_error_rate(ref, e, state.v, state.w, d)
-        v_c_dot, w_c_dot = velocity_command_rate(ref, e, e_dot, self.gains)
+        if self.rest is not None and self.rest.leader_holds(ref.v, ref.w, ref.v_dot, ref.w_dot,
+                                                            e[0]):
+            v_c = w_c = v_c_dot = w_c_dot = 0.0
+        else:
+            v_c, w_c = velocity_command(ref, e, self.gains)
+            e_dot = tracking_error_rate(ref, e, state.v, state.w, d)
+            v_c_dot, w_c_dot = velocity_command_rate(ref, e, e_dot, self.gains)
         features = ((state.v, state.w, v_c, w_c, v_c_dot, w_c_dot)  # P2 eq 48: v_i, v_ic, v̇_ic
                     if self.law.needs_features else ())
         command = self.law.command(Demand(v_c, w_c, v_c_dot, w_c_dot, state.v, state.w,

@@ -78,11 +78,11 @@ def torque_of(output: Output) -> TorqueCommand | None:
 
 
 def _fresh(member: TeamMember) -> TeamMember:
-    """The member with its follower avoidance state at rest (each simulation owns its own)."""
-    avoidance = getattr(member.controller, 'avoidance', None)
-    if avoidance is None:
-        return member
-    return replace(member, controller=replace(member.controller, avoidance=avoidance.fresh()))
+    """The member with its follower avoidance and rest state new (each simulation owns its own)."""
+    states = {name: getattr(member.controller, name, None) for name in ('avoidance', 'rest')}
+    fresh = {name: state.fresh() for name, state in states.items()
+             if state is not None and hasattr(state, 'fresh')}
+    return replace(member, controller=replace(member.controller, **fresh)) if fresh else member
 
 
 class TeamSimulation:

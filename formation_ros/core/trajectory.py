@@ -103,9 +103,44 @@ class ReferenceTrajectory:
                                seg.w0 + seg.alpha * tau, seg.accel, seg.alpha)
 
 
-def straight_line(start: tuple[float, float, float], speed: float) -> ReferenceTrajectory:
-    """Constant speed along the start heading."""
-    return ReferenceTrajectory(start, [Segment(math.inf, speed, 0.0)])
+SpeedProfile = Sequence[tuple[float, float]]  # knots (t [s], v [m/s]) of a piecewise-linear v(t)
+
+
+def check_speed_profile(profile: SpeedProfile) -> None:
+    """Refuse a profile whose knots are not finite, from t = 0, in increasing t, with v >= 0."""
+    if not profile:
+        raise ValueError('speed: a speed profile needs at least one [t, v] knot')
+    for index, knot in enumerate(profile):
+        if len(knot) != 2 or not all(math.isfinite(value) for value in knot):
+            raise ValueError(f'speed[{index}]: must be a finite [t, v], got {knot}')
+        if knot[1] < 0.0:
+            raise ValueError(f'speed[{index}]: v must be >= 0, got {knot[1]}')
+    if profile[0][0] != 0.0:
+        raise ValueError(f'speed[0]: the profile starts at t = 0, got t = {profile[0][0]}')
+    for index in range(1, len(profile)):
+        if not profile[index][0] > profile[index - 1][0]:
+            raise ValueError(f'speed[{index}]: times must increase, got {profile[index][0]} '
+                             f'after {profile[index - 1][0]}')
+
+
+def profile_segments(profile: SpeedProfile) -> list[Segment]:
+    """Constant accelerations between the knots, then the last knot's speed for ever."""
+    check_speed_profile(profile)
+    segments = [Segment(t1 - t0, v0, 0.0, accel=(v1 - v0) / (t1 - t0))
+                for (t0, v0), (t1, v1) in zip(profile[:-1], profile[1:])]
+    return segments + [Segment(math.inf, float(profile[-1][1]), 0.0)]
+
+
+def straight_line(start: tuple[float, float, float],
+                  speed: float | SpeedProfile) -> ReferenceTrajectory:
+    """Along the start heading at a constant speed, or at v(t) of a speed profile.
+
+    A profile's v(t) is piecewise linear through its knots (t, v), t from 0 increasing, v >= 0
+    (the cart may stop and start again), and holds the last knot's v after it.
+    """
+    if isinstance(speed, (int, float)):
+        return ReferenceTrajectory(start, [Segment(math.inf, speed, 0.0)])
+    return ReferenceTrajectory(start, profile_segments(speed))
 
 
 def constant_turn(start: tuple[float, float, float], speed: float,
@@ -143,17 +178,33 @@ def acceleration_turn(start: tuple[float, float, float], speed: float, turn_star
     return ReferenceTrajectory(start, segments)
 
 
+def _stop_segments(length: float, speed: float, deceleration: float) -> list[Segment]:
+    """The path's last `length` m: cruise, then brake at `deceleration` to rest at its end."""
+    braking = 0.5 * speed * speed / deceleration
+    if braking > length + 1e-9:
+        raise ValueError(f'stop_deceleration: stopping from {speed:.3g} m/s at {deceleration:.3g} '
+                         f'm/s^2 needs {braking:.3g} m, the last leg leaves {length:.3g} m '
+                         'after its arc')
+    return [Segment(max(length - braking, 0.0) / speed, speed, 0.0),
+            Segment(speed / deceleration, speed, 0.0, accel=-deceleration),
+            Segment(math.inf, 0.0, 0.0)]
+
+
 def waypoint_polyline(points: Sequence[tuple[float, float]], speed: float,
-                      turn_rate: float) -> ReferenceTrajectory:
+                      turn_rate: float, stop_deceleration: float = 0.0) -> ReferenceTrajectory:
     """Straight legs through the waypoints joined by arcs of radius speed / turn_rate.
 
-    The cart starts at the first point heading to the second and continues straight after the last.
-    Raises ValueError naming the waypoint when a corner's arc does not fit between its legs.
+    The cart starts at the first point heading to the second. It continues straight after the
+    last point, or with `stop_deceleration` > 0 [m/s²] it brakes at that rate on the last leg to
+    rest on the last point and stays there. Raises ValueError naming the waypoint when a corner's
+    arc does not fit between its legs.
     """
     if len(points) < 2:
         raise ValueError('waypoints: need at least two points')
     if speed <= 0.0 or turn_rate <= 0.0:
         raise ValueError('waypoints: speed and turn rate must be > 0')
+    if not (math.isfinite(stop_deceleration) and stop_deceleration >= 0.0):
+        raise ValueError(f'stop_deceleration: must be >= 0, got {stop_deceleration}')
     legs = [(b[0] - a[0], b[1] - a[1]) for a, b in zip(points[:-1], points[1:])]
     lengths = [math.hypot(dx, dy) for dx, dy in legs]
     for index, length in enumerate(lengths):
@@ -180,20 +231,31 @@ def waypoint_polyline(points: Sequence[tuple[float, float]], speed: float,
     if lengths[-1] < tangents[-2] - 1e-9:
         raise ValueError(f'waypoints[{len(points) - 1}]: the last leg is shorter than the arc '
                          f'before it needs ({tangents[-2]:.3g} m)')
-    segments.append(Segment(math.inf, speed, 0.0))
+    if stop_deceleration > 0.0:
+        segments += _stop_segments(lengths[-1] - tangents[-2], speed, stop_deceleration)
+    else:
+        segments.append(Segment(math.inf, speed, 0.0))
     return ReferenceTrajectory((points[0][0], points[0][1], headings[0]), segments)
 
 
 REFERENCE_TYPES = ('line', 'turn', 'accel_turn', 'waypoints')
 
 
-def reference_trajectory(kind: str, start: tuple[float, float, float], speed: float,
-                         yaw_rate: float = 0.2, turn_start: float = 2.0,
-                         turn_angle: float = math.pi / 2, angular_acceleration: float = 0.1,
-                         max_yaw_rate: float = 0.2,
+def reference_trajectory(kind: str, start: tuple[float, float, float],
+                         speed: float | SpeedProfile, yaw_rate: float = 0.2,
+                         turn_start: float = 2.0, turn_angle: float = math.pi / 2,
+                         angular_acceleration: float = 0.1, max_yaw_rate: float = 0.2,
                          waypoints: Sequence[tuple[float, float]] = (),
-                         turn_rate: float = 0.5) -> ReferenceTrajectory:
-    """Build a reference of one of REFERENCE_TYPES (waypoints ignore `start`)."""
+                         turn_rate: float = 0.5,
+                         stop_deceleration: float = 0.0) -> ReferenceTrajectory:
+    """Build a reference of one of REFERENCE_TYPES (waypoints ignore `start`).
+
+    `speed` is a number > 0, or for a line a speed profile: knots (t, v) of v(t).
+    """
+    if not isinstance(speed, (int, float)):
+        if kind != 'line':
+            raise ValueError(f'speed: a speed profile is for a line only, not {kind!r}')
+        return straight_line(start, speed)
     if not (math.isfinite(speed) and speed > 0.0):
         raise ValueError(f'speed: must be > 0 (Assumption 12), got {speed}')
     if kind == 'line':
@@ -204,5 +266,5 @@ def reference_trajectory(kind: str, start: tuple[float, float, float], speed: fl
         return acceleration_turn(start, speed, turn_start, turn_angle, angular_acceleration,
                                  max_yaw_rate)
     if kind == 'waypoints':
-        return waypoint_polyline(waypoints, speed, turn_rate)
+        return waypoint_polyline(waypoints, speed, turn_rate, stop_deceleration)
     raise ValueError(f'type: unknown reference {kind!r}; expected one of {REFERENCE_TYPES}')

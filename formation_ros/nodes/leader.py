@@ -54,10 +54,18 @@ class LeaderNode(ControllerNode):
         if len(points) % 2:
             raise ParameterError(
                 f'reference.waypoints: needs x, y pairs, got {len(points)} values')
+        speed = number('speed', 1.0, 'Cart speed v_r [m/s] (> 0, Assumption 12).')
+        profile = declare_floats(self, 'reference.speed_profile', (),
+                                 'line: speed profile, flat list t0, v0, t1, v1, ... [s, m/s] '
+                                 'of a piecewise-linear v_r(t); empty: the constant '
+                                 'reference.speed.')
+        if len(profile) % 2:
+            raise ParameterError(
+                f'reference.speed_profile: needs t, v pairs, got {len(profile)} values')
         return {
             'kind': declare_string(self, 'reference.type', 'line', 'Reference trajectory.',
                                    REFERENCE_TYPES),
-            'speed': number('speed', 1.0, 'Cart speed v_r [m/s] (> 0, Assumption 12).'),
+            'speed': list(zip(profile[0::2], profile[1::2])) or speed,
             'yaw_rate': number('yaw_rate', 0.2, 'turn: cart yaw rate [rad/s].'),
             'turn_start': number('turn_start', 2.0, 'accel_turn: time the turn starts [s].'),
             'turn_angle': number('turn_angle', math.pi / 2,
@@ -67,6 +75,9 @@ class LeaderNode(ControllerNode):
             'max_yaw_rate': number('max_yaw_rate', 0.2, 'accel_turn: peak yaw rate [rad/s].'),
             'waypoints': list(zip(points[0::2], points[1::2])),
             'turn_rate': number('turn_rate', 0.5, 'waypoints: yaw rate on corner arcs [rad/s].'),
+            'stop_deceleration': number('stop_deceleration', 0.0,
+                                        'waypoints: braking on the last leg to rest on the last '
+                                        'point [m/s^2]; 0: straight on past it.'),
         }
 
     def controller_for(self, stamp: int, state: RobotState) -> LeaderController:

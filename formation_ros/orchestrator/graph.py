@@ -66,6 +66,8 @@ def reference_parameters(reference: ReferenceSpec, start: tuple[float, float, fl
     for key, value in reference.params.items():
         if key == 'points':
             values['waypoints'] = [float(c) for point in value for c in point]
+        elif key == 'speed' and isinstance(value, tuple):  # a speed profile ((t, v), ...)
+            values['speed_profile'] = [float(c) for knot in value for c in knot]
         else:
             values[key] = float(value)
     return {f'reference.{key}': value for key, value in values.items()}

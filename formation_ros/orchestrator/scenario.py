@@ -48,7 +48,11 @@ Reference types and their (required) parameters, speed [m/s] > 0 in all:
     turn        speed, yaw_rate [rad/s]
     accel_turn  speed, turn_start [s], turn_angle_deg, angular_acceleration [rad/s²] > 0,
                 max_yaw_rate [rad/s] > 0
-    waypoints   speed, points [[x, y], ...], turn_rate [rad/s] > 0
+    waypoints   speed, points [[x, y], ...], turn_rate [rad/s] > 0; optional
+                stop_deceleration [m/s²] > 0: brake on the last leg to rest on the last point
+
+A line's speed may instead be a speed profile [[t, v], ...]: v(t) [m/s] >= 0 piecewise linear
+through the knots, t [s] from 0 increasing, the last v held after the last t (0: the cart stops).
 
 line, turn and accel_turn take an optional `start: {x, y, yaw_deg}` for the cart, by default the
 leader's initial front point and heading; a waypoint path starts at points[0] heading to points[1].
@@ -111,6 +115,7 @@ _REFERENCE_PARAMS = {
                    'max_yaw_rate'),
     'waypoints': ('speed', 'points', 'turn_rate'),
 }
+_OPTIONAL_REFERENCE_PARAMS = {'waypoints': ('stop_deceleration',)}
 _NAME = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
 _BARE_EXPONENT = re.compile(r'[-+]?\d+(\.\d*)?[eE][-+]?\d+')
 _CORE_PREFIXES = {'gains.': '', 'nn.': '', 'disturbance_': '',
@@ -156,7 +161,8 @@ _POSITIVE = _Range(0.0, open_low=True)
 _NON_NEGATIVE = _Range(0.0)
 _PARAM_RANGES = {'speed': _POSITIVE, 'yaw_rate': _ANY, 'turn_start': _NON_NEGATIVE,
                  'turn_angle_deg': _ANY, 'angular_acceleration': _POSITIVE,
-                 'max_yaw_rate': _POSITIVE, 'turn_rate': _POSITIVE}
+                 'max_yaw_rate': _POSITIVE, 'turn_rate': _POSITIVE,
+                 'stop_deceleration': _POSITIVE}
 
 
 def _describe(value: object) -> str:
@@ -371,6 +377,9 @@ def _reference_param(key: str, value: object, path: str) -> tuple[str, object]:
         pairs = (_numbers(item, f'{path}[{index}]', 2)
                  for index, item in enumerate(_list(value, path)))
         return 'waypoints', tuple(pairs)
+    if key == 'speed' and isinstance(value, (list, tuple)):  # a speed profile [[t, v], ...]
+        return key, tuple(_numbers(item, f'{path}[{index}]', 2)
+                          for index, item in enumerate(value))
     number = _number(value, path, _PARAM_RANGES[key])
     if key.endswith('_deg'):
         return key.removesuffix('_deg'), math.radians(number)
@@ -382,9 +391,12 @@ def _reference(value: object, path: str) -> ReferenceSpec:
     _require(data, path, ('type',))
     kind = _choice(data['type'], f'{path}.type', REFERENCE_TYPES)
     names = _REFERENCE_PARAMS[kind]
-    _known(data, path, ('type', *names) if kind == 'waypoints' else ('type', *names, 'start'))
+    optional = _OPTIONAL_REFERENCE_PARAMS.get(kind, ())
+    _known(data, path, ('type', *names, *optional) if kind == 'waypoints'
+           else ('type', *names, 'start'))
     _require(data, path, names)
-    params = dict(_reference_param(key, data[key], _join(path, key)) for key in names)
+    params = dict(_reference_param(key, data[key], _join(path, key))
+                  for key in (*names, *optional) if key in data)
     start = _pose(data['start'], f'{path}.start') if 'start' in data else None
     spec = ReferenceSpec(kind, params, start)
     trajectory = _built(lambda: spec.build(start or (0.0, 0.0, 0.0)), path)
