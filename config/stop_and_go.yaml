@@ -1,12 +1,12 @@
 # A wedge that stops and goes: the leader's cart runs a speed profile along a line, 0 -> 1 m/s in
-# 2 s, cruises, brakes to rest at 13 s, waits, starts again at 20 s and stops for good at 33 s
-# (accelerations 0.5 and -1/3 m/s^2). The followers, 2 m behind at ±135°, start 0.3-0.4 m and
+# 2 s, cruises, brakes to rest at 8 s, waits, starts again at 12 s and stops for good at 23 s
+# (accelerations ±0.5 m/s^2). The followers, 2 m behind at ±135°, start 0.3-0.4 m and
 # 10-12° off their nominal slots (computed with every yaw = 0). At each stop they come to rest in
 # their slots and hold still until the leader moves again (control.RestBand, docs/theory.md).
 # Paper model and Table I gains (the core defaults), computed torque.
 name: stop_and_go
 dt: 0.01
-duration: 40.0
+duration: 30.0
 clock: lockstep
 physics_substeps: 10
 robots:
@@ -15,8 +15,8 @@ robots:
     pose: {x: 0.0, y: 0.0, yaw_deg: 0.0}
     reference:
       type: line
-      speed: [[0.0, 0.0], [2.0, 1.0], [10.0, 1.0], [13.0, 0.0], [20.0, 0.0], [22.0, 1.0],
-              [30.0, 1.0], [33.0, 0.0]]
+      speed: [[0.0, 0.0], [2.0, 1.0], [6.0, 1.0], [8.0, 0.0], [12.0, 0.0], [14.0, 1.0],
+              [21.0, 1.0], [23.0, 0.0]]
   - name: robot2
     role: follower
     leader: robot1

@@ -11,6 +11,7 @@ from formation_ros.core.trajectory import (
     straight_line, waypoint_polyline)
 
 WAYPOINTS = [(0.0, 0.0), (6.0, 0.0), (8.0, 5.0), (2.0, 7.0), (-1.0, 3.0)]
+STOP_AND_GO = [(0.0, 0.0), (2.0, 1.0), (3.5, 1.0), (4.5, 0.0), (5.5, 0.0), (6.0, 0.4)]
 
 
 def ramps() -> ReferenceTrajectory:
@@ -30,6 +31,8 @@ BUILDERS = {
     'accel_turn': lambda: acceleration_turn((0.0, 0.0, 0.0), 1.0, 1.0, math.pi / 2, 0.5, 0.4),
     'accel_turn_triangle': lambda: acceleration_turn((2.0, 1.0, 2.5), 1.5, 0.5, -0.6, 1.0, 2.0),
     'waypoints': lambda: waypoint_polyline(WAYPOINTS, 1.0, 0.8),
+    'waypoints_stop': lambda: waypoint_polyline(WAYPOINTS, 1.0, 0.8, stop_deceleration=0.5),
+    'speed_profile': lambda: straight_line((1.0, 2.0, 0.7), STOP_AND_GO),
     'ramps': ramps,
 }
 
@@ -336,3 +339,65 @@ def test_reference_trajectory_factory_builds_the_named_reference(kind, builder):
 def test_reference_trajectory_factory_rejects_bad_input(kind, speed, match):
     with pytest.raises(ValueError, match=match):
         reference_trajectory(kind, (0.0, 0.0, 0.0), speed)
+
+
+def test_a_speed_profile_is_piecewise_linear_with_exact_accelerations():
+    traj = straight_line((1.0, 2.0, 0.7), STOP_AND_GO)
+    knots_t, knots_v = np.array(STOP_AND_GO).T
+    times = np.linspace(0.0, 9.0, 901)
+    speeds = [traj.sample(t).v for t in times]
+    np.testing.assert_allclose(speeds, np.interp(times, knots_t, knots_v), atol=1e-12)
+    slopes = np.diff(knots_v) / np.diff(knots_t)
+    for t, slope in zip(0.5 * (knots_t[1:] + knots_t[:-1]), slopes):
+        assert traj.sample(t).v_dot == pytest.approx(slope, abs=1e-12)
+    assert traj.sample(20.0).v_dot == 0.0
+    # the distance along the heading is the integral of the piecewise-linear v (trapezoids)
+    distance = float(np.trapezoid(np.interp(np.linspace(0.0, 5.0, 5001), knots_t, knots_v),
+                                  dx=1e-3))
+    end = traj.sample(5.0)
+    assert math.hypot(end.x - 1.0, end.y - 2.0) == pytest.approx(distance, abs=1e-9)
+    assert (end.v, end.w, end.v_dot, end.w_dot) == (0.0, 0.0, 0.0, 0.0)  # at rest, exactly
+
+
+@pytest.mark.parametrize('profile, match', [
+    ([], r'^speed: a speed profile needs'),
+    ([(1.0, 0.5)], r'^speed\[0\]: the profile starts at t = 0'),
+    ([(0.0, 0.5), (2.0, -0.1)], r'^speed\[1\]: v must be >= 0'),
+    ([(0.0, 0.5), (2.0, 1.0), (2.0, 0.0)], r'^speed\[2\]: times must increase'),
+    ([(0.0, 0.5), (math.nan, 1.0)], r'^speed\[1\]: must be a finite'),
+    ([(0.0, math.inf)], r'^speed\[0\]: must be a finite'),
+])
+def test_a_bad_speed_profile_is_refused_naming_the_knot(profile, match):
+    with pytest.raises(ValueError, match=match):
+        reference_trajectory('line', (0.0, 0.0, 0.0), profile)
+
+
+def test_a_speed_profile_is_for_a_line_only():
+    with pytest.raises(ValueError, match='^speed: a speed profile is for a line only'):
+        reference_trajectory('turn', (0.0, 0.0, 0.0), [(0.0, 1.0)], yaw_rate=0.2)
+
+
+def test_a_waypoint_path_with_stop_deceleration_brakes_to_rest_on_its_last_point():
+    free = waypoint_polyline(WAYPOINTS, 1.0, 0.8)
+    stop = waypoint_polyline(WAYPOINTS, 1.0, 0.8, stop_deceleration=0.5)
+    braking_starts = sum(seg.duration for seg in stop.segments[:-2])
+    for t in np.linspace(0.0, braking_starts, 50, endpoint=False):  # the same path until it brakes
+        assert stop.sample(t) == free.sample(t)
+    end = sum(seg.duration for seg in stop.segments[:-1])
+    assert end - braking_starts == pytest.approx(2.0)  # 1 m/s at 0.5 m/s²
+    decelerations = [-stop.sample(t).v_dot for t in np.linspace(0.0, end + 5.0, 4001)]
+    assert max(decelerations) == 0.5  # bounded by stop_deceleration
+    for t in (end, end + 0.5, end + 100.0):
+        rest = stop.sample(t)
+        assert (rest.x, rest.y) == pytest.approx(WAYPOINTS[-1], abs=1e-9)
+        assert rest.v == pytest.approx(0.0, abs=1e-15)
+        assert (rest.w, rest.w_dot) == (0.0, 0.0)
+    assert stop.sample(end + 100.0).v_dot == 0.0
+
+
+@pytest.mark.parametrize('deceleration, match', [
+    (0.05, r'^stop_deceleration: stopping from 1 m/s at 0.05 m/s\^2 needs 10 m, the last leg'),
+    (-1.0, r'^stop_deceleration: must be >= 0'), (math.nan, r'^stop_deceleration: must be')])
+def test_a_stop_that_does_not_fit_the_last_leg_is_refused(deceleration, match):
+    with pytest.raises(ValueError, match=match):
+        waypoint_polyline(WAYPOINTS, 1.0, 0.8, stop_deceleration=deceleration)
