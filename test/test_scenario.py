@@ -14,6 +14,7 @@ from formation_ros.core.leader import LeaderController, LeaderGains
 from formation_ros.core.model import Disturbance, RobotModel
 from formation_ros.core.nn import Case1, NNParams, NNTorque
 from formation_ros.core.team import TeamSimulation
+from formation_ros.orchestrator.graph import reference_parameters
 from formation_ros.orchestrator.scenario import (load_scenario, parse_scenario, random_friction,
                                                  RobotSpec, Scenario, ScenarioError)
 
@@ -185,7 +186,8 @@ BAD = [
      r'^robots\[0\].reference.turn_start: must be >= 0'),
     (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5, 'points': [[0, 0], [1, 0]],
                  'start': {}},
-     r'^robots\[0\].reference.start: unknown key \(allowed: type, speed, points, turn_rate\)'),
+     r'^robots\[0\].reference.start: unknown key \(allowed: type, speed, points, turn_rate, '
+     r'stop_deceleration\)'),
     (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5, 'points': [[0, 0]]},
      r'^robots\[0\].reference.points: need at least two points'),
     (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5, 'points': [[0, 0], [1]]},
@@ -200,6 +202,31 @@ BAD = [
      r'^robots\[0\].reference.points\[0\]..\[1\]: the leg is 1 m but'),
     (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.0, 'points': [[0, 0], [1, 0]]},
      r'^robots\[0\].reference.turn_rate: must be > 0'),
+    # references that stop
+    (REFERENCE, {'type': 'line', 'speed': [[0, 0], [2, 1], [1, 0]]},
+     r'^robots\[0\].reference.speed\[2\]: times must increase, got 1.0 after 2.0'),
+    (REFERENCE, {'type': 'line', 'speed': [[0, 0], [2, -1]]},
+     r'^robots\[0\].reference.speed\[1\]: v must be >= 0'),
+    (REFERENCE, {'type': 'line', 'speed': [[1, 0]]},
+     r'^robots\[0\].reference.speed\[0\]: the profile starts at t = 0'),
+    (REFERENCE, {'type': 'line', 'speed': []},
+     r'^robots\[0\].reference.speed: a speed profile needs at least one'),
+    (REFERENCE, {'type': 'line', 'speed': [[0, 0], [2]]},
+     r'^robots\[0\].reference.speed\[1\]: must be a list of 2 numbers, got 1'),
+    (REFERENCE, {'type': 'line', 'speed': [[0, 0], [2, '.5']]},
+     r"^robots\[0\].reference.speed\[1\]\[1\]: must be a number, got str '.5'"),
+    (REFERENCE, {'type': 'line', 'speed': [[0, 0], [2, float('nan')]]},
+     r'^robots\[0\].reference.speed\[1\]\[1\]: must be finite'),
+    (REFERENCE, {'type': 'turn', 'speed': [[0, 1]], 'yaw_rate': 0.2},
+     r'^robots\[0\].reference.speed: a speed profile is for a line only'),
+    (REFERENCE, {'type': 'line', 'speed': 1.0, 'stop_deceleration': 0.5},
+     r'^robots\[0\].reference.stop_deceleration: unknown key \(allowed: type, speed, start\)'),
+    (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5, 'points': [[0, 0], [1, 0]],
+                 'stop_deceleration': 0.0},
+     r'^robots\[0\].reference.stop_deceleration: must be > 0'),
+    (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5, 'points': [[0, 0], [1, 0]],
+                 'stop_deceleration': 0.1},
+     r'^robots\[0\].reference.stop_deceleration: stopping from 1 m/s at 0.1 m/s\^2 needs 5 m'),
 ]
 
 
@@ -577,3 +604,22 @@ def test_bad_avoidance_and_sensor_are_named(changes: tuple, match: str) -> None:
 def test_avoidance_law_none_turns_avoidance_off() -> None:
     scenario = parse((('obstacles',), [ROCK]), (('robots', 1, 'avoidance'), {'law': 'none'}))
     assert scenario.robot('robot2').avoidance is None
+
+
+def test_a_speed_profile_reaches_the_leader_node_as_flat_knots() -> None:
+    scenario = parse((REFERENCE, {'type': 'line', 'speed': [[0, 0], [2, 1.5], [4, 0]]}))
+    leader = scenario.robot('robot1')
+    assert leader.reference.params == {'speed': ((0.0, 0.0), (2.0, 1.5), (4.0, 0.0))}
+    parameters = reference_parameters(leader.reference, scenario.reference_start(leader))
+    assert parameters['reference.speed_profile'] == [0.0, 0.0, 2.0, 1.5, 4.0, 0.0]
+    assert 'reference.speed' not in parameters  # the node's default, which a profile replaces
+    assert leader.reference.build((0.0, 0.0, 0.0)).sample(3.0).v == pytest.approx(0.75)
+
+
+def test_a_braking_waypoint_path_rests_on_its_last_point() -> None:
+    scenario = parse((REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5,
+                                  'points': [[0, 0], [5, 0]], 'stop_deceleration': 0.5}))
+    leader = scenario.robot('robot1')
+    assert leader.reference.params['stop_deceleration'] == 0.5
+    rest = leader.reference.build((0.0, 0.0, 0.0)).sample(100.0)
+    assert (rest.x, rest.y, rest.v) == pytest.approx((5.0, 0.0, 0.0), abs=1e-9)
