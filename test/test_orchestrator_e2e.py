@@ -190,3 +190,15 @@ def test_a_missing_scenario_file_exits_2(iso: Isolated) -> None:
 def test_bad_command_line_values_are_refused(iso: Isolated) -> None:
     result = iso.formation('run', str(CONFIG / 'wedge.yaml'), '--duration', 'nan')
     assert result.returncode == 2 and '--duration' in result.stderr
+
+
+def test_a_stop_and_go_run_rests_through_the_graph_as_in_the_core(iso: Isolated) -> None:
+    scenario = iso.scenario('stop_and_go.yaml', duration=10.0)  # the cart rests from 8 s on
+    run_dir = iso.tmp / 'run'
+    result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet',
+                           '--composed')
+    assert result.returncode == 0, result.stderr
+    finals = summary(run_dir)['final_states']
+    assert finals == core_final_states(scenario), 'the node graph differs from the pure core'
+    for name, (_, _, _, v, w) in finals.items():
+        assert abs(v) < 1e-9 and abs(w) < 1e-9, name  # every robot holds still
