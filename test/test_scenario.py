@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import pytest
+import yaml
 
 from formation_ros.core.control import ComputedTorque, PerfectVelocityTracking
 from formation_ros.core.follower import FollowerController, FollowerGains, Slot, target_point
@@ -16,7 +17,8 @@ from formation_ros.core.nn import Case1, NNParams, NNTorque
 from formation_ros.core.team import TeamSimulation
 from formation_ros.orchestrator.graph import reference_parameters
 from formation_ros.orchestrator.scenario import (load_scenario, parse_scenario, random_friction,
-                                                 RobotSpec, Scenario, ScenarioError)
+                                                 RobotSpec, SAFE_CHAIN_DEPTH, Scenario,
+                                                 ScenarioError)
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 DELETE = object()
@@ -623,3 +625,34 @@ def test_a_braking_waypoint_path_rests_on_its_last_point() -> None:
     assert leader.reference.params['stop_deceleration'] == 0.5
     rest = leader.reference.build((0.0, 0.0, 0.0)).sample(100.0)
     assert (rest.x, rest.y, rest.v) == pytest.approx((5.0, 0.0, 0.0), abs=1e-9)
+
+
+def column_of(followers: int) -> dict:
+    """A leader and a column of `followers`, each following the robot ahead."""
+    robots = [{'name': 'robot1', 'role': 'leader', 'reference': {'type': 'line', 'speed': 1.0}}]
+    robots += [{'name': f'robot{k}', 'role': 'follower', 'leader': f'robot{k - 1}',
+                'separation': 1.5, 'bearing_deg': 180.0, 'pose': {'x': -1.95 * (k - 1)}}
+               for k in range(2, followers + 2)]
+    return {'dt': 0.01, 'duration': 1.0, 'robots': robots}
+
+
+def test_a_chain_deeper_than_the_safe_depth_loads_with_a_warning(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    path = tmp_path / 'long_column.yaml'
+    path.write_text(yaml.safe_dump(column_of(SAFE_CHAIN_DEPTH + 1)))
+    scenario = load_scenario(path)
+    assert len(scenario.robots) == SAFE_CHAIN_DEPTH + 2  # loaded, not refused
+    err = capsys.readouterr().err
+    assert err.startswith(f'warning: {path}: robots[{SAFE_CHAIN_DEPTH + 1}] '
+                          f'(robot{SAFE_CHAIN_DEPTH + 2}) is {SAFE_CHAIN_DEPTH + 1} leader links')
+    assert 'string instability, docs/theory.md' in err
+
+
+def test_chains_within_the_safe_depth_load_silently(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    path = tmp_path / 'column.yaml'
+    path.write_text(yaml.safe_dump(column_of(SAFE_CHAIN_DEPTH)))
+    load_scenario(path)
+    for config in sorted(CONFIG.glob('*.yaml')):
+        load_scenario(config)
+    assert capsys.readouterr().err == ''

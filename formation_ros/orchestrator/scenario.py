@@ -57,6 +57,9 @@ through the knots, t [s] from 0 increasing, the last v held after the last t (0:
 line, turn and accel_turn take an optional `start: {x, y, yaw_deg}` for the cart, by default the
 leader's initial front point and heading; a waypoint path starts at points[0] heading to points[1].
 
+A follower deeper than SAFE_CHAIN_DEPTH leader links from its formation leader loads with a
+warning on stderr: errors grow with the rank in a chain (docs/theory.md, string instability).
+
 Every error is a ScenarioError whose message starts with the path of the field at fault, e.g.
 `robots[2].leader: unknown robot 'robot9' (known: robot1, robot2)`. Write exponents with a dot
 (`1.0e-3`): YAML 1.1 reads `1e-3` as a string.
@@ -68,6 +71,7 @@ import math
 from pathlib import Path
 import re
 import reprlib
+import sys
 from typing import Callable, Mapping, NoReturn, Sequence, TypeVar
 
 import numpy as np
@@ -121,6 +125,7 @@ _BARE_EXPONENT = re.compile(r'[-+]?\d+(\.\d*)?[eE][-+]?\d+')
 _CORE_PREFIXES = {'gains.': '', 'nn.': '', 'disturbance_': '',
                   'waypoints': 'points'}  # core name -> key
 RANDOM = 'random'  # plant_model.friction drawn from friction_seed
+SAFE_CHAIN_DEPTH = 2  # leader links; deeper followers err ~10x more on 90° corners (theory.md)
 
 
 class ScenarioError(ValueError):
@@ -758,8 +763,26 @@ def _check_start_clear(robots: Sequence[RobotSpec], obstacles: Sequence[Obstacle
             _fail(f'robots[{index}].pose', str(error))
 
 
+def chain_depth(scenario: Scenario, robot: RobotSpec) -> int:
+    """Leader links from `robot` to its formation leader (0 for a leader)."""
+    return 0 if robot.leader is None else 1 + chain_depth(scenario, scenario.robot(robot.leader))
+
+
+def warn_deep_chains(scenario: Scenario) -> None:
+    """A warning on stderr naming the deepest follower when it is beyond SAFE_CHAIN_DEPTH."""
+    depth, index = max((chain_depth(scenario, robot), index)
+                       for index, robot in enumerate(scenario.robots))
+    if depth > SAFE_CHAIN_DEPTH:
+        robot = scenario.robots[index]
+        print(f'warning: {scenario.source}: robots[{index}] ({robot.name}) is {depth} leader '
+              f'links from its formation leader; beyond {SAFE_CHAIN_DEPTH} the slot errors grow '
+              'several-fold with each link on sharp corners (string instability, docs/theory.md)'
+              ': follow a robot nearer the formation leader, or slow down in the corners',
+              file=sys.stderr)
+
+
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file."""
+    """Read and validate a scenario file (warning about chains deeper than SAFE_CHAIN_DEPTH)."""
     path = Path(path)
     try:
         text = path.read_text(encoding='utf-8')
@@ -769,4 +792,6 @@ def load_scenario(path: str | Path) -> Scenario:
         data = yaml.safe_load(text)
     except yaml.YAMLError as error:
         raise ScenarioError(f'{path}: not valid YAML: {error}') from None
-    return parse_scenario(data, str(path))
+    scenario = parse_scenario(data, str(path))
+    warn_deep_chains(scenario)
+    return scenario
