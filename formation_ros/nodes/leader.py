@@ -14,7 +14,8 @@ from nav_msgs.msg import Odometry
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.leader import LeaderController
 from formation_ros.core.timing import seconds
-from formation_ros.core.trajectory import reference_trajectory, REFERENCE_TYPES
+from formation_ros.core.trajectory import (check_speed_profile, reference_trajectory,
+                                           REFERENCE_TYPES)
 from formation_ros.nodes import intra
 from formation_ros.nodes.common import finish_setup, run_node, STATE_QOS
 from formation_ros.nodes.controller import ControllerNode, read_state, UnusableInput
@@ -62,10 +63,13 @@ class LeaderNode(ControllerNode):
         if len(profile) % 2:
             raise ParameterError(
                 f'reference.speed_profile: needs t, v pairs, got {len(profile)} values')
+        knots = list(zip(profile[0::2], profile[1::2]))
+        if knots:
+            build('reference.speed_profile: ', check_speed_profile, profile=knots)
         return {
             'kind': declare_string(self, 'reference.type', 'line', 'Reference trajectory.',
                                    REFERENCE_TYPES),
-            'speed': list(zip(profile[0::2], profile[1::2])) or speed,
+            'speed': knots or speed,
             'yaw_rate': number('yaw_rate', 0.2, 'turn: cart yaw rate [rad/s].'),
             'turn_start': number('turn_start', 2.0, 'accel_turn: time the turn starts [s].'),
             'turn_angle': number('turn_angle', math.pi / 2,
