@@ -3,6 +3,8 @@
 # and rounds two ≈50° corners at 0.5 rad/s (radius 2 m). Paper model and Table I gains (the core
 # defaults), computed torque. In the corners robot3's bearing strays by up to 3° (1.6° for robot2).
 # Followers start 0.3 m and 10° off their nominal slots (computed with every yaw = 0).
+# Longer chains amplify errors: on 90° corners a 4th or 5th robot in such a column strays by
+# meters (docs/theory.md, Long chains; the loader warns beyond 2 leader links).
 name: column
 dt: 0.01
 duration: 40.0

@@ -366,6 +366,8 @@ def test_a_speed_profile_is_piecewise_linear_with_exact_accelerations():
     ([(0.0, 0.5), (2.0, 1.0), (2.0, 0.0)], r'^speed\[2\]: times must increase'),
     ([(0.0, 0.5), (math.nan, 1.0)], r'^speed\[1\]: must be a finite'),
     ([(0.0, math.inf)], r'^speed\[0\]: must be a finite'),
+    ([(0.0, 0.0), (1.0, 1e308)], r'^speed\[1\]: v must be >= 0 and <= 1e\+06'),
+    ([(0.0, 0.0), (1e300, 1.0)], r'^speed\[1\]: t must be <= 1e\+09'),
 ])
 def test_a_bad_speed_profile_is_refused_naming_the_knot(profile, match):
     with pytest.raises(ValueError, match=match):

@@ -104,6 +104,7 @@ class ReferenceTrajectory:
 
 
 SpeedProfile = Sequence[tuple[float, float]]  # knots (t [s], v [m/s]) of a piecewise-linear v(t)
+MAX_PROFILE_TIME, MAX_PROFILE_SPEED = 1e9, 1e6  # [s], [m/s]: the cart's pose stays finite
 
 
 def check_speed_profile(profile: SpeedProfile) -> None:
@@ -113,8 +114,11 @@ def check_speed_profile(profile: SpeedProfile) -> None:
     for index, knot in enumerate(profile):
         if len(knot) != 2 or not all(math.isfinite(value) for value in knot):
             raise ValueError(f'speed[{index}]: must be a finite [t, v], got {knot}')
-        if knot[1] < 0.0:
-            raise ValueError(f'speed[{index}]: v must be >= 0, got {knot[1]}')
+        if not 0.0 <= knot[1] <= MAX_PROFILE_SPEED:
+            raise ValueError(f'speed[{index}]: v must be >= 0 and <= {MAX_PROFILE_SPEED:g}, '
+                             f'got {knot[1]}')
+        if knot[0] > MAX_PROFILE_TIME:
+            raise ValueError(f'speed[{index}]: t must be <= {MAX_PROFILE_TIME:g}, got {knot[0]}')
     if profile[0][0] != 0.0:
         raise ValueError(f'speed[0]: the profile starts at t = 0, got t = {profile[0][0]}')
     for index in range(1, len(profile)):
