@@ -48,10 +48,17 @@ Reference types and their (required) parameters, speed [m/s] > 0 in all:
     turn        speed, yaw_rate [rad/s]
     accel_turn  speed, turn_start [s], turn_angle_deg, angular_acceleration [rad/s²] > 0,
                 max_yaw_rate [rad/s] > 0
-    waypoints   speed, points [[x, y], ...], turn_rate [rad/s] > 0
+    waypoints   speed, points [[x, y], ...], turn_rate [rad/s] > 0; optional
+                stop_deceleration [m/s²] > 0: brake on the last leg to rest on the last point
+
+A line's speed may instead be a speed profile [[t, v], ...]: v(t) [m/s] >= 0 piecewise linear
+through the knots, t [s] from 0 increasing, the last v held after the last t (0: the cart stops).
 
 line, turn and accel_turn take an optional `start: {x, y, yaw_deg}` for the cart, by default the
 leader's initial front point and heading; a waypoint path starts at points[0] heading to points[1].
+
+A follower deeper than SAFE_CHAIN_DEPTH leader links from its formation leader loads with a
+warning on stderr: errors grow with the rank in a chain (docs/theory.md, string instability).
 
 Every error is a ScenarioError whose message starts with the path of the field at fault, e.g.
 `robots[2].leader: unknown robot 'robot9' (known: robot1, robot2)`. Write exponents with a dot
@@ -64,6 +71,7 @@ import math
 from pathlib import Path
 import re
 import reprlib
+import sys
 from typing import Callable, Mapping, NoReturn, Sequence, TypeVar
 
 import numpy as np
@@ -111,11 +119,13 @@ _REFERENCE_PARAMS = {
                    'max_yaw_rate'),
     'waypoints': ('speed', 'points', 'turn_rate'),
 }
+_OPTIONAL_REFERENCE_PARAMS = {'waypoints': ('stop_deceleration',)}
 _NAME = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
 _BARE_EXPONENT = re.compile(r'[-+]?\d+(\.\d*)?[eE][-+]?\d+')
 _CORE_PREFIXES = {'gains.': '', 'nn.': '', 'disturbance_': '',
                   'waypoints': 'points'}  # core name -> key
 RANDOM = 'random'  # plant_model.friction drawn from friction_seed
+SAFE_CHAIN_DEPTH = 2  # leader links; deeper followers err ~10x more on 90° corners (theory.md)
 
 
 class ScenarioError(ValueError):
@@ -156,7 +166,8 @@ _POSITIVE = _Range(0.0, open_low=True)
 _NON_NEGATIVE = _Range(0.0)
 _PARAM_RANGES = {'speed': _POSITIVE, 'yaw_rate': _ANY, 'turn_start': _NON_NEGATIVE,
                  'turn_angle_deg': _ANY, 'angular_acceleration': _POSITIVE,
-                 'max_yaw_rate': _POSITIVE, 'turn_rate': _POSITIVE}
+                 'max_yaw_rate': _POSITIVE, 'turn_rate': _POSITIVE,
+                 'stop_deceleration': _POSITIVE}
 
 
 def _describe(value: object) -> str:
@@ -371,6 +382,9 @@ def _reference_param(key: str, value: object, path: str) -> tuple[str, object]:
         pairs = (_numbers(item, f'{path}[{index}]', 2)
                  for index, item in enumerate(_list(value, path)))
         return 'waypoints', tuple(pairs)
+    if key == 'speed' and isinstance(value, (list, tuple)):  # a speed profile [[t, v], ...]
+        return key, tuple(_numbers(item, f'{path}[{index}]', 2)
+                          for index, item in enumerate(value))
     number = _number(value, path, _PARAM_RANGES[key])
     if key.endswith('_deg'):
         return key.removesuffix('_deg'), math.radians(number)
@@ -382,9 +396,12 @@ def _reference(value: object, path: str) -> ReferenceSpec:
     _require(data, path, ('type',))
     kind = _choice(data['type'], f'{path}.type', REFERENCE_TYPES)
     names = _REFERENCE_PARAMS[kind]
-    _known(data, path, ('type', *names) if kind == 'waypoints' else ('type', *names, 'start'))
+    optional = _OPTIONAL_REFERENCE_PARAMS.get(kind, ())
+    _known(data, path, ('type', *names, *optional) if kind == 'waypoints'
+           else ('type', *names, 'start'))
     _require(data, path, names)
-    params = dict(_reference_param(key, data[key], _join(path, key)) for key in names)
+    params = dict(_reference_param(key, data[key], _join(path, key))
+                  for key in (*names, *optional) if key in data)
     start = _pose(data['start'], f'{path}.start') if 'start' in data else None
     spec = ReferenceSpec(kind, params, start)
     trajectory = _built(lambda: spec.build(start or (0.0, 0.0, 0.0)), path)
@@ -746,8 +763,26 @@ def _check_start_clear(robots: Sequence[RobotSpec], obstacles: Sequence[Obstacle
             _fail(f'robots[{index}].pose', str(error))
 
 
+def chain_depth(scenario: Scenario, robot: RobotSpec) -> int:
+    """Leader links from `robot` to its formation leader (0 for a leader)."""
+    return 0 if robot.leader is None else 1 + chain_depth(scenario, scenario.robot(robot.leader))
+
+
+def warn_deep_chains(scenario: Scenario) -> None:
+    """A warning on stderr naming the deepest follower when it is beyond SAFE_CHAIN_DEPTH."""
+    depth, index = max((chain_depth(scenario, robot), index)
+                       for index, robot in enumerate(scenario.robots))
+    if depth > SAFE_CHAIN_DEPTH:
+        robot = scenario.robots[index]
+        print(f'warning: {scenario.source}: robots[{index}] ({robot.name}) is {depth} leader '
+              f'links from its formation leader; beyond {SAFE_CHAIN_DEPTH} the slot errors grow '
+              'several-fold with each link on sharp corners (string instability, docs/theory.md)'
+              ': follow a robot nearer the formation leader, or slow down in the corners',
+              file=sys.stderr)
+
+
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file."""
+    """Read and validate a scenario file (warning about chains deeper than SAFE_CHAIN_DEPTH)."""
     path = Path(path)
     try:
         text = path.read_text(encoding='utf-8')
@@ -757,4 +792,6 @@ def load_scenario(path: str | Path) -> Scenario:
         data = yaml.safe_load(text)
     except yaml.YAMLError as error:
         raise ScenarioError(f'{path}: not valid YAML: {error}') from None
-    return parse_scenario(data, str(path))
+    scenario = parse_scenario(data, str(path))
+    warn_deep_chains(scenario)
+    return scenario
