@@ -4,6 +4,7 @@
 # 10-12° off their nominal slots (computed with every yaw = 0). At each stop they come to rest in
 # their slots and hold still until the leader moves again (control.RestBand, docs/theory.md).
 # Paper model and Table I gains (the core defaults), computed torque.
+# expect: in a 6 s run, from t = 2 s: every follower within 0.01 m and 0.3 deg of its slot
 name: stop_and_go
 dt: 0.01
 duration: 30.0
