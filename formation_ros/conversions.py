@@ -73,12 +73,20 @@ def odometry_message(state: RobotState, stamp_ns: int, frames: Frames) -> Odomet
     return msg
 
 
+QUATERNION_TOLERANCE = 0.01  # how far |q|² of an orientation may be from 1
+
+
 def planar_state(x: float, y: float, quaternion: Sequence[float], v: float,
                  w: float) -> RobotState:
-    """The planar state of a pose and twist; a non-finite quaternion gives a NaN yaw."""
-    # atan2 turns an infinite component into a finite angle: a non-finite quaternion has no yaw
-    yaw = yaw_from_quaternion(*quaternion) if all(map(math.isfinite, quaternion)) else math.nan
-    return RobotState(x, y, yaw, v, w)
+    """The planar state of a pose and twist; the yaw is NaN unless q is a finite unit quaternion.
+
+    (|q|² within QUATERNION_TOLERANCE of 1.)
+    """
+    # atan2 turns an infinite component into a finite angle, and the yaw formula holds for unit
+    # quaternions only: (0, 0, 1e308, 1) would give 3π/4
+    unit = (all(map(math.isfinite, quaternion))
+            and abs(sum(c * c for c in quaternion) - 1.0) <= QUATERNION_TOLERANCE)
+    return RobotState(x, y, yaw_from_quaternion(*quaternion) if unit else math.nan, v, w)
 
 
 def robot_state(msg: Odometry) -> RobotState:

@@ -2,22 +2,29 @@
 
 Non-finite inputs, stale or missing data and large errors must never turn into an unsafe command:
 the controllers brake (publish exactly zero effort for that instant) and saturate at
-max_wheel_torque; the plant applies zero torque for a refused or stale command.
+max_wheel_torque; the plant applies zero torque for a refused or stale command. Huge finite inputs
+(±1e308, whose products overflow) and tiny ones (1e-308) in every field a node reads never make
+it publish anything non-finite, and whenever a node brakes for them a warning names the input.
 """
 
 import math
+import re
 import time
 
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import pytest
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, LaserScan
+from visualization_msgs.msg import MarkerArray
 
-from formation_ros.conversions import (command_message, Frames, ns_from_time,
-                                       odometry_message, WheelJoints)
+from formation_ros.conversions import (command_message, fill_obstacles, fill_scan, Frames,
+                                       ns_from_time, odometry_message, WheelJoints)
 from formation_ros.core.geometry import RobotState
-from formation_ros.core.model import RobotModel, TorqueCommand
+from formation_ros.core.model import MAX_SPEED, RobotModel, TorqueCommand
+from formation_ros.core.obstacles import Circle, Scan
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.leader import LeaderNode
+from formation_ros.nodes.obstacle_sensor import ObstacleSensorNode
 from formation_ros.nodes.plant import PlantNode
 from rostest_support import all_finite, isolated_graph
 
@@ -46,6 +53,16 @@ BAD_ODOMETRY = [
 ]
 BAD_ODOMETRY_IDS = [f'{path.split(".")[-2]}.{path.split(".")[-1]}={value}'
                     for path, value in BAD_ODOMETRY]
+# values put into every field a node reads: overflow, underflow (subnormal) and NaN
+EXTREMES = (1e308, -1e308, 1e-308, NAN)
+# (Odometry field path, what a warning about it names: the planar state's field)
+ODOMETRY_FIELDS = [
+    ('pose.pose.position.x', 'x'), ('pose.pose.position.y', 'y'),
+    ('pose.pose.orientation.x', 'orientation'), ('pose.pose.orientation.y', 'orientation'),
+    ('pose.pose.orientation.z', 'orientation'), ('pose.pose.orientation.w', 'orientation'),
+    ('twist.twist.linear.x', 'v'), ('twist.twist.angular.z', 'w'),
+]
+ODOMETRY_FIELD_IDS = [path.split('.', 2)[-1] for path, _ in ODOMETRY_FIELDS]
 
 
 @pytest.fixture
@@ -72,6 +89,51 @@ def is_zero(msg: JointState) -> bool:
         math.copysign(1.0, value) == 1.0 for value in msg.effort)
 
 
+def is_brake(msg: JointState) -> bool:
+    """Zero effort, or (kinematic mode) zero wheel velocities and no effort."""
+    values = msg.effort if msg.effort else msg.velocity
+    return list(values) == [0.0, 0.0] and all(
+        math.copysign(1.0, value) == 1.0 for value in values)
+
+
+def assert_extreme_reply(reply: JointState, err: str, value: float, source: str,
+                         field: str) -> None:
+    """The reply to an input field holding `value` (one of EXTREMES).
+
+    Finite; a brake for NaN; a controlled (non-zero) command for 1e-308 outside a quaternion
+    (where a tiny component makes it no unit quaternion); a brake only with a warning naming the
+    input and, by the regular expression `field`, its field.
+    """
+    assert all_finite(reply.effort) and all_finite(reply.velocity), reply
+    if math.isnan(value):
+        assert is_brake(reply), reply
+    if value == 1e-308 and field != 'orientation':
+        assert not is_brake(reply), reply
+    if is_brake(reply):
+        assert any(re.search(rf'{re.escape(source)}\W.*\b({field})\b', line)
+                   for line in err.splitlines() if 'braking' in line), err
+
+
+def odometry_finite(msg: Odometry) -> bool:
+    pose, twist = msg.pose.pose, msg.twist.twist
+    return all_finite((pose.position.x, pose.position.y, pose.position.z, pose.orientation.x,
+                       pose.orientation.y, pose.orientation.z, pose.orientation.w,
+                       twist.linear.x, twist.angular.z))
+
+
+def pose_finite(msg: PoseStamped) -> bool:
+    pose = msg.pose
+    return all_finite((pose.position.x, pose.position.y, pose.orientation.z, pose.orientation.w))
+
+
+def reset_throttle(node) -> None:
+    """Forget the node's throttled warnings, so that its next one is printed.
+
+    rclpy keeps one throttle state per call site in the node's logger.
+    """
+    node.get_logger().contexts.clear()
+
+
 class ControllerRig:
     """A leader or follower node under test, fed and watched by the tester node."""
 
@@ -80,6 +142,7 @@ class ControllerRig:
         self.odom = graph.publisher(Odometry, f'{namespace}/odom')
         self.torques = graph.timed_recorder(JointState, f'{namespace}/wheel_torques')
         self.states = graph.recorder(Odometry, f'{namespace}/formation/state')
+        self.targets = graph.recorder(PoseStamped, f'{namespace}/formation/target')
         self.stamp = T0
 
     def next_odometry(self, state: RobotState) -> Odometry:
@@ -99,9 +162,13 @@ class ControllerRig:
         return reply
 
     def assert_never_non_finite(self) -> None:
+        """Every wheel_torques, formation/state and formation/target published was finite."""
         assert self.torques, 'no wheel_torques at all'
+        self.graph.spin_for(0.05)  # formation/state and target follow the last wheel_torques
         for _, msg, _ in self.torques:
             assert all_finite(msg.effort) and all_finite(msg.velocity), msg
+        assert all(map(odometry_finite, self.states)), self.states
+        assert all(map(pose_finite, self.targets)), self.targets
 
 
 class FollowerRig(ControllerRig):
@@ -250,6 +317,85 @@ def test_follower_watchdog_brakes_on_stale_odometry(graph, capfd):
     assert 'odometry is back' in err, err
 
 
+@pytest.mark.parametrize('mode', ['computed_torque', 'kinematic'])
+@pytest.mark.parametrize('path, field', ODOMETRY_FIELDS, ids=ODOMETRY_FIELD_IDS)
+def test_follower_outputs_stay_finite_for_extreme_odometry(graph, capfd, path, field, mode):
+    rig = FollowerRig(graph, mode=mode, **QUIET)
+    rig.lead()
+    for value in EXTREMES:
+        assert not is_brake(rig.reply(rig.next_odometry(FOLLOWER)))
+        reset_throttle(rig.node)
+        capfd.readouterr()
+        reply = rig.reply(corrupt(rig.next_odometry(FOLLOWER), path, value))
+        assert_extreme_reply(reply, capfd.readouterr().err, value, 'odometry', field)
+    assert not is_brake(rig.reply(rig.next_odometry(FOLLOWER)))
+    rig.assert_never_non_finite()
+
+
+@pytest.mark.parametrize('path, field', ODOMETRY_FIELDS, ids=ODOMETRY_FIELD_IDS)
+def test_follower_outputs_stay_finite_for_extreme_leader_state(graph, capfd, path, field):
+    rig = FollowerRig(graph, **QUIET)
+    for value in EXTREMES:
+        rig.lead()
+        rig.controlled_reply()
+        reset_throttle(rig.node)
+        capfd.readouterr()
+        rig.lead(corrupt(odometry_message(LEADER, rig.stamp, LEADER_FRAMES), path, value))
+        reply = rig.reply(rig.next_odometry(FOLLOWER))
+        assert_extreme_reply(reply, capfd.readouterr().err, value, 'leader /robot1 state', field)
+    rig.lead()
+    rig.controlled_reply()
+    rig.assert_never_non_finite()
+
+
+@pytest.mark.parametrize('kind', ['effort', 'velocity'])
+@pytest.mark.parametrize('wheel', [0, 1], ids=['left', 'right'])
+def test_follower_outputs_stay_finite_for_extreme_leader_torque(graph, capfd, kind, wheel):
+    rig = FollowerRig(graph, **QUIET)
+    for value in EXTREMES:
+        rig.lead()
+        rig.controlled_reply()
+        reset_throttle(rig.node)
+        capfd.readouterr()
+        values = list(LEADER_TORQUE)
+        values[wheel] = value
+        rig.lead(torque=JointState(name=JOINTS.names, **{kind: values}))
+        reply = rig.reply(rig.next_odometry(FOLLOWER))
+        assert_extreme_reply(reply, capfd.readouterr().err, value,
+                             'leader /robot1 wheel_torques', f'{kind}|left|right')
+    rig.assert_never_non_finite()
+
+
+# a LaserScan's fields are float32: 1e308 arrives as inf, 1e-308 as 0
+SCAN_FIELDS = ['ranges', 'angle_min', 'angle_increment', 'range_min', 'range_max']
+
+
+def scan_message(stamp_ns: int, **values: float) -> LaserScan:
+    """A 90-beam scan around the follower's heading that sees its leader's body 2.5 m ahead."""
+    ranges = [2.5 if abs(k - 45) < 5 else INF for k in range(90)]
+    msg = fill_scan(LaserScan(), Scan(-math.pi / 4, math.pi / 180, tuple(ranges), 0.05, 10.0),
+                    stamp_ns)
+    for name, value in values.items():
+        setattr(msg, name, [value] * len(msg.ranges) if name == 'ranges' else value)
+    return msg
+
+
+@pytest.mark.parametrize('field', SCAN_FIELDS)
+def test_follower_outputs_stay_finite_for_extreme_scan(graph, capfd, field):
+    rig = FollowerRig(graph, avoidance__law='bounded', **QUIET)
+    scan = graph.publisher(LaserScan, '/robot2/scan')
+    scan_probe = graph.probe(rig.node, LaserScan, '/robot2/scan')
+    graph.wait_matched()
+    rig.lead()
+    for value in EXTREMES:
+        graph.deliver(scan, scan_message(rig.stamp), scan_probe)
+        rig.controlled_reply()
+        graph.deliver(scan, scan_message(rig.stamp, **{field: value}), scan_probe)
+        reply = rig.reply(rig.next_odometry(FOLLOWER))
+        assert all_finite(reply.effort) and not is_brake(reply), reply  # a scan never brakes
+    rig.assert_never_non_finite()
+
+
 # --- leader -------------------------------------------------------------------------------------
 class LeaderRig(ControllerRig):
     def __init__(self, graph, **parameters: object) -> None:
@@ -267,6 +413,19 @@ def test_leader_brakes_on_non_finite_odometry(graph, path, value):
     reply = rig.reply(good)
     assert all_finite(reply.effort)
     assert is_zero(rig.reply(corrupt(rig.next_odometry(LEADER), path, value)))
+    rig.assert_never_non_finite()
+
+
+@pytest.mark.parametrize('mode', ['computed_torque', 'kinematic'])
+@pytest.mark.parametrize('path, field', ODOMETRY_FIELDS, ids=ODOMETRY_FIELD_IDS)
+def test_leader_outputs_stay_finite_for_extreme_odometry(graph, capfd, path, field, mode):
+    rig = LeaderRig(graph, mode=mode, odom_timeout=60.0)
+    for value in EXTREMES:
+        assert not is_brake(rig.reply(rig.next_odometry(LEADER)))
+        reset_throttle(rig.node)
+        capfd.readouterr()
+        reply = rig.reply(corrupt(rig.next_odometry(LEADER), path, value))
+        assert_extreme_reply(reply, capfd.readouterr().err, value, 'odometry', field)
     rig.assert_never_non_finite()
 
 
@@ -290,9 +449,18 @@ class PlantRig:
         self.graph = graph
         self.node = graph.start(PlantNode, '/robot1', **parameters)
         self.command = graph.publisher(JointState, '/robot1/wheel_torques')
+        self.command_probe = graph.probe(self.node, JointState, '/robot1/wheel_torques')
         self.odom = graph.recorder(Odometry, '/robot1/odom')
         self.joints = graph.timed_recorder(JointState, '/robot1/joint_states')
         graph.wait_matched()
+
+    def apply(self, msg: JointState, periods: int = 2) -> Odometry:
+        """Deliver a command and return the odom of `periods` ticks after the plant took it."""
+        self.graph.deliver(self.command, msg, self.command_probe)
+        count = len(self.odom) + periods
+        self.graph.spin_until(lambda: len(self.odom) >= count, REPLY_TIMEOUT,
+                              f'{periods} odom samples')
+        return self.odom[-1]
 
     def wait_effort(self, effort: list[float], after: int = 0, what: str = '') -> int:
         """Index of the first joint_states (from index `after`) reporting `effort`."""
@@ -348,3 +516,93 @@ def test_plant_applies_zero_torque_once_command_is_older_than_command_timeout(gr
     rig.command.publish(torque_message(-0.5, 0.5, 0))  # a new command is applied again
     rig.wait_effort([-0.5, 0.5], stopped)
     rig.assert_finite()
+
+
+@pytest.mark.parametrize('wheel', [0, 1], ids=['left', 'right'])
+def test_plant_stays_finite_for_extreme_torque(graph, capfd, wheel):
+    rig = PlantRig(graph, command_timeout=60.0)
+    for value in EXTREMES:
+        reset_throttle(rig.node)
+        capfd.readouterr()
+        effort = [0.5, 0.5]
+        effort[wheel] = value
+        rig.apply(JointState(name=JOINTS.names, effort=effort))
+        applied = list(rig.joints[-1][1].effort)
+        if math.isnan(value):
+            assert applied == [0.0, 0.0]
+            assert 'wheel_torques refused (effort' in capfd.readouterr().err
+        else:  # saturated at max_wheel_torque, wheel by wheel
+            effort[wheel] = min(max(value, -MODEL.max_wheel_torque), MODEL.max_wheel_torque)
+            assert applied == effort
+    rig.apply(JointState(name=JOINTS.names, effort=[0.0, 0.0]))
+    assert list(rig.joints[-1][1].effort) == [0.0, 0.0]
+    rig.assert_finite()
+
+
+@pytest.mark.parametrize('wheel', [0, 1], ids=['left', 'right'])
+def test_plant_stays_finite_for_extreme_velocity_and_comes_to_rest(graph, capfd, wheel):
+    rig = PlantRig(graph, command_timeout=60.0)
+    for value in EXTREMES:
+        reset_throttle(rig.node)
+        capfd.readouterr()
+        rates = [1.0, 1.0]
+        rates[wheel] = value
+        twist = rig.apply(JointState(name=JOINTS.names, velocity=rates)).twist.twist
+        err = capfd.readouterr().err
+        if math.isnan(value):
+            assert 'wheel_torques refused (velocity' in err
+        elif abs(value) > 1.0:  # |v| and |ω| limited
+            assert 'beyond the bound of this plant' in err and 'limited' in err, err
+            assert abs(twist.linear.x) == MAX_SPEED
+        else:
+            assert (twist.linear.x, twist.angular.z) == MODEL.body_rates(*rates)
+        rest = rig.apply(JointState(name=JOINTS.names, velocity=[0.0, 0.0]))
+        assert (rest.twist.twist.linear.x, rest.twist.twist.angular.z) == (0.0, 0.0)
+        pose = rest.pose.pose
+        assert all_finite((pose.position.x, pose.position.y, pose.orientation.z))
+    rig.assert_finite()
+
+
+def test_plant_refuses_a_step_that_would_not_be_finite(graph, capfd):
+    # RK4 over one 0.1 s step with friction 1e6 N s/m on 1 g is unstable: |v| grows ~1e30-fold
+    # per step and overflows within a dozen
+    rig = PlantRig(graph, command_timeout=60.0, dt=0.1, physics_substeps=1, mass=1e-3,
+                   friction=[0.0, 1e6, 0.0, 0.0])
+    rig.command.publish(torque_message(1.0, 1.0, 0))
+    graph.spin_until(lambda: 'would not be finite: step refused' in capfd.readouterr().err,
+                     REPLY_TIMEOUT + 30 * 0.1, 'the refused step')
+    rig.apply(torque_message(1.0, 1.0, 0))
+    rig.assert_finite()
+
+
+# --- obstacle sensor -----------------------------------------------------------------------------
+def scan_valid(msg: LaserScan) -> bool:
+    """Finite geometry; each range NaN (invalid), ±inf or in [range_min, range_max] (REP 117)."""
+    return all_finite((msg.angle_min, msg.angle_max, msg.angle_increment, msg.range_min,
+                       msg.range_max)) and all(
+        math.isnan(r) or math.isinf(r) or msg.range_min <= r <= msg.range_max for r in msg.ranges)
+
+
+@pytest.mark.parametrize('path, field', ODOMETRY_FIELDS, ids=ODOMETRY_FIELD_IDS)
+def test_obstacle_sensor_scan_stays_valid_for_extreme_odometry(graph, capfd, path, field):
+    node = graph.start(ObstacleSensorNode, '/robot1')
+    odom = graph.publisher(Odometry, '/robot1/odom')
+    obstacles = graph.publisher(MarkerArray, '/formation/obstacles')
+    obstacles_probe = graph.probe(node, MarkerArray, '/formation/obstacles')
+    scans = graph.recorder(LaserScan, '/robot1/scan')
+    graph.wait_matched()
+    graph.deliver(obstacles, fill_obstacles(MarkerArray(), [Circle((3.0, 0.0), 0.5)], T0,
+                                            'world'), obstacles_probe)
+    stamp = T0
+    for value in EXTREMES:
+        reset_throttle(node)
+        capfd.readouterr()
+        stamp += DT
+        count = len(scans)
+        odom.publish(corrupt(odometry_message(LEADER, stamp, LEADER_FRAMES), path, value))
+        graph.spin_until(lambda: len(scans) > count, REPLY_TIMEOUT, 'a scan')
+        scan = scans[-1]
+        assert scan_valid(scan), scan
+        if all(map(math.isnan, scan.ranges)):
+            assert 'odometry is not finite' in capfd.readouterr().err
+        assert not math.isnan(value) or all(map(math.isnan, scan.ranges)), scan

@@ -172,11 +172,13 @@ class FollowerController:
         """(v̇_i, ω̇_i) from the leader's torque through its dynamics, eq 39 with τ̄_d = 0.
 
         A leader that commands velocities (kinematic mode) reports no torque: its velocity is
-        held over the period, so its acceleration is taken as zero.
+        held over the period, so its acceleration is taken as zero. Each wheel's torque counts
+        as its actuator delivers it, at most the leader's max_wheel_torque.
         """
         if torque is None:
             return (0.0, 0.0)
-        return self.leader_model.accelerations(leader.v, leader.w, torque.left, torque.right)
+        return self.leader_model.accelerations(
+            leader.v, leader.w, *self.leader_model.saturated(torque.left, torque.right))
 
     def nn_input(self, e: tuple[float, float, float], e_dot: tuple[float, float, float],
                  own: RobotState, leader: RobotState, leader_torque: TorqueCommand | None,

@@ -27,6 +27,16 @@ def smooth_sign(x: float, band: float) -> float:
     return math.tanh(x / band)
 
 
+def _clamp(value: float, limit: float) -> float:
+    """The value limited to [-limit, limit] (NaN stays NaN)."""
+    return min(max(value, -limit), limit)
+
+
+def _saturated(tau: float, limit: float) -> float:
+    """±limit for an infinite torque, 0 for a finite one (NaN stays NaN): scaling by limit/∞."""
+    return math.copysign(limit, tau) if math.isinf(tau) else tau * 0.0
+
+
 def _require(condition: bool, name: str, message: str) -> None:
     if not condition:
         raise ValueError(f'{name}: {message}')
@@ -106,16 +116,24 @@ class RobotModel:
         return (0.5 * r * (right_rate + left_rate),
                 0.5 * r * (right_rate - left_rate) / self.half_track)
 
+    def saturated(self, tau_left: float, tau_right: float) -> tuple[float, float]:
+        """The torques the actuators deliver: each wheel saturated at max_wheel_torque."""
+        limit = self.max_wheel_torque
+        return (_clamp(tau_left, limit), _clamp(tau_right, limit))
+
     def limit_torques(self, tau_left: float, tau_right: float) -> tuple[float, float]:
         """Scale both wheel torques by one factor so that neither exceeds max_wheel_torque.
 
         Scaling (not clipping each wheel) keeps the ratio of the two torques, hence the sign of the
-        commanded turn.
+        commanded turn. An infinite torque goes to ±max_wheel_torque and a finite one beside it to
+        0, the limit of that scaling (never inf * 0); NaN stays NaN.
         """
         peak = max(abs(tau_left), abs(tau_right))
         if peak <= self.max_wheel_torque:
             return (tau_left, tau_right)
         limit = self.max_wheel_torque
+        if math.isinf(peak):
+            return (_saturated(tau_left, limit), _saturated(tau_right, limit))
         scale = limit / peak
         # the clamp only removes rounding: tau * (limit / peak) can exceed limit by 1 ulp
         return (min(max(tau_left * scale, -limit), limit),
@@ -171,6 +189,10 @@ class VelocityCommand:
 
 Command = TorqueCommand | VelocityCommand
 ZERO_TORQUE = TorqueCommand(0.0, 0.0)
+# [m/s, rad/s] what a plant follows of a velocity command at most: far beyond any robot, it only
+# keeps the simulated state finite (a velocity of 1e308 would make the pose inf for good)
+MAX_SPEED = 1e6
+MAX_YAW_RATE = 1e6
 
 
 @dataclass(frozen=True)
@@ -184,17 +206,22 @@ class Plant:
     def __post_init__(self) -> None:
         _require(self.substeps >= 1, 'physics_substeps', f'must be >= 1, got {self.substeps}')
 
-    def applied(self, command: TorqueCommand) -> TorqueCommand:
-        """The torques the actuators deliver: each wheel saturated at max_wheel_torque."""
-        limit = self.model.max_wheel_torque
-        return TorqueCommand(min(max(command.left, -limit), limit),
-                             min(max(command.right, -limit), limit))
+    def applied(self, command: Command) -> Command:
+        """What the plant applies of a command: the actuators' saturation.
+
+        Each wheel torque saturated at max_wheel_torque; v and ω of a velocity command limited to
+        MAX_SPEED and MAX_YAW_RATE.
+        """
+        if isinstance(command, VelocityCommand):
+            return VelocityCommand(_clamp(command.v, MAX_SPEED), _clamp(command.w, MAX_YAW_RATE))
+        return TorqueCommand(*self.model.saturated(command.left, command.right))
 
     def step(self, state: PlantState, command: Command, t: float, dt: float) -> PlantState:
-        """Advance the plant from t to t + dt with the command held constant."""
+        """Advance the plant from t to t + dt with the command held constant (as applied)."""
+        command = self.applied(command)
         if isinstance(command, VelocityCommand):
             return self._follow_velocity(state, command, dt)
-        return self._integrate_torque(state, self.applied(command), t, dt)
+        return self._integrate_torque(state, command, t, dt)
 
     def _follow_velocity(self, state: PlantState, command: VelocityCommand,
                          dt: float) -> PlantState:

@@ -5,9 +5,15 @@ odometry it measured and used, Assumption 5) and its extras, all stamped with th
 lockstep it keeps the last instant's messages and re-publishes them when its odometry of that
 instant arrives again (the orchestrator's idempotent re-send). In realtime a watchdog brakes (zero
 command) with a throttled warning when odometry goes stale.
+
+Nothing non-finite is published: a command that would not be finite (huge finite inputs overflow)
+becomes a zero command with a warning naming the input of largest magnitude, and the odometry of
+an instant is relayed as formation/state only when it holds a finite state.
 """
 
-from typing import Sequence
+from dataclasses import fields
+import math
+from typing import Mapping, Sequence
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
@@ -18,7 +24,8 @@ from std_msgs.msg import Float64MultiArray
 from formation_ros.conversions import effort_array_message, fill_weights, ns_from_time
 from formation_ros.core.control import CONTROL_MODES, torque_law, TorqueLaw
 from formation_ros.core.geometry import RobotState
-from formation_ros.core.model import Command, TorqueCommand, VelocityCommand, ZERO_TORQUE
+from formation_ros.core.model import (Command, RobotModel, TorqueCommand, VelocityCommand,
+                                      ZERO_TORQUE)
 from formation_ros.core.nn import NNTorque
 from formation_ros.nodes import intra
 from formation_ros.nodes.common import declare_common, now_ns, set_sim_time, STATE_QOS
@@ -110,17 +117,27 @@ class ControllerNode(Node):
         """The wheel_torques message of a command."""
         return encode_command(self.torque_encoder, command, stamp_ns, self.model)
 
-    def publish_outputs(self, stamp_ns: int, command: Command, odom: bytes,
-                        extras: Sequence[tuple[intra.AnyPublisher, object]] = ()) -> None:
+    def publish_outputs(self, stamp_ns: int, command: Command, odom: bytes | None,
+                        extras: Sequence[tuple[intra.AnyPublisher, object]] = (),
+                        inputs: Mapping[str, object] | None = None) -> None:
         """Publish wheel_torques, formation/state and extras for one instant, in that order.
 
-        formation/state is `odom`, the odometry used, as it was received.
+        formation/state is `odom`, the odometry used, as it was received (none when None). A
+        command whose wheel_torques values are not finite is replaced by the zero command, without
+        extras, and a throttled warning names the largest of `inputs` (name -> dataclass).
         """
+        values = command_values(command, self.model)
+        if not all(map(math.isfinite, values)):
+            self.get_logger().warning(
+                f'wheel_torques {list(values)} not finite, from {largest_input(inputs or {})}: '
+                'braking (zero command)', throttle_duration_sec=WARN_PERIOD)
+            command, extras = self.zero_command(), ()
         messages: list[tuple[intra.AnyPublisher, object]] = [
             (self.torque_pub, self.command_bytes(command, stamp_ns))]
         if self.effort_pub is not None and isinstance(command, TorqueCommand):
             messages.append((self.effort_pub, effort_array_message(command)))
-        messages.append((self.state_pub, odom))
+        if odom is not None:
+            messages.append((self.state_pub, odom))
         messages.extend(extras)
         for publisher, msg in messages:
             publisher.publish(msg)
@@ -135,7 +152,7 @@ class ControllerNode(Node):
         """Publish a zero command for this instant and say why (throttled)."""
         self.get_logger().warning(f'{reason}: braking (zero command)',
                                   throttle_duration_sec=WARN_PERIOD)
-        self.publish_outputs(stamp_ns, self.zero_command(), odom)
+        self.publish_outputs(stamp_ns, self.zero_command(), relayable(odom))
 
     def watchdog(self) -> None:
         if self.last_odom_time is None:
@@ -159,6 +176,24 @@ class UnusableInput(ValueError):
     """An input a controller cannot use this instant; the message says which and why."""
 
 
+def command_values(command: Command, model: RobotModel) -> tuple[float, float]:
+    """What wheel_torques carries of a command: the efforts, or the wheel rates."""
+    if isinstance(command, TorqueCommand):
+        return (command.left, command.right)
+    return model.wheel_rates(command.v, command.w)
+
+
+def largest_input(inputs: Mapping[str, object]) -> str:
+    """'<input> <field> = <value>' of the input value of largest magnitude (what overflowed)."""
+    candidates = [(abs(getattr(item, field.name)), name, field.name, getattr(item, field.name))
+                  for name, item in inputs.items() if item is not None
+                  for field in fields(item)]
+    if not candidates:
+        return 'no input'
+    _, name, field, value = max(candidates, key=lambda candidate: candidate[0])
+    return f'{name} {field} = {value:.6g}'
+
+
 def read_state(data: bytes, what: str) -> RobotState:
     """The finite planar state of a raw Odometry message; raises UnusableInput naming `what`."""
     try:
@@ -166,5 +201,18 @@ def read_state(data: bytes, what: str) -> RobotState:
     except WireError as error:
         raise UnusableInput(f'{what} unreadable ({error})') from None
     if not state.is_finite():
-        raise UnusableInput(f'{what} is not finite')
+        values = ((field.name, getattr(state, field.name)) for field in fields(state))
+        bad = ', '.join('orientation (not a finite unit quaternion)' if name == 'yaw'
+                        else f'{name} {value}' for name, value in values
+                        if not math.isfinite(value))
+        raise UnusableInput(f'{what} is not finite: {bad}')
     return state
+
+
+def relayable(odom: bytes) -> bytes | None:
+    """The odometry bytes if they hold a finite state (formation/state relays them), else None."""
+    try:
+        read_state(odom, 'odometry')
+    except UnusableInput:
+        return None
+    return odom

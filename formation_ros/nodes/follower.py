@@ -19,8 +19,8 @@ from formation_ros.core.follower import FollowerController, Slot
 from formation_ros.core.timing import seconds
 from formation_ros.nodes import intra
 from formation_ros.nodes.common import finish_setup, now_ns, run_node, scan_qos, STATE_QOS
-from formation_ros.nodes.controller import (ControllerNode, read_state, stamp_of, UnusableInput,
-                                            WARN_PERIOD)
+from formation_ros.nodes.controller import (ControllerNode, read_state, relayable, stamp_of,
+                                            UnusableInput, WARN_PERIOD)
 from formation_ros.params import (build, declare_avoidance, declare_float, declare_follower_gains,
                                   declare_model, declare_string, ParameterError)
 from formation_ros.wire import decode_joint_state, stamp_ns, WireError
@@ -92,7 +92,7 @@ class FollowerNode(ControllerNode):
         if math.isinf(age):
             self.get_logger().info(f'waiting for leader {self.leader_ns}: zero command until its '
                                    'data arrives', once=True)
-            self.publish_outputs(stamp, self.zero_command(), data)
+            self.publish_outputs(stamp, self.zero_command(), relayable(data))
             return
         if age > self.leader_timeout:
             self.brake(stamp, data, f'leader {self.leader_ns} silent for {age:.2f} s')
@@ -154,7 +154,9 @@ class FollowerNode(ControllerNode):
             scan = None
         output = self.controller.update(own, leader, torque, scan, seconds(stamp))
         self.publish_outputs(stamp, output.command, odom, [
-            self.target(output.target, stamp), *self.learning(self.controller.law, stamp)])
+            self.target(output.target, stamp), *self.learning(self.controller.law, stamp)], {
+            'odometry': own, f'leader {self.leader_ns} state': leader,
+            f'leader {self.leader_ns} wheel_torques': torque})
 
 
 def main(args: Sequence[str] | None = None) -> None:

@@ -93,7 +93,8 @@ class LeaderNode(ControllerNode):
         output = controller.update(seconds(stamp - self.start_stamp), state)
         ref = output.reference
         self.publish_outputs(stamp, output.command, data, [
-            self.target((ref.x, ref.y, ref.yaw), stamp), *self.learning(self.law, stamp)])
+            self.target((ref.x, ref.y, ref.yaw), stamp), *self.learning(self.law, stamp)],
+            {'odometry': state})
 
 
 def main(args: Sequence[str] | None = None) -> None:

@@ -19,8 +19,8 @@ from sensor_msgs.msg import JointState
 
 from formation_ros.conversions import command_from_message, CommandError
 from formation_ros.core.geometry import RobotState
-from formation_ros.core.model import (Command, Disturbance, Plant, PlantState, TorqueCommand,
-                                      ZERO_TORQUE)
+from formation_ros.core.model import (Command, Disturbance, MAX_SPEED, MAX_YAW_RATE, Plant,
+                                      PlantState, TorqueCommand, VelocityCommand, ZERO_TORQUE)
 from formation_ros.core.timing import period_ns, seconds
 from formation_ros.nodes import intra
 from formation_ros.nodes.common import (declare_common, finish_setup, now_ns, run_node,
@@ -95,11 +95,17 @@ class PlantNode(Node):
                                       throttle_duration_sec=_WARN_PERIOD)
             return None, ZERO_TORQUE
         try:
-            return msg.stamp_ns, command_from_message(msg, self.joints, self.plant.model)
+            command = command_from_message(msg, self.joints, self.plant.model)
         except CommandError as error:
             self.get_logger().warning(f'wheel_torques refused ({error}): applying zero torque',
                                       throttle_duration_sec=_WARN_PERIOD)
             return msg.stamp_ns, ZERO_TORQUE
+        if isinstance(command, VelocityCommand) and self.plant.applied(command) != command:
+            self.get_logger().warning(
+                f'wheel_torques velocity {list(msg.velocity)} beyond the bound of this plant '
+                f'(|v| <= {MAX_SPEED:g} m/s, |ω| <= {MAX_YAW_RATE:g} rad/s): limited',
+                throttle_duration_sec=_WARN_PERIOD)
+        return msg.stamp_ns, command
 
     def on_command(self, data: bytes) -> None:
         stamp, command = self.decode(data)
@@ -109,8 +115,7 @@ class PlantNode(Node):
             return
         if stamp != self.stamp_ns or self.next_state is not None:
             return  # a re-sent command, or one for an instant this plant is not at
-        self.next_state = self.plant.step(self.state, command, seconds(stamp),
-                                          seconds(self.dt_ns))
+        self.next_state = self.stepped(command, stamp, self.dt_ns)
         self.applied = command
         if self.pending_clock is not None:
             self.advance()
@@ -180,9 +185,23 @@ class PlantNode(Node):
                     f'no wheel_torques for {self.command_timeout} s: applying zero torque',
                     throttle_duration_sec=_WARN_PERIOD)
             command = ZERO_TORQUE
-        self.state = self.plant.step(self.state, command, seconds(now), seconds(elapsed))
+        self.state = self.stepped(command, now, elapsed)
         self.applied = command
         self.publish(now)
+
+    def stepped(self, command: Command, t_ns: int, dt_ns: int) -> PlantState:
+        """The state after `command` held over dt from t; the current one if that is not finite.
+
+        The plant limits what it applies (Plant.applied), so only a state or parameters far out
+        of range can overflow; that step is refused with a throttled warning.
+        """
+        state = self.plant.step(self.state, command, seconds(t_ns), seconds(dt_ns))
+        if state.robot.is_finite() and math.isfinite(state.left_angle) and math.isfinite(
+                state.right_angle):
+            return state
+        self.get_logger().warning(f'the state after {command} would not be finite: step '
+                                  'refused, the state is held', throttle_duration_sec=_WARN_PERIOD)
+        return self.state
 
     def publish(self, stamp_ns: int) -> None:
         robot = self.state.robot
