@@ -419,3 +419,14 @@ def test_follower_gains_reject_bad_values(name, value):
 def test_slot_rejects_bad_values(kwargs, match):
     with pytest.raises(ValueError, match=match):
         Slot(**kwargs)
+
+
+def test_leader_acceleration_takes_the_torque_its_actuators_deliver():
+    controller = FollowerController(MODEL, LEADER_MODEL, GAINS, SLOTS[0],
+                                    ComputedTorque(MODEL, GAINS.k4))
+    leader = RobotState(0.0, 0.0, 0.0, 1.0, 0.1)
+    limit = LEADER_MODEL.max_wheel_torque
+    for huge, saturated in ((1e308, limit), (-1e308, -limit)):
+        got = controller.leader_acceleration(leader, TorqueCommand(huge, 0.2))
+        assert got == controller.leader_acceleration(leader, TorqueCommand(saturated, 0.2))
+        assert all(map(math.isfinite, got))

@@ -8,8 +8,8 @@ import pytest
 
 from formation_ros.core.geometry import RobotState, to_body_frame
 from formation_ros.core.model import (
-    Disturbance, Plant, PlantState, RobotModel, smooth_sign, TorqueCommand, VelocityCommand,
-    ZERO_TORQUE)
+    Disturbance, MAX_SPEED, MAX_YAW_RATE, Plant, PlantState, RobotModel, smooth_sign,
+    TorqueCommand, VelocityCommand, ZERO_TORQUE)
 
 MODELS = [
     RobotModel(),
@@ -162,6 +162,15 @@ def test_limit_torques_keeps_the_turn_sign_where_clipping_would_lose_it():
     assert left == pytest.approx(30.0) and right == pytest.approx(18.0)
 
 
+@pytest.mark.parametrize('left, right, limited', [
+    (math.inf, 1.0, (30.0, 0.0)), (-math.inf, 1.0, (-30.0, 0.0)),
+    (2.0, -math.inf, (0.0, -30.0)), (math.inf, -math.inf, (30.0, -30.0)),
+])
+def test_limit_torques_saturates_an_infinite_torque_without_nan(left, right, limited):
+    # scaling by limit / inf would multiply the finite torque by 0 and the infinite one: NaN
+    assert RobotModel(max_wheel_torque=30.0).limit_torques(left, right) == limited
+
+
 @pytest.mark.parametrize('field, value', [
     ('mass', -1.0), ('mass', 0.0), ('mass', math.nan), ('inertia', -3.0),
     ('wheel_radius', 0.0), ('half_track', -0.1), ('max_wheel_torque', 0.0),
@@ -267,6 +276,22 @@ def test_plant_saturates_each_wheel_at_max_torque(command, saturated):
     assert plant.step(START, command, 0.0, 0.05) == plant.step(START, saturated, 0.0, 0.05)
     assert plant.step(START, command, 0.0, 0.05) != plant.step(START, TorqueCommand(29.0, 12.0),
                                                                0.0, 0.05)
+
+
+@pytest.mark.parametrize('command, limited', [
+    (VelocityCommand(1e308, -1e308), VelocityCommand(MAX_SPEED, -MAX_YAW_RATE)),
+    (VelocityCommand(-math.inf, math.inf), VelocityCommand(-MAX_SPEED, MAX_YAW_RATE)),
+    (VelocityCommand(1e-308, -1e5), VelocityCommand(1e-308, -1e5)),
+])
+def test_plant_limits_velocity_commands_and_stays_finite(command, limited):
+    plant = Plant()
+    assert plant.applied(command) == limited
+    state = plant.step(START, command, 0.0, 1.0)
+    assert state == plant.step(START, limited, 0.0, 1.0)
+    assert state.robot.is_finite() and math.isfinite(state.left_angle + state.right_angle)
+    rest = plant.step(state, VelocityCommand(0.0, 0.0), 1.0, 1.0)
+    assert (rest.robot.v, rest.robot.w) == (0.0, 0.0)
+    assert rest.robot.x == state.robot.x and rest.robot.y == state.robot.y
 
 
 def test_plant_passes_torques_within_limits_unchanged():

@@ -20,7 +20,7 @@ from visualization_msgs.msg import MarkerArray
 from formation_ros.conversions import (command_message, fill_obstacles, fill_scan, Frames,
                                        ns_from_time, odometry_message, WheelJoints)
 from formation_ros.core.geometry import RobotState
-from formation_ros.core.model import MAX_SPEED, RobotModel, TorqueCommand
+from formation_ros.core.model import MAX_SPEED, MAX_YAW_RATE, RobotModel, TorqueCommand
 from formation_ros.core.obstacles import Circle, Scan
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.leader import LeaderNode
@@ -454,14 +454,6 @@ class PlantRig:
         self.joints = graph.timed_recorder(JointState, '/robot1/joint_states')
         graph.wait_matched()
 
-    def apply(self, msg: JointState, periods: int = 2) -> Odometry:
-        """Deliver a command and return the odom of `periods` ticks after the plant took it."""
-        self.graph.deliver(self.command, msg, self.command_probe)
-        count = len(self.odom) + periods
-        self.graph.spin_until(lambda: len(self.odom) >= count, REPLY_TIMEOUT,
-                              f'{periods} odom samples')
-        return self.odom[-1]
-
     def wait_effort(self, effort: list[float], after: int = 0, what: str = '') -> int:
         """Index of the first joint_states (from index `after`) reporting `effort`."""
         def found():
@@ -470,6 +462,20 @@ class PlantRig:
         self.graph.spin_until(lambda: found() is not None, REPLY_TIMEOUT,
                               what or f'joint_states effort {effort}')
         return found()
+
+    def wait_twist(self, twist: tuple[float, float], after: int) -> None:
+        """Wait for an odom (from index `after`) reporting (v, ω) = twist, exactly."""
+        def found() -> bool:
+            return any((msg.twist.twist.linear.x, msg.twist.twist.angular.z) == twist
+                       for msg in self.odom[after:])
+        self.graph.spin_until(found, REPLY_TIMEOUT, f'odom twist {twist}')
+
+    def velocity_command(self, rates: list[float], twist: tuple[float, float]) -> None:
+        """Deliver a wheel velocity command; wait for the plant to move at `twist`."""
+        after = len(self.odom)
+        self.graph.deliver(self.command, JointState(name=JOINTS.names, velocity=rates),
+                           self.command_probe)
+        self.wait_twist(twist, after)
 
     def assert_finite(self) -> None:
         assert self.odom and self.joints
@@ -526,16 +532,15 @@ def test_plant_stays_finite_for_extreme_torque(graph, capfd, wheel):
         capfd.readouterr()
         effort = [0.5, 0.5]
         effort[wheel] = value
-        rig.apply(JointState(name=JOINTS.names, effort=effort))
-        applied = list(rig.joints[-1][1].effort)
-        if math.isnan(value):
-            assert applied == [0.0, 0.0]
+        after = len(rig.joints)
+        graph.deliver(rig.command, JointState(name=JOINTS.names, effort=effort),
+                      rig.command_probe)
+        if math.isnan(value):  # refused: zero torque
+            rig.wait_effort([0.0, 0.0], after)
             assert 'wheel_torques refused (effort' in capfd.readouterr().err
         else:  # saturated at max_wheel_torque, wheel by wheel
             effort[wheel] = min(max(value, -MODEL.max_wheel_torque), MODEL.max_wheel_torque)
-            assert applied == effort
-    rig.apply(JointState(name=JOINTS.names, effort=[0.0, 0.0]))
-    assert list(rig.joints[-1][1].effort) == [0.0, 0.0]
+            rig.wait_effort(effort, after)
     rig.assert_finite()
 
 
@@ -547,19 +552,18 @@ def test_plant_stays_finite_for_extreme_velocity_and_comes_to_rest(graph, capfd,
         capfd.readouterr()
         rates = [1.0, 1.0]
         rates[wheel] = value
-        twist = rig.apply(JointState(name=JOINTS.names, velocity=rates)).twist.twist
-        err = capfd.readouterr().err
-        if math.isnan(value):
-            assert 'wheel_torques refused (velocity' in err
+        v, w = MODEL.body_rates(*rates)
+        if math.isnan(value):  # refused: zero torque, from rest
+            rig.velocity_command(rates, (0.0, 0.0))
+            assert 'wheel_torques refused (velocity' in capfd.readouterr().err
         elif abs(value) > 1.0:  # |v| and |ω| limited
+            rig.velocity_command(rates, (min(max(v, -MAX_SPEED), MAX_SPEED),
+                                         min(max(w, -MAX_YAW_RATE), MAX_YAW_RATE)))
+            err = capfd.readouterr().err
             assert 'beyond the bound of this plant' in err and 'limited' in err, err
-            assert abs(twist.linear.x) == MAX_SPEED
         else:
-            assert (twist.linear.x, twist.angular.z) == MODEL.body_rates(*rates)
-        rest = rig.apply(JointState(name=JOINTS.names, velocity=[0.0, 0.0]))
-        assert (rest.twist.twist.linear.x, rest.twist.twist.angular.z) == (0.0, 0.0)
-        pose = rest.pose.pose
-        assert all_finite((pose.position.x, pose.position.y, pose.orientation.z))
+            rig.velocity_command(rates, (v, w))
+        rig.velocity_command([0.0, 0.0], (0.0, 0.0))  # at rest again
     rig.assert_finite()
 
 
@@ -571,7 +575,8 @@ def test_plant_refuses_a_step_that_would_not_be_finite(graph, capfd):
     rig.command.publish(torque_message(1.0, 1.0, 0))
     graph.spin_until(lambda: 'would not be finite: step refused' in capfd.readouterr().err,
                      REPLY_TIMEOUT + 30 * 0.1, 'the refused step')
-    rig.apply(torque_message(1.0, 1.0, 0))
+    count = len(rig.odom) + 3
+    graph.spin_until(lambda: len(rig.odom) >= count, REPLY_TIMEOUT, 'odom after the refusal')
     rig.assert_finite()
 
 
