@@ -317,7 +317,7 @@ def test_follower_watchdog_brakes_on_stale_odometry(graph, capfd):
     assert 'odometry is back' in err, err
 
 
-@pytest.mark.parametrize('mode', ['computed_torque', 'kinematic'])
+@pytest.mark.parametrize('mode', ['computed_torque', 'kinematic', 'nn', 'case1'])
 @pytest.mark.parametrize('path, field', ODOMETRY_FIELDS, ids=ODOMETRY_FIELD_IDS)
 def test_follower_outputs_stay_finite_for_extreme_odometry(graph, capfd, path, field, mode):
     rig = FollowerRig(graph, mode=mode, **QUIET)
@@ -416,7 +416,7 @@ def test_leader_brakes_on_non_finite_odometry(graph, path, value):
     rig.assert_never_non_finite()
 
 
-@pytest.mark.parametrize('mode', ['computed_torque', 'kinematic'])
+@pytest.mark.parametrize('mode', ['computed_torque', 'kinematic', 'nn', 'case1'])
 @pytest.mark.parametrize('path, field', ODOMETRY_FIELDS, ids=ODOMETRY_FIELD_IDS)
 def test_leader_outputs_stay_finite_for_extreme_odometry(graph, capfd, path, field, mode):
     rig = LeaderRig(graph, mode=mode, odom_timeout=60.0)

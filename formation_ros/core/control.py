@@ -37,6 +37,7 @@ class TorqueLaw(Protocol):
     """Maps a Demand to the command of one sampling instant (it may keep state)."""
 
     needs_features: bool  # whether the controller must fill Demand.features
+    rejected: int  # instants whose demand it refused as not finite (zero torque then)
 
     def command(self, demand: Demand) -> Command:
         """The command to hold until the next sampling instant."""
@@ -49,6 +50,7 @@ class ComputedTorque:
     model: RobotModel
     k4: float  # [1/s] velocity-error gain, K4 = k4 I (eq 43)
     needs_features = False
+    rejected = 0  # it refuses nothing: the controller checks what it publishes
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.k4) and self.k4 > 0.0):
@@ -67,6 +69,7 @@ class PerfectVelocityTracking:
     """Kinematic-only baseline (Assumption 9): v = v_c exactly."""
 
     needs_features = False
+    rejected = 0  # it refuses nothing: the controller checks what it publishes
 
     def command(self, demand: Demand) -> VelocityCommand:
         return VelocityCommand(demand.v_c, demand.w_c)

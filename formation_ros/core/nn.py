@@ -42,7 +42,7 @@ Case 1 (P2 §IV): τ = B̄⁻¹ (M̄ v̇_c + V̄m v_c) with V̄m ≡ 0: the iner
 velocity feedback and no friction compensation.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 from typing import TYPE_CHECKING
 
@@ -294,15 +294,17 @@ class NNTorque:
         return TorqueCommand(left, right)
 
 
-@dataclass(frozen=True)
+@dataclass
 class Case1:
     """The thesis' case 1 (P2 §IV): τ = B̄⁻¹ (M̄ v̇_c + V̄m v_c), V̄m ≡ 0, limited."""
 
     model: RobotModel  # M̄ and B̄ are known; friction is not compensated
+    rejected: int = field(default=0, init=False, compare=False)  # instants with v̇_c not finite
     needs_features = False
 
     def command(self, demand: 'Demand') -> TorqueCommand:
         if not (math.isfinite(demand.v_c_dot) and math.isfinite(demand.w_c_dot)):
+            self.rejected += 1
             return ZERO_TORQUE
         left, right = self.model.limit_torques(*self.model.wheel_torques(
             self.model.mass * demand.v_c_dot, self.model.axle_inertia * demand.w_c_dot))

@@ -69,6 +69,7 @@ class ControllerNode(Node):
         self.sent: list[tuple[intra.AnyPublisher, object]] = []
         self.last_odom_time: int | None = None  # [ns]; none yet: waiting, not braking
         self.braking = False
+        self.rejected = 0  # instants whose inputs the torque law refused, so far
         if not self.lockstep:
             self.create_timer(self.odom_timeout / 2.0, self.watchdog)
 
@@ -82,8 +83,17 @@ class ControllerNode(Node):
             self.weights_msg = JointState()
         return law
 
-    def learning(self, law: TorqueLaw, stamp_ns: int) -> list[tuple[intra.AnyPublisher, object]]:
-        """formation/nn_weights of this instant (nn mode only; see conversions.fill_weights)."""
+    def learning(self, law: TorqueLaw, stamp_ns: int,
+                 inputs: Mapping[str, object]) -> list[tuple[intra.AnyPublisher, object]]:
+        """formation/nn_weights of this instant (nn mode only; see conversions.fill_weights).
+
+        Warns (throttled) when the law refused this instant's `inputs` (name -> dataclass).
+        """
+        if law.rejected > self.rejected:
+            self.rejected = law.rejected
+            self.get_logger().warning(f'{self.mode} law input not finite, from '
+                                      f'{largest_input(inputs)}: braking (zero torque)',
+                                      throttle_duration_sec=WARN_PERIOD)
         if not isinstance(law, NNTorque):
             return []
         if law.bound_exceeded:

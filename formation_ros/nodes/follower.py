@@ -153,10 +153,11 @@ class FollowerNode(ControllerNode):
             self.get_logger().warning(f'scan ignored ({error})', throttle_duration_sec=WARN_PERIOD)
             scan = None
         output = self.controller.update(own, leader, torque, scan, seconds(stamp))
+        inputs = {'odometry': own, f'leader {self.leader_ns} state': leader,
+                  f'leader {self.leader_ns} wheel_torques': torque}
         self.publish_outputs(stamp, output.command, odom, [
-            self.target(output.target, stamp), *self.learning(self.controller.law, stamp)], {
-            'odometry': own, f'leader {self.leader_ns} state': leader,
-            f'leader {self.leader_ns} wheel_torques': torque})
+            self.target(output.target, stamp),
+            *self.learning(self.controller.law, stamp, inputs)], inputs)
 
 
 def main(args: Sequence[str] | None = None) -> None:

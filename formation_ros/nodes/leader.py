@@ -92,9 +92,10 @@ class LeaderNode(ControllerNode):
         controller = self.controller_for(stamp, state)
         output = controller.update(seconds(stamp - self.start_stamp), state)
         ref = output.reference
+        inputs = {'odometry': state}
         self.publish_outputs(stamp, output.command, data, [
-            self.target((ref.x, ref.y, ref.yaw), stamp), *self.learning(self.law, stamp)],
-            {'odometry': state})
+            self.target((ref.x, ref.y, ref.yaw), stamp),
+            *self.learning(self.law, stamp, inputs)], inputs)
 
 
 def main(args: Sequence[str] | None = None) -> None:
