@@ -288,7 +288,8 @@ def _bad_obstacles(recorded: Recorded, tmp_path: Path) -> list[str]:
 ERROR_CASES: dict[str, tuple[Callable[[Recorded, Path], list[str]], tuple[str, ...]]] = {
     'missing bag directory': (lambda r, tmp: [str(tmp / 'nothing')],
                               ('nothing', 'no such bag directory')),
-    'no metadata.yaml': (_no_metadata, ('no metadata.yaml', 'not a rosbag2 bag')),
+    'no metadata.yaml': (_no_metadata, ('no metadata.yaml', 'not a rosbag2 bag',
+                                        'formation bag recover')),
     'truncated mcap': (_truncated, ('cannot read the bag', 'truncated or corrupt')),
     'no needed topics': (_unrelated, ('no robot odometry', '/<robot>/odom', '/chatter')),
     'output not empty': (_out_not_empty, ('out: exists and is not empty',)),

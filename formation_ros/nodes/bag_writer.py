@@ -8,6 +8,10 @@ compares them with rosbags' own) with one struct pack per record and its index e
 without copying the chunk: closing a chunk 9.5 -> 0.9 ms, a message 12 -> 6 us
 (docs/benchmarks.md). It builds on rosbags' McapWriter internals (PendingChunk, its chunk and
 index lists): requirements.txt pins rosbags, and test_bag_writer fails if they change.
+
+A chunk is also closed once it spans a second of log time, and the file flushed then: a recorder
+that is killed loses its open chunk only, and `formation bag recover` (nodes/bag_recovery)
+rebuilds the bag from the chunks on disk. rosbags' writer has no chunk span or flush of its own.
 """
 
 from collections import defaultdict
@@ -20,6 +24,7 @@ from rosbags.rosbag2.storage_mcap import McapWriter, PendingChunk
 from rosbags.rosbag2.writer import Connection
 
 _CHUNK_SIZE = 2 ** 20  # [bytes] a chunk is closed once it holds more (as rosbags does)
+_CHUNK_SPAN = 10 ** 9  # [ns] or once it spans this much log time (a second)
 _OP_MESSAGE, _OP_CHUNK, _OP_MESSAGE_INDEX = 0x05, 0x06, 0x07
 _MESSAGE_HEADER = struct.Struct('<BQHIQQ')  # op, length, channel, sequence, log and publish time
 _MESSAGE_FIELDS = 2 + 4 + 8 + 8  # bytes of a message record before its data
@@ -43,7 +48,7 @@ class _PackedMcapWriter(McapWriter):
         self.chunk = _new_chunk()
 
     def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
-        """Append a message record to the open chunk; close the chunk once it is full."""
+        """Append a message record to the open chunk; close it once full or a second long."""
         self.message_start_time = min(timestamp, self.message_start_time)
         self.message_end_time = max(timestamp, self.message_end_time)
         self.channel_stats[connection.id] += 1
@@ -55,11 +60,14 @@ class _PackedMcapWriter(McapWriter):
         bio.write(_MESSAGE_HEADER.pack(_OP_MESSAGE, _MESSAGE_FIELDS + len(data), connection.id, 0,
                                        timestamp, timestamp))
         bio.write(data)
-        if bio.tell() > _CHUNK_SIZE:
+        if bio.tell() > _CHUNK_SIZE or timestamp - chunk.message_start_time >= _CHUNK_SPAN:
             self.close_chunk()
 
     def close_chunk(self) -> None:
-        """Write the open chunk, then its message indexes, and keep its chunk index."""
+        """Write the open chunk, then its message indexes, and keep its chunk index.
+
+        The file is flushed then, so that what a killed process leaves ends with this chunk.
+        """
         chunk, out = self.chunk, self.bio
         size = chunk.bio.tell()
         chunk_start = out.tell()
@@ -80,6 +88,7 @@ class _PackedMcapWriter(McapWriter):
         index.write(_CHUNK_INDEX_TAIL.pack(out.tell() - chunk_end, 0, size, size))
         self.chunks.append(index)
         self.chunk = _new_chunk()
+        out.flush()
 
 
 def _new_chunk() -> PendingChunk:

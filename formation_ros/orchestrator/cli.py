@@ -1,7 +1,7 @@
 """`formation`: run a scenario through the node graph, report on a bag, or benchmark it.
 
 Exit codes: 0 the run completed; 1 it failed (a node died or stopped answering); 2 bad usage or
-scenario; 130 interrupted.
+scenario; 130 interrupted. `formation bag recover`: 0 recovered or nothing to recover, 2 not a bag.
 """
 
 import argparse
@@ -9,6 +9,7 @@ from pathlib import Path
 import sys
 from typing import NoReturn, Sequence
 
+from formation_ros.nodes.bag_recovery import METADATA_FILE, recover_bag, RecoveryError
 from formation_ros.nodes.common import skip_collection_at_exit
 from formation_ros.orchestrator.driver import RunFailure, Timeouts
 from formation_ros.orchestrator.run import (LAYOUTS, run_scenario, RunInterrupted, RunOptions,
@@ -100,7 +101,26 @@ def build_parser() -> argparse.ArgumentParser:
                             'of each layout instead; give --duration 60 for a full run')
     bench.add_argument('--json', type=Path, help='also write the figures as JSON here')
     add_report_parser(verbs)
+    bag = verbs.add_parser('bag', help='bag maintenance').add_subparsers(dest='action',
+                                                                         required=True)
+    recover = bag.add_parser('recover', help='rebuild the bag of a recorder that did not close '
+                             'it (killed): its summary and metadata.yaml, from its chunks')
+    recover.add_argument('bag', type=Path, metavar='BAG_DIR', help='rosbag2 bag directory')
     return parser
+
+
+def bag_command(args: argparse.Namespace) -> int:
+    """`formation bag recover BAG_DIR`."""
+    try:
+        recovery = recover_bag(args.bag)
+    except RecoveryError as error:
+        print(f'formation: {error}', file=sys.stderr)
+        return 2
+    if recovery is None:
+        print(f'{args.bag}: nothing to recover: the bag is complete ({METADATA_FILE} exists)')
+    else:
+        print(recovery.describe())
+    return 0
 
 
 def run_command(args: argparse.Namespace) -> int:
@@ -136,6 +156,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return run_command(args)
         if args.verb == 'report':
             return report_command(args)
+        if args.verb == 'bag':
+            return bag_command(args)
         from formation_ros.orchestrator.bench import bench_command
         return bench_command(args)
     except ScenarioError as error:

@@ -27,6 +27,7 @@ from formation_ros.core.metrics import (ErrorStats, FollowerMetrics, FormationMe
                                         leader_tracking_error, slot_errors)
 from formation_ros.core.timing import seconds
 from formation_ros.nodes import intra
+from formation_ros.nodes.bag_recovery import needs_recovery, recover_bag, RecoveryError
 from formation_ros.nodes.common import import_type_support_without_generator, make_executor
 from formation_ros.orchestrator.driver import Driver, RunFailure, Timeouts
 from formation_ros.orchestrator.graph import graph_nodes, node_arguments, NodeSpec, TEAM
@@ -218,7 +219,8 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         pids = [os.getpid()] + [child.process.pid for child in children]
         wall_time, cpu_time = _loop(driver, lambda: process.spin_once(executor, _CHECK_PERIOD),
                                     children, stop, options.progress, scenario,
-                                    lambda: cpu_seconds(pids))
+                                    lambda: cpu_seconds(pids),
+                                    lambda: _keep_scenario(bag, scenario))
         ended = time.monotonic()
         rss = resident_bytes(pids)
     except RunFailure as failure:
@@ -232,8 +234,8 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         all_stopped = time.monotonic()
         stop.restore()
         remove_stale_shared_memory(int(env['ROS_DOMAIN_ID']), started)
-        if bag is not None and bag.is_dir():
-            (bag / SCENARIO_FILE).write_text(yaml.safe_dump(scenario.data, sort_keys=False))
+        _keep_scenario(bag, scenario)
+        _recover_unclosed_bag(bag, own_nodes[0].sim_time if own_nodes else 0.0)
     if stopped:
         print(f'warning: {", ".join(stopped)} needed SIGKILL to stop', file=sys.stderr)
     final = collector.history[-1][1] if collector.history else dict(driver.latest)
@@ -244,6 +246,30 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                        cpu_time, driver.started - called, all_stopped - ended)
     (run_dir / 'summary.json').write_text(json.dumps(result.summary(), indent=2))
     return result
+
+
+def _keep_scenario(bag: Path | None, scenario: Scenario) -> None:
+    """Write the scenario into the bag directory once the recorder has made it (once).
+
+    Written at the start of the run, so that a bag whose orchestrator was killed holds it too.
+    """
+    if bag is not None and bag.is_dir() and not (bag / SCENARIO_FILE).exists():
+        (bag / SCENARIO_FILE).write_text(yaml.safe_dump(scenario.data, sort_keys=False))
+
+
+def _recover_unclosed_bag(bag: Path | None, reached: float) -> None:
+    """Rebuild the bag of a recorder that died before it closed it, and say so."""
+    if bag is None or not needs_recovery(bag):
+        return
+    try:
+        recovery = recover_bag(bag)
+    except (RecoveryError, OSError) as error:
+        print(f'formation: the recorder did not close its bag, which cannot be recovered: '
+              f'{error}', file=sys.stderr)
+        return
+    if recovery is not None:
+        print(f'formation: the recorder did not close its bag; {recovery.describe()} (the run '
+              f'had reached t = {reached:.3f} s)', file=sys.stderr)
 
 
 def _close_this_process(nodes: list[Node], executor: Executor,
@@ -299,9 +325,12 @@ def _process_commands(layout: str, nodes: list[tuple[NodeSpec, HostedNode]],
 
 
 def _loop(driver: Driver, spin_once: Callable[[], None], children: list[Child],
-          stop: _StopFlag, progress: bool, scenario: Scenario,
-          cpu: Callable[[], float]) -> tuple[float, float]:
-    """Spin until the run is done; returns the wall and `cpu` time from the clock's start."""
+          stop: _StopFlag, progress: bool, scenario: Scenario, cpu: Callable[[], float],
+          check: Callable[[], None]) -> tuple[float, float]:
+    """Spin until the run is done; returns the wall and `cpu` time from the clock's start.
+
+    `check` is called with each check of the children.
+    """
     last_check = last_progress = 0.0
     cpu_start: float | None = None
     period = _PROGRESS_PERIOD if sys.stderr.isatty() else 10 * _PROGRESS_PERIOD
@@ -317,6 +346,7 @@ def _loop(driver: Driver, spin_once: Callable[[], None], children: list[Child],
         if cpu_start is None and driver.started is not None:
             cpu_start = cpu()
         _check_children(children)
+        check()
         if progress and now - last_progress >= period:
             last_progress = now
             _show_progress(driver, scenario)

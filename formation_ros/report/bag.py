@@ -30,6 +30,7 @@ from formation_ros.conversions import (ns_from_time, obstacles_from_message, rob
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import Shape
 from formation_ros.core.timing import seconds
+from formation_ros.nodes.bag_recovery import needs_recovery
 from formation_ros.nodes.common import OBSTACLES_TOPIC
 from formation_ros.nodes.recorder import message_type_name, ROBOT_TOPICS
 from formation_ros.orchestrator.run import SCENARIO_FILE
@@ -170,6 +171,8 @@ def _check_layout(path: Path) -> None:
     if not (path / METADATA_FILE).is_file():
         hint = f' (the bag of a run is its bag/: {path / "bag"})' if (
             path / 'bag' / METADATA_FILE).is_file() else ''
+        if needs_recovery(path):
+            hint = f' (its recorder did not close it: `formation bag recover {path}`)'
         msg = f'{path}: no {METADATA_FILE}, so not a rosbag2 bag directory{hint}'
         raise ReportError(msg)
 
