@@ -3,8 +3,10 @@
 from collections import Counter
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
+import time
 
 import pytest
 from rosbags.rosbag2 import Reader
@@ -14,10 +16,12 @@ from formation_ros.core.model import TorqueCommand
 from formation_ros.core.team import TeamSimulation
 from formation_ros.nodes import definitions
 from formation_ros.nodes.recorder import RecorderNode
+from formation_ros.orchestrator.processes import remove_stale_shared_memory
 from formation_ros.orchestrator.scenario import load_scenario
 from formation_ros.params import ParameterError
 from rostest_support import isolated_graph
-from run_support import BIN, finish, Isolated, isolated_environment, stop, summary, wait_for
+from run_support import (BIN, finish, Isolated, isolated_environment, processes_in_domain, stop,
+                         summary, wait_for)
 
 pytestmark = pytest.mark.ros
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -99,11 +103,11 @@ def recorded_counts(bag: Path) -> Counter:
         return Counter(connection.topic for connection, _, _ in reader.messages())
 
 
-def start_long_run(iso: Isolated, run_dir: Path) -> subprocess.Popen:
+def start_long_run(iso: Isolated, run_dir: Path, *options: str) -> subprocess.Popen:
     """A long lockstep run, returned once its bag holds a few hundred kB."""
     process = iso.start([str(BIN / 'formation'), 'run',
                          str(iso.scenario('wedge.yaml', duration=300.0)), '--run-dir',
-                         str(run_dir), '--quiet'])
+                         str(run_dir), '--quiet', *options])
     mcap = run_dir / 'bag' / 'bag.mcap'
     try:
         wait_for(lambda: mcap.exists() and mcap.stat().st_size > 200_000, 60.0,
@@ -139,6 +143,54 @@ def test_a_failing_node_leaves_a_readable_bag(iso: Isolated) -> None:
         stop(process)
     assert result.returncode == 1 and '/robot2/plant exited' in result.stderr
     assert recorded_counts(run_dir / 'bag')['/robot1/odom'] > 10
+
+
+def assert_reported(iso: Isolated, bag: Path) -> None:
+    """`formation report` and rosbags' reader read the bag."""
+    assert recorded_counts(bag)['/robot1/odom'] > 10
+    report = iso.formation('report', str(bag), '--out', str(iso.tmp / 'report'), timeout=120.0)
+    assert report.returncode == 0, report.stderr
+
+
+def test_a_killed_recorder_fails_the_run_and_the_run_recovers_its_bag(iso: Isolated) -> None:
+    run_dir = iso.tmp / 'run'
+    process = start_long_run(iso, run_dir)
+    try:
+        os.kill(iso.node_pid('/formation', 'recorder'), signal.SIGKILL)
+        result = finish(process, 60.0)
+    finally:
+        stop(process)
+    assert result.returncode == 1, result.stderr
+    assert '/formation/recorder exited with code -9' in result.stderr
+    recovered = re.search(r'the recorder did not close its bag; .* recovered \d+ messages on \d+ '
+                          r'topics, ([\d.]+) s of log time; .* \(the run had reached t = ([\d.]+)'
+                          r' s\)', result.stderr)
+    assert recovered, result.stderr
+    span, reached = float(recovered[1]), float(recovered[2])
+    assert reached - 1.5 <= span <= reached  # the open chunk, under a second, is lost
+    assert (run_dir / 'bag' / 'bag.mcap.unfinished').is_file()
+    assert_reported(iso, run_dir / 'bag')
+
+
+@pytest.mark.parametrize('layout', [[], ['--composed']], ids=['node', 'composed'])
+def test_a_killed_orchestrator_leaves_a_bag_with_its_scenario_that_recovers(
+        iso: Isolated, layout: list[str]) -> None:
+    run_dir, started = iso.tmp / 'run', time.time()
+    process = start_long_run(iso, run_dir, *layout)
+    try:
+        process.kill()
+        process.communicate(timeout=30.0)
+        wait_for(lambda: not processes_in_domain(iso.domain), 30.0, 'the nodes to stop')
+    finally:
+        stop(process)
+        remove_stale_shared_memory(iso.domain, started)  # what the killed process left
+    bag = run_dir / 'bag'
+    assert (bag / 'scenario.yaml').is_file()
+    result = iso.formation('bag', 'recover', str(bag), timeout=60.0)
+    assert result.returncode == 0, result.stderr
+    # The node layout's recorder closes the bag itself when its parent dies.
+    assert ('nothing to recover' if not layout else 'recovered') in result.stdout, result.stdout
+    assert_reported(iso, bag)
 
 
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
