@@ -79,13 +79,15 @@ def test_the_waits_of_a_graph_grow_by_the_process() -> None:
 
 
 @pytest.mark.ros
-def test_the_runs_fast_dds_profile_is_accepted_as_written(monkeypatch, tmp_path: Path) -> None:
+@pytest.mark.parametrize('network', [False, True], ids=['localhost-only', 'network-discovery'])
+def test_the_runs_fast_dds_profile_is_accepted_as_written(monkeypatch, tmp_path: Path,
+                                                          network: bool) -> None:
     # Fast DDS ignores a profile it cannot parse (a misspelt element included), saying so
     for name in ('FASTDDS_DEFAULT_PROFILES_FILE', 'FASTRTPS_DEFAULT_PROFILES_FILE'):
         monkeypatch.delenv(name, raising=False)
     lease = DomainLease()
     try:
-        env = isolated_environment(lease.domain_id, False, tmp_path)
+        env = isolated_environment(lease.domain_id, network, tmp_path)
         assert Path(env['FASTRTPS_DEFAULT_PROFILES_FILE']).parent == tmp_path
         plant = start_child('plant', [str(Path(sys.executable).parent / 'plant')], env, tmp_path)
         try:

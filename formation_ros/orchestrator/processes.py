@@ -38,6 +38,9 @@ class Grace:
 # A graph's processes start over several seconds on 2 cores, after the first ones' initial
 # announcements (5 in 0.5 s, then one every 3 s): announcing every second, the node layout's
 # start-up took 7.0-7.6 s instead of 8.4-8.9 (docs/benchmarks.md).
+# Localhost only (the default, LOCALHOST_ONLY below): UDP sends and listens on 127.0.0.1 alone
+# (interfaceWhiteList), and discovery goes to 127.0.0.1's participant ports (initial peers), never
+# to a multicast group.
 FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -49,7 +52,7 @@ FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
       <transport_descriptor>
         <transport_id>formation_udp</transport_id>
         <type>UDPv4</type>
-        <maxInitialPeersRange>120</maxInitialPeersRange>
+        <maxInitialPeersRange>120</maxInitialPeersRange>{udp}
       </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="formation_ros" is_default_profile="true">
@@ -57,7 +60,7 @@ FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
         <builtin>
           <discovery_config>
             <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
-          </discovery_config>
+          </discovery_config>{discovery}
         </builtin>
         <userTransports>
           <transport_id>formation_shm</transport_id>
@@ -69,6 +72,16 @@ FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
   </profiles>
 </dds>
 """
+LOCALHOST_ONLY = {'udp': """
+        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>""",
+                  'discovery': """
+          <metatrafficUnicastLocatorList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </metatrafficUnicastLocatorList>
+          <initialPeersList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </initialPeersList>"""}
+NETWORK = {'udp': '', 'discovery': ''}
 
 
 def isolated_environment(domain_id: int | None, network: bool,
@@ -76,13 +89,19 @@ def isolated_environment(domain_id: int | None, network: bool,
     """The environment of a run's processes.
 
     Its own ROS_DOMAIN_ID (the caller's, else one derived from this process id), and discovery
-    limited to this machine unless `network` is set: default discovery multicasts on the LAN,
-    where real robots may listen. A user's own Fast DDS profile file is kept.
+    and traffic limited to this machine unless `network` is set: default discovery multicasts on
+    the LAN, where real robots may listen. With the run's profile, loopback and shared memory
+    only, and ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT so that the profile rules: with
+    LOCALHOST, rmw_fastrtps 8.4 adds a UDP transport of its own beside the profile's, which
+    bound 0.0.0.0 and the network interfaces' addresses. A user's own Fast DDS profile file is
+    kept, with LOCALHOST discovery then.
     """
     env = dict(os.environ)
-    if not (env.get('FASTDDS_DEFAULT_PROFILES_FILE') or env.get('FASTRTPS_DEFAULT_PROFILES_FILE')):
+    own_profile = not (env.get('FASTDDS_DEFAULT_PROFILES_FILE')
+                       or env.get('FASTRTPS_DEFAULT_PROFILES_FILE'))
+    if own_profile:
         profile = run_dir / 'fastdds_profile.xml'
-        profile.write_text(FASTDDS_PROFILE)
+        profile.write_text(FASTDDS_PROFILE.format(**(NETWORK if network else LOCALHOST_ONLY)))
         env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile.resolve())  # Fast DDS 2.x name
     if domain_id is None:
         domain_id = int(env['ROS_DOMAIN_ID']) if env.get('ROS_DOMAIN_ID') else (
@@ -96,7 +115,7 @@ def isolated_environment(domain_id: int | None, network: bool,
     # per core spins while numpy is imported, ~0.1 s of CPU in every process of the run.
     env.setdefault('OPENBLAS_NUM_THREADS', '1')
     if not network:
-        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT' if own_profile else 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
     return env
 
