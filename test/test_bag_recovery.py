@@ -168,15 +168,35 @@ def test_recover_says_what_it_did_and_nothing_to_do_on_a_complete_bag(
     assert 'nothing to recover' in capsys.readouterr().out
 
 
-@pytest.mark.parametrize('case', ['missing', 'a file', 'no mcap'])
+@pytest.mark.parametrize('case', ['missing', 'a file', 'no mcap', 'not mcap'])
 def test_recover_refuses_what_is_not_a_bag_with_exit_2(
         tmp_path: Path, capsys: pytest.CaptureFixture, case: str) -> None:
     path = tmp_path / 'thing'
     if case == 'a file':
         path.write_text('hello')
-    elif case == 'no mcap':
+    elif case != 'missing':
         path.mkdir()
         (path / 'scenario.yaml').write_text('name: x\n')
+    if case == 'not mcap':
+        (path / 'thing.mcap').write_bytes(bytes(range(256)))
     assert main(['bag', 'recover', str(path)]) == 2
     err = capsys.readouterr().err
-    assert f'{path}: not a bag directory' in err and 'Traceback' not in err
+    named = f'{path}/thing.mcap: not an MCAP file' if case == 'not mcap' else (
+        f'{path}: not a bag directory')
+    assert named in err and 'Traceback' not in err
+    assert not (path / 'metadata.yaml').exists()
+
+
+def test_a_bag_still_being_written_is_left_alone(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture) -> None:
+    recording = Recording(tmp_path / 'bag')
+    for message in messages(2.5):
+        recording.write(*message)
+    before = recording.mcap.read_bytes()
+    try:
+        assert main(['bag', 'recover', str(tmp_path / 'bag')]) == 2
+        assert f'open in process {os.getpid()}' in capsys.readouterr().err
+        assert sorted(path.name for path in (tmp_path / 'bag').iterdir()) == ['bag.mcap']
+        assert recording.mcap.read_bytes() == before
+    finally:
+        recording.writer.close()

@@ -30,6 +30,7 @@ from formation_ros.nodes.definitions import DefinitionError, type_definition
 
 METADATA_FILE = 'metadata.yaml'
 UNFINISHED_SUFFIX = '.unfinished'  # the recorder's file, kept beside the recovered one
+_MAGIC = b'\x89MCAP0\r\n'
 _WORK_DIR = '.recovering'  # where the new bag is written, inside the bag directory
 # What the end of a killed writer's file provokes in the MCAP stream reader.
 _TRUNCATED = (McapError, struct.error, ValueError, UnicodeDecodeError)
@@ -72,6 +73,14 @@ def recover_bag(bag: Path) -> Recovery | None:
     if (bag / METADATA_FILE).exists():
         return None
     source, target = _files(bag)
+    with open(source, 'rb') as stream:
+        start = stream.read(len(_MAGIC))
+    if start != _MAGIC[:len(start)]:  # empty: a recorder killed before its first flush
+        raise RecoveryError(f'{source}: not an MCAP file')
+    writers = _processes_writing(source)
+    if writers:
+        raise RecoveryError(f'{source}: open in process {", ".join(map(str, writers))} (a '
+                            'recorder still writing it?); nothing was changed')
     work = bag / _WORK_DIR
     shutil.rmtree(work, ignore_errors=True)  # what an interrupted recovery left
     rebuilt = work / target.stem  # the writer names its file after its directory
@@ -96,6 +105,19 @@ def _files(bag: Path) -> tuple[Path, Path]:
         raise RecoveryError(f'{bag}: not a bag directory: needs one MCAP file and '
                             f'{METADATA_FILE}, found MCAP files: {found}')
     return files[0], files[0]
+
+
+def _processes_writing(file: Path) -> list[int]:
+    """The ids of the live processes that hold the file open (Linux; none found elsewhere)."""
+    target = str(file.resolve())
+    pids = []
+    for fds in Path('/proc').glob('[0-9]*/fd'):
+        try:
+            if any(os.readlink(fd) == target for fd in fds.iterdir()):
+                pids.append(int(fds.parent.name))
+        except OSError:
+            continue
+    return pids
 
 
 def _rewrite(source: Path, rebuilt: Path) -> tuple[int, int, int, int]:

@@ -116,6 +116,9 @@ def bag_command(args: argparse.Namespace) -> int:
     except RecoveryError as error:
         print(f'formation: {error}', file=sys.stderr)
         return 2
+    except OSError as error:
+        print(f'formation: cannot recover {args.bag}: {error}', file=sys.stderr)
+        return 1
     if recovery is None:
         print(f'{args.bag}: nothing to recover: the bag is complete ({METADATA_FILE} exists)')
     else:
