@@ -16,12 +16,13 @@ from formation_ros.core.model import TorqueCommand
 from formation_ros.core.team import TeamSimulation
 from formation_ros.nodes import definitions
 from formation_ros.nodes.recorder import RecorderNode
-from formation_ros.orchestrator.processes import remove_stale_shared_memory
+from formation_ros.orchestrator.processes import (_mapped_files, remove_stale_shared_memory,
+                                                  SHM_DIR)
 from formation_ros.orchestrator.scenario import load_scenario
 from formation_ros.params import ParameterError
 from rostest_support import isolated_graph
-from run_support import (BIN, finish, Isolated, isolated_environment, processes_in_domain, stop,
-                         summary, wait_for)
+from run_support import (BIN, finish, Isolated, isolated_environment, processes_in_domain,
+                         shm_segments, stop, summary, wait_for)
 
 pytestmark = pytest.mark.ros
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -145,6 +146,27 @@ def test_a_failing_node_leaves_a_readable_bag(iso: Isolated) -> None:
     assert recorded_counts(run_dir / 'bag')['/robot1/odom'] > 10
 
 
+def remove_what_the_killed_left(iso: Isolated, before: set[str], since: float) -> None:
+    """Remove the shared memory of the processes a test killed.
+
+    The orchestrator's clean-up removes its domain's; a participant's port 70xx segment belongs
+    to no domain: removed when it is new and still unmapped a second later (a participant maps
+    its segments as it makes them).
+    """
+    remove_stale_shared_memory(iso.domain, since)
+
+    def unmapped() -> set[str]:
+        mapped = _mapped_files()
+        return {name.removesuffix('_el') for name in shm_segments() - before
+                if name.startswith('fastrtps_')
+                and str(SHM_DIR / name.removesuffix('_el')) not in mapped}
+    candidates = unmapped()
+    time.sleep(1.0)
+    for base in candidates & unmapped():
+        for leftover in (SHM_DIR / base, SHM_DIR / f'{base}_el', SHM_DIR / f'sem.{base}_mutex'):
+            leftover.unlink(missing_ok=True)
+
+
 def assert_reported(iso: Isolated, bag: Path) -> None:
     """`formation report` and rosbags' reader read the bag."""
     assert recorded_counts(bag)['/robot1/odom'] > 10
@@ -153,13 +175,14 @@ def assert_reported(iso: Isolated, bag: Path) -> None:
 
 
 def test_a_killed_recorder_fails_the_run_and_the_run_recovers_its_bag(iso: Isolated) -> None:
-    run_dir = iso.tmp / 'run'
+    run_dir, before, started = iso.tmp / 'run', shm_segments(), time.time()
     process = start_long_run(iso, run_dir)
     try:
         os.kill(iso.node_pid('/formation', 'recorder'), signal.SIGKILL)
         result = finish(process, 60.0)
     finally:
         stop(process)
+        remove_what_the_killed_left(iso, before, started)
     assert result.returncode == 1, result.stderr
     assert '/formation/recorder exited with code -9' in result.stderr
     recovered = re.search(r'the recorder did not close its bag; .* recovered \d+ messages on \d+ '
@@ -175,7 +198,7 @@ def test_a_killed_recorder_fails_the_run_and_the_run_recovers_its_bag(iso: Isola
 @pytest.mark.parametrize('layout', [[], ['--composed']], ids=['node', 'composed'])
 def test_a_killed_orchestrator_leaves_a_bag_with_its_scenario_that_recovers(
         iso: Isolated, layout: list[str]) -> None:
-    run_dir, started = iso.tmp / 'run', time.time()
+    run_dir, before, started = iso.tmp / 'run', shm_segments(), time.time()
     process = start_long_run(iso, run_dir, *layout)
     try:
         process.kill()
@@ -183,7 +206,7 @@ def test_a_killed_orchestrator_leaves_a_bag_with_its_scenario_that_recovers(
         wait_for(lambda: not processes_in_domain(iso.domain), 30.0, 'the nodes to stop')
     finally:
         stop(process)
-        remove_stale_shared_memory(iso.domain, started)  # what the killed process left
+        remove_what_the_killed_left(iso, before, started)
     bag = run_dir / 'bag'
     assert (bag / 'scenario.yaml').is_file()
     result = iso.formation('bag', 'recover', str(bag), timeout=60.0)
