@@ -1,4 +1,6 @@
-"""`formation report BAG_DIR`: the metrics table (terminal and metrics.json) and the figures.
+"""`formation report BAG_DIR`: the metrics table (terminal, metrics.json), figures, index.html.
+
+index.html (report/page.py) shows the table, the figures, the scenario and the run's summary.
 
 Exit codes: 0 the report was written; 2 any error, with a message on stderr.
 """
@@ -13,6 +15,7 @@ from typing import Callable, Sequence
 from formation_ros.report.analysis import (analyse, Analysis, DEFAULT_BODY_RADIUS,
                                            DEFAULT_FRONT_OFFSET, team_of, TeamOptions)
 from formation_ros.report.bag import read_bag, ReportError
+from formation_ros.report.page import PAGE_FILE, write_page
 
 METRICS_FILE = 'metrics.json'
 
@@ -45,8 +48,9 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> None:
     """The `report` verb of the `formation` command."""
     report = subparsers.add_parser(
         'report', help='metrics and figures of a recorded bag',
-        description='Metrics (terminal and metrics.json) and PNG figures of a bag. Who follows '
-                    'whom, each d and the transient come from the scenario.yaml the orchestrator '
+        description='Metrics (terminal and metrics.json), PNG figures and index.html (a page '
+                    'of both, the scenario and the run summary) of a bag. Who follows whom, '
+                    'each d and the transient come from the scenario.yaml the orchestrator '
                     'keeps in the bag; a bag without one needs --leader for its followers.')
     report.add_argument('bag', type=Path, metavar='BAG_DIR',
                         help='rosbag2 bag directory (a run keeps it in <run dir>/bag)')
@@ -99,7 +103,7 @@ def _follower(analysis: Analysis, name: str | None) -> str | None:
 
 def write_report(bags: Sequence[Path], out: Path, options: TeamOptions = TeamOptions(),
                  follower: str | None = None) -> list[Analysis]:
-    """Analyse the bags, then write metrics.json and the figures of the first (and overlays)."""
+    """Analyse the bags, then write metrics.json, the figures (and overlays) and index.html."""
     # matplotlib is imported here, not at the top: it is half of `formation`'s start-up time
     # (1.3 of 2.9 s on a slow day), which every `formation run` without a report would pay.
     from formation_ros.report.figures import write_comparison, write_figures
@@ -109,12 +113,12 @@ def write_report(bags: Sequence[Path], out: Path, options: TeamOptions = TeamOpt
     chosen = _follower(analyses[0], follower)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        (out / METRICS_FILE).write_text(json.dumps(
-            {**analyses[0].as_dict(), 'compare': [a.as_dict() for a in analyses[1:]]},
-            indent=2))
-        write_figures(analyses[0], chosen, out)
+        metrics = {**analyses[0].as_dict(), 'compare': [a.as_dict() for a in analyses[1:]]}
+        (out / METRICS_FILE).write_text(json.dumps(metrics, indent=2))
+        figures = write_figures(analyses[0], chosen, out)
         if len(analyses) > 1:
-            write_comparison(analyses, out)
+            figures += write_comparison(analyses, out)
+        write_page(out, metrics, figures)
     except OSError as error:
         msg = f'{out}: cannot write the report: {error.strerror or error}'
         raise ReportError(msg) from None
@@ -131,7 +135,7 @@ def _report(bags: Sequence[Path], out: Path, options: TeamOptions, follower: str
     for analysis in analyses if show else ():
         print(f'{analysis.label}: {analysis.bag.path} ({analysis.bag.duration:g} s)')
         print(analysis.table())
-    print(f'report: {out}')
+    print(f'report: {out} (open {out / PAGE_FILE})')
     return 0
 
 
