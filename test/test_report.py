@@ -7,6 +7,7 @@ computes from /formation/obstacles and odom equals what the pure core records fo
 from collections import Counter
 import contextlib
 import dataclasses
+import html
 import io
 import json
 import math
@@ -33,6 +34,8 @@ from formation_ros.orchestrator.cli import main
 from formation_ros.orchestrator.scenario import load_scenario
 from formation_ros.report.cli import write_report
 from formation_ros.report.figures import trajectory_figure
+from page_support import (cells_equal_metrics, loaded, looks_like, png_size, probe, read_page,
+                          region, screenshot)
 from run_support import CONFIG, Isolated, kill_domain, ros_environment
 
 pytestmark = pytest.mark.ros
@@ -165,7 +168,36 @@ def test_figures_are_written_with_fixed_names(recorded: Recorded) -> None:
     for name in FIGURES:
         data = (out / name).read_bytes()
         assert data.startswith(b'\x89PNG') and len(data) > 20_000, name
-    assert sorted(p.name for p in out.iterdir()) == sorted([*FIGURES, 'metrics.json'])
+    assert sorted(p.name for p in out.iterdir()) == sorted([*FIGURES, 'metrics.json',
+                                                            'index.html'])
+
+
+def test_the_page_shows_the_table_every_figure_the_scenario_and_the_summary(
+        recorded: Recorded) -> None:
+    out = recorded.wedge / 'report'
+    page = read_page(out / 'index.html')
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert [image['src'] for image in page.images] == list(FIGURES)
+    for image, caption in zip(page.images, page.texts['figcaption'], strict=True):
+        assert (out / image['src']).is_file() and image['alt'], image
+        assert f'({image["src"]})' in caption and image['alt'] in caption, caption
+    assert page.tags['figure'] == len(FIGURES)
+    keys = cells_equal_metrics(page, metrics)
+    for name in ROBOTS[1:]:
+        for quantity in ('separation_m', 'bearing_deg'):
+            for stat in ('final', 'rms', 'max'):
+                assert ['followers', name, quantity, stat] in keys, (name, quantity, stat)
+        assert ['settle_s', name] in keys and ['peak_wheel_torque_nm', name] in keys
+    assert all(['leaders', 'robot1', 'tracking_m', stat] in keys
+               for stat in ('final', 'rms', 'max'))
+    assert page.texts['pre'] == [(recorded.wedge / 'bag' / 'scenario.yaml').read_text()]
+    summary = recorded.summary()
+    shown = dict(zip(page.texts['td'], page.texts['td'][1:]))  # a cell -> the next one
+    assert shown['steps'] == str(summary['steps']) and shown['clock'] == 'lockstep'
+    assert shown['wall_time_s'] == repr(summary['wall_time_s'])
+    assert page.texts['h1'] == ['Formation report: wedge']
+    assert page.tags['script'] == 0  # and nothing from the network:
+    assert all('/' not in url and ':' not in url for url in page.urls), page.urls
 
 
 def test_comparison_overlays_a_kinematic_run(recorded: Recorded) -> None:
@@ -177,9 +209,63 @@ def test_comparison_overlays_a_kinematic_run(recorded: Recorded) -> None:
     assert 'wedge_kinematic' in result.stdout and result.stdout.count('after the transient') == 2
     for name in ('comparison_trajectories.png', 'comparison_separation_errors.png', *FIGURES):
         assert (out / name).stat().st_size > 20_000, name
-    compared = json.loads((out / 'metrics.json').read_text())['compare']
+    metrics = json.loads((out / 'metrics.json').read_text())
+    compared = metrics['compare']
     assert [entry['bag']['scenario'] for entry in compared] == ['wedge_kinematic']
     assert_same_metrics(compared[0], recorded.summary(recorded.kinematic)['metrics'])
+    page = read_page(out / 'index.html')
+    assert [image['src'] for image in page.images] == [
+        *FIGURES, 'comparison_trajectories.png', 'comparison_separation_errors.png']
+    keys = cells_equal_metrics(page, metrics)
+    assert ['compare', 0, 'followers', 'robot5', 'separation_m', 'rms'] in keys
+    assert len(page.texts['pre']) == 2  # both scenarios
+    assert sum(text == 'steps' for text in page.texts['td']) == 2  # both summaries
+
+
+def test_the_page_escapes_what_it_shows(recorded: Recorded, tmp_path: Path) -> None:
+    hostile = '<script>alert("x")</script> & <b>'
+    run = tmp_path / 'run'
+    shutil.copytree(recorded.wedge / 'bag', run / 'bag')
+    scenario = run / 'bag' / 'scenario.yaml'
+    scenario.write_text(scenario.read_text().replace('name: wedge', f"name: '{hostile}'", 1))
+    summary = recorded.summary()
+    (run / 'summary.json').write_text(json.dumps({**summary, 'scenario': hostile}))
+    code, _, stderr = report(str(run / 'bag'))
+    assert code == 0, stderr
+    text = (run / 'report' / 'index.html').read_text()
+    page = read_page(run / 'report' / 'index.html')
+    assert page.tags['script'] == page.tags['b'] - len(FIGURES) == 0  # (a <b> per caption)
+    assert '<script>' not in text and '&lt;script&gt;' in text
+    assert page.texts['h1'] == [f'Formation report: {hostile}']
+    assert page.texts['title'] == [f'Formation report: {hostile}']
+    assert page.texts['pre'] == [scenario.read_text()]
+    assert hostile in page.texts['td'] and str(summary['steps']) in page.texts['td']
+    # A summary.json of another scenario beside the bag is not this run's: not shown.
+    (run / 'summary.json').write_text(json.dumps(summary))
+    code, _, stderr = report(str(run / 'bag'), '--out', str(run / 'other'))
+    assert code == 0, stderr
+    page = read_page(run / 'other' / 'index.html')
+    assert 'steps' not in page.texts['td']
+    assert "of scenario 'wedge', not this bag's" in html.unescape(
+        (run / 'other' / 'index.html').read_text())
+
+
+def test_chromium_renders_the_page_with_every_figure(recorded: Recorded, tmp_path: Path) -> None:
+    """Debian's chromium, headless, loads every figure and shows it where the page puts it.
+
+    Each image loads at the size of its PNG, and on the screenshot its box holds the figure (its
+    mean colour and contrast); a missing figure is seen as one.
+    """
+    out = tmp_path / 'report'
+    shutil.copytree(recorded.wedge / 'report', out)
+    dom = probe(out / 'index.html', tmp_path / 'profile')
+    assert loaded(dom) == {name: png_size(out / name)[0] for name in FIGURES}
+    shot = screenshot(out / 'index.html', tmp_path / 'profile', int(dom.body['data-height']),
+                      tmp_path / 'screenshot.png')
+    for image in dom.images:
+        assert looks_like(region(shot, image['data-box']), out / image['src']), image
+    (out / FIGURES[-1]).unlink()  # the check sees a figure that is not there
+    assert loaded(probe(out / 'index.html', tmp_path / 'profile'))[FIGURES[-1]] == 0
 
 
 def without_scenario(recorded: Recorded, tmp_path: Path) -> Path:
