@@ -92,6 +92,7 @@ def test_make_demo_runs_the_wedge_and_writes_its_report(iso: Isolated) -> None:
         assert summary(run_dir)['steps'] == 3000
         assert (run_dir / 'report' / 'metrics.json').exists()
         assert (run_dir / 'report' / 'trajectories.png').exists()
+        assert (run_dir / 'report' / 'index.html').exists()  # as the README says
     finally:
         if before is None:
             shutil.rmtree(runs, ignore_errors=True)
