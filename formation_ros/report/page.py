@@ -185,10 +185,11 @@ def run_summary(bag: Path, scenario: str | None) -> tuple[dict | None, str]:
     """
     file = bag.resolve().parent / SUMMARY_FILE
     if not file.is_file():
-        return None, f'no {SUMMARY_FILE} beside the bag (not recorded by formation run?)'
+        return None, (f'no {SUMMARY_FILE} beside the bag (formation run writes it in the run '
+                      'directory, which holds the bag unless --record put it elsewhere)')
     try:
         summary = json.loads(file.read_text(encoding='utf-8'))
-    except (OSError, UnicodeDecodeError, ValueError) as error:
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as error:
         return None, f'{file}: unreadable ({error})'
     if not isinstance(summary, dict):
         return None, f'{file}: not a JSON object'
