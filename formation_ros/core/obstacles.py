@@ -119,17 +119,6 @@ class Circle:
         """Signed distance from segment ab to the disc (minus the depth of its deepest point)."""
         return point_segment_distance(self.center, a, b) - self.radius
 
-    def ray_distances(self, origin: Point, directions: np.ndarray) -> np.ndarray:
-        """Distance along each unit direction (N, 2) to the first hit, inf when it misses."""
-        ox, oy = origin[0] - self.center[0], origin[1] - self.center[1]
-        c = ox * ox + oy * oy - self.radius * self.radius
-        if c <= 0.0:  # inside or on the circle
-            return np.zeros(len(directions))
-        b = directions[:, 0] * ox + directions[:, 1] * oy  # D·(o - c)
-        disc = b * b - c
-        t = -b - np.sqrt(np.maximum(disc, 0.0))  # the nearer root (both share its sign: c > 0)
-        return np.where((disc >= 0.0) & (b <= 0.0), t, np.inf)
-
 
 @dataclass(frozen=True)
 class Segment:
@@ -155,9 +144,6 @@ class Segment:
 
     def segment_distance(self, a: Point, b: Point) -> float:
         return segment_segment_distance(a, b, self.a, self.b)
-
-    def ray_distances(self, origin: Point, directions: np.ndarray) -> np.ndarray:
-        return _ray_segments(origin, directions, np.array([self.a]), np.array([self.b]))
 
 
 @dataclass(frozen=True)
@@ -194,6 +180,7 @@ class Polygon:
         object.__setattr__(self, '_edges', tuple((points[i], points[(i + 1) % n])
                                                  for i in range(n)))
         object.__setattr__(self, '_starts', np.array(points))
+        object.__setattr__(self, '_ends', np.roll(self._starts, -1, axis=0))
 
     @property
     def edges(self) -> tuple[tuple[Point, Point], ...]:
@@ -213,6 +200,7 @@ class Polygon:
         object.__setattr__(moved, '_edges', tuple((points[i], points[(i + 1) % n])
                                                   for i in range(n)))
         object.__setattr__(moved, '_starts', np.array(points))
+        object.__setattr__(moved, '_ends', np.roll(moved._starts, -1, axis=0))
         return moved
 
     def _odd_crossings(self, p: Point) -> bool:
@@ -251,11 +239,6 @@ class Polygon:
         # no contact: the nearest pair involves an end of ab or a vertex
         return min(signed_a, signed_b, *(point_segment_distance(c, a, b) for c in self.vertices))
 
-    def ray_distances(self, origin: Point, directions: np.ndarray) -> np.ndarray:
-        if self.contains(origin):
-            return np.zeros(len(directions))
-        return _ray_segments(origin, directions, self._starts, np.roll(self._starts, -1, axis=0))
-
 
 Shape = Circle | Segment | Polygon
 
@@ -285,9 +268,24 @@ def _bound_distance(shape: Shape, point: Point) -> float:
     return math.hypot(point[0] - centre[0], point[1] - centre[1]) - radius
 
 
+def _ray_circles(origin: Point, directions: np.ndarray, centres: np.ndarray,
+                 radii: np.ndarray) -> np.ndarray:
+    """Distance (N, C) along every unit direction to every filled disc: 0 from inside, inf: miss.
+
+    The nearer root of |o + t D - c| = r, i.e. t = -b - sqrt(b² - c') with b = D·(o - c) and
+    c' = |o - c|² - r² (both roots share its sign when c' > 0: ahead only if b <= 0).
+    """
+    ox, oy = origin[0] - centres[:, 0], origin[1] - centres[:, 1]  # (C,)
+    c = ox * ox + oy * oy - radii * radii
+    b = directions[:, 0:1] * ox + directions[:, 1:2] * oy  # (N, C)
+    disc = b * b - c
+    t = -b - np.sqrt(np.maximum(disc, 0.0))
+    return np.where(c <= 0.0, 0.0, np.where((disc >= 0.0) & (b <= 0.0), t, np.inf))
+
+
 def _ray_segments(origin: Point, directions: np.ndarray, starts: np.ndarray,
                   ends: np.ndarray) -> np.ndarray:
-    """Nearest hit of every ray (N directions) on any of M segments; inf when none."""
+    """Distance (N, M) along every unit direction to every segment; inf when it misses."""
     dx, dy = directions[:, 0:1], directions[:, 1:2]  # (N, 1)
     ex, ey = (ends - starts)[:, 0][None, :], (ends - starts)[:, 1][None, :]  # (1, M)
     wx, wy = (starts[:, 0] - origin[0])[None, :], (starts[:, 1] - origin[1])[None, :]
@@ -305,7 +303,53 @@ def _ray_segments(origin: Point, directions: np.ndarray, starts: np.ndarray,
         near = np.where((t_a <= 0.0) != (t_b <= 0.0), 0.0, np.minimum(t_a, t_b))
         near = np.where(near >= 0.0, near, np.inf)
         distances = np.where(collinear, near, distances)
-    return distances.min(axis=1)
+    return distances
+
+
+def _ray_shapes(origin: Point, directions: np.ndarray, shapes: Sequence[Shape]
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """(distance, shape index) of the nearest hit of every ray on any shape (inf, 0: none).
+
+    All shapes at once: one column per disc, per segment and per polygon edge (one column of
+    zeros for a polygon the origin is in or on), columns in shape order, so that of equally near
+    hits the first shape's is taken.
+    """
+    centres, radii, circle_owners = [], [], []
+    starts, ends, edge_owners = [], [], []
+    inside = []
+    for k, shape in enumerate(shapes):
+        if isinstance(shape, Circle):
+            centres.append(shape.center)
+            radii.append(shape.radius)
+            circle_owners.append(k)
+        elif isinstance(shape, Segment):
+            starts.append(np.array([shape.a]))
+            ends.append(np.array([shape.b]))
+            edge_owners.append(np.array([k]))
+        elif shape.contains(origin):
+            inside.append(k)
+        else:
+            starts.append(shape._starts)
+            ends.append(shape._ends)
+            edge_owners.append(np.full(len(shape._starts), k))
+    blocks, owners = [], []
+    if centres:
+        blocks.append(_ray_circles(origin, directions, np.array(centres), np.array(radii)))
+        owners.append(np.array(circle_owners))
+    if starts:
+        blocks.append(_ray_segments(origin, directions, np.concatenate(starts),
+                                    np.concatenate(ends)))
+        owners.append(np.concatenate(edge_owners))
+    if inside:
+        blocks.append(np.zeros((len(directions), len(inside))))
+        owners.append(np.array(inside))
+    distances, owner = blocks[0], owners[0]
+    if len(blocks) > 1:  # columns in shape order
+        distances, owner = np.concatenate(blocks, axis=1), np.concatenate(owners)
+        order = np.argsort(owner, kind='stable')
+        distances, owner = distances[:, order], owner[order]
+    nearest = np.argmin(distances, axis=1)
+    return distances[np.arange(len(directions)), nearest], owner[nearest]
 
 
 # ---- motion
@@ -405,7 +449,22 @@ def shapes_at(obstacles: Iterable['Obstacle | Shape'], t: float = 0.0,
 def beam_directions(heading: float, angles: np.ndarray) -> np.ndarray:
     """World-frame unit vectors (N, 2) of beams at `angles` [rad] relative to `heading`."""
     world = heading + np.asarray(angles, dtype=float)
-    return np.stack((np.cos(world), np.sin(world)), axis=1)
+    directions = np.empty((len(world), 2))
+    np.cos(world, out=directions[:, 0])
+    np.sin(world, out=directions[:, 1])
+    return directions
+
+
+def _nearest_hits(origin: Point, heading: float, angles: np.ndarray, shapes: Sequence[Shape],
+                  reach: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """(distance, shape index) of every beam's nearest hit (inf: none), casting only the shapes
+    whose bounding circle comes within `reach` of the origin; None when there are none."""
+    near = [k for k, shape in enumerate(shapes) if _bound_distance(shape, origin) <= reach]
+    if not near:
+        return None
+    distances, index = _ray_shapes(origin, beam_directions(heading, angles),
+                                   [shapes[k] for k in near])
+    return distances, np.array(near)[index]
 
 
 def ray_cast_hits(origin: Point, heading: float, angles: Sequence[float] | np.ndarray,
@@ -421,20 +480,12 @@ def ray_cast_hits(origin: Point, heading: float, angles: Sequence[float] | np.nd
     if not (range_min >= 0.0 and range_max > range_min):
         raise ValueError(f'range_max: need 0 <= range_min < range_max, got '
                          f'[{range_min}, {range_max}]')
-    directions = beam_directions(heading, np.asarray(angles, dtype=float))
-    reach = range_max if cull is None else cull
-    shapes = [(k, shape) for k, shape in enumerate(shapes_at(obstacles, t, detected_at))
-              if _bound_distance(shape, origin) <= reach]
-    if not shapes:
-        return np.full(len(directions), np.inf), np.full(len(directions), -1)
-    if len(shapes) == 1:
-        (k, shape), = shapes
-        distances, index = shape.ray_distances(origin, directions), np.full(len(directions), k)
-    else:
-        all_hits = np.stack([shape.ray_distances(origin, directions) for _, shape in shapes])
-        nearest = np.argmin(all_hits, axis=0)
-        distances = all_hits[nearest, np.arange(len(directions))]
-        index = np.array([k for k, _ in shapes])[nearest]
+    angles = np.asarray(angles, dtype=float)
+    hits = _nearest_hits(origin, heading, angles, shapes_at(obstacles, t, detected_at),
+                         range_max if cull is None else cull)
+    if hits is None:
+        return np.full(len(angles), np.inf), np.full(len(angles), -1)
+    distances, index = hits
     index = np.where(distances <= range_max, index, -1)
     ranges = np.where(distances <= range_max, distances, np.inf)
     ranges = np.where(ranges < range_min, -np.inf, ranges)
@@ -695,13 +746,22 @@ class ScanSensor:
         angles.flags.writeable = False
         return angles
 
+    @cached_property
+    def _clear(self) -> Scan:
+        """The scan when nothing is within reach: every beam +inf."""
+        return as_laser_scan(self.angle_min, self.angle_increment, np.full(self.beams, np.inf),
+                             self.range_min, self.range_max)
+
     def sense(self, shapes: Sequence[Shape], state: RobotState, front_offset: float,
               robot: str = '', stamp_ns: int = 0) -> tuple[Scan, np.ndarray]:
         """(the scan, the obstacle index each beam returns from or -1) of a robot at `state`."""
         origin = state.front_point(front_offset)
         # noise can bring a return from just beyond range_max into it: cull 10 σ further out
-        distances, index = ray_cast_hits(origin, state.yaw, self.angles, shapes,
-                                         cull=self.range_max + 10.0 * self.noise_std)
+        hits = _nearest_hits(origin, state.yaw, self.angles, shapes,
+                             self.range_max + 10.0 * self.noise_std)
+        if hits is None:
+            return self._clear, np.full(self.beams, -1)
+        distances, index = hits
         if self.noise_std > 0.0:
             rng = np.random.default_rng([self.seed, _stable_key(robot), int(stamp_ns)])
             noise = rng.normal(0.0, self.noise_std, len(distances))
