@@ -457,8 +457,10 @@ def beam_directions(heading: float, angles: np.ndarray) -> np.ndarray:
 
 def _nearest_hits(origin: Point, heading: float, angles: np.ndarray, shapes: Sequence[Shape],
                   reach: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """(distance, shape index) of every beam's nearest hit (inf: none), casting only the shapes
-    whose bounding circle comes within `reach` of the origin; None when there are none."""
+    """(distance, shape index) of every beam's nearest hit (inf: none); None: nothing in reach.
+
+    Only the shapes whose bounding circle comes within `reach` of the origin are cast.
+    """
     near = [k for k, shape in enumerate(shapes) if _bound_distance(shape, origin) <= reach]
     if not near:
         return None
