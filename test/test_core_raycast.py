@@ -13,8 +13,7 @@ import pytest
 
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import (
-    beam_directions, bounding_circle, Circle, Polygon, ray_cast_hits, ScanSensor, Segment,
-    Shape)
+    bounding_circle, Circle, Polygon, ray_cast_hits, ScanSensor, Segment, Shape)
 
 
 # ---- the reference: one shape at a time
@@ -61,7 +60,8 @@ def reference_shape(shape, origin, directions):
 
 def reference_ray_cast_hits(origin, heading, angles, shapes, range_min=0.0, range_max=math.inf,
                             cull=None):
-    directions = beam_directions(heading, np.asarray(angles, dtype=float))
+    world = heading + np.asarray(angles, dtype=float)
+    directions = np.stack((np.cos(world), np.sin(world)), axis=1)
     reach = range_max if cull is None else cull
 
     def bound(shape):

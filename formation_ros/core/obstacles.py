@@ -179,8 +179,6 @@ class Polygon:
         object.__setattr__(self, 'vertices', tuple(points))
         object.__setattr__(self, '_edges', tuple((points[i], points[(i + 1) % n])
                                                  for i in range(n)))
-        object.__setattr__(self, '_starts', np.array(points))
-        object.__setattr__(self, '_ends', np.roll(self._starts, -1, axis=0))
 
     @property
     def edges(self) -> tuple[tuple[Point, Point], ...]:
@@ -199,8 +197,6 @@ class Polygon:
         object.__setattr__(moved, 'vertices', points)
         object.__setattr__(moved, '_edges', tuple((points[i], points[(i + 1) % n])
                                                   for i in range(n)))
-        object.__setattr__(moved, '_starts', np.array(points))
-        object.__setattr__(moved, '_ends', np.roll(moved._starts, -1, axis=0))
         return moved
 
     def _odd_crossings(self, p: Point) -> bool:
@@ -268,35 +264,35 @@ def _bound_distance(shape: Shape, point: Point) -> float:
     return math.hypot(point[0] - centre[0], point[1] - centre[1]) - radius
 
 
-def _ray_circles(origin: Point, directions: np.ndarray, centres: np.ndarray,
-                 radii: np.ndarray) -> np.ndarray:
-    """Distance (N, C) along every unit direction to every filled disc: 0 from inside, inf: miss.
+def _ray_circles(dx: np.ndarray, dy: np.ndarray, ox: np.ndarray, oy: np.ndarray,
+                 c: np.ndarray) -> np.ndarray:
+    """Distance (N, C) along beams (dx, dy) (N, 1) to discs the origin is outside of; inf: miss.
 
-    The nearer root of |o + t D - c| = r, i.e. t = -b - sqrt(b² - c') with b = D·(o - c) and
-    c' = |o - c|² - r² (both roots share its sign when c' > 0: ahead only if b <= 0).
+    Disc j seen from the origin at (ox, oy)_j = o - centre_j, with c_j = |o - centre_j|² - r_j²
+    > 0: the nearer root of |o + t D - centre| = r, t = -b - sqrt(b² - c) with b = D·(o - centre)
+    (both roots share its sign: ahead only if b <= 0).
     """
-    ox, oy = origin[0] - centres[:, 0], origin[1] - centres[:, 1]  # (C,)
-    c = ox * ox + oy * oy - radii * radii
-    b = directions[:, 0:1] * ox + directions[:, 1:2] * oy  # (N, C)
+    b = dx * ox + dy * oy
     disc = b * b - c
     t = -b - np.sqrt(np.maximum(disc, 0.0))
-    return np.where(c <= 0.0, 0.0, np.where((disc >= 0.0) & (b <= 0.0), t, np.inf))
+    return np.where((disc >= 0.0) & (b <= 0.0), t, np.inf)
 
 
-def _ray_segments(origin: Point, directions: np.ndarray, starts: np.ndarray,
+def _ray_segments(dx: np.ndarray, dy: np.ndarray, origin: Point, starts: np.ndarray,
                   ends: np.ndarray) -> np.ndarray:
-    """Distance (N, M) along every unit direction to every segment; inf when it misses."""
-    dx, dy = directions[:, 0:1], directions[:, 1:2]  # (N, 1)
-    ex, ey = (ends - starts)[:, 0][None, :], (ends - starts)[:, 1][None, :]  # (1, M)
-    wx, wy = (starts[:, 0] - origin[0])[None, :], (starts[:, 1] - origin[1])[None, :]
+    """Distance (N, M) along beams (dx, dy) (N, 1) to the segments starts -> ends; inf: miss."""
+    e = ends - starts
+    w = starts - origin
+    ex, ey, wx, wy = e[:, 0], e[:, 1], w[:, 0], w[:, 1]  # (M,)
     den = dx * ey - dy * ex  # D × e
+    w_d = wx * dy - wy * dx  # w × D
     with np.errstate(divide='ignore', invalid='ignore'):
         t = (wx * ey - wy * ex) / den  # w × e / D × e
-        u = (wx * dy - wy * dx) / den  # w × D / D × e
+        u = w_d / den
     hit = (den != 0.0) & (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
     distances = np.where(hit, t, np.inf)
     # a segment on the ray's own line (D × e = 0 and w × D = 0): its nearer end ahead, or 0
-    collinear = (den == 0.0) & (wx * dy - wy * dx == 0.0)
+    collinear = (den == 0.0) & (w_d == 0.0)
     if np.any(collinear):
         t_a = wx * dx + wy * dy  # projections of both ends on the ray
         t_b = (wx + ex) * dx + (wy + ey) * dy
@@ -306,50 +302,57 @@ def _ray_segments(origin: Point, directions: np.ndarray, starts: np.ndarray,
     return distances
 
 
-def _ray_shapes(origin: Point, directions: np.ndarray, shapes: Sequence[Shape]
+def _ray_shapes(origin: Point, heading: float, angles: np.ndarray, shapes: Sequence[Shape]
                 ) -> tuple[np.ndarray, np.ndarray]:
-    """(distance, shape index) of the nearest hit of every ray on any shape (inf, 0: none).
+    """(distance, shape index) of every beam's nearest hit on any of the shapes (inf, 0: none).
 
-    All shapes at once: one column per disc, per segment and per polygon edge (one column of
-    zeros for a polygon the origin is in or on), columns in shape order, so that of equally near
-    hits the first shape's is taken.
+    All shapes at once: one column per disc, per segment and per polygon edge, and one column of
+    zeros per shape the origin is in or on (every beam hits it at 0). Columns are in shape order,
+    so that of equally near hits the first shape's is taken.
     """
-    centres, radii, circle_owners = [], [], []
+    circles, circle_owners = [], []  # (ox, oy, c) of each disc
     starts, ends, edge_owners = [], [], []
     inside = []
     for k, shape in enumerate(shapes):
         if isinstance(shape, Circle):
-            centres.append(shape.center)
-            radii.append(shape.radius)
-            circle_owners.append(k)
+            ox, oy = origin[0] - shape.center[0], origin[1] - shape.center[1]
+            c = ox * ox + oy * oy - shape.radius * shape.radius
+            if c <= 0.0:
+                inside.append(k)
+            else:
+                circles.append((ox, oy, c))
+                circle_owners.append(k)
         elif isinstance(shape, Segment):
-            starts.append(np.array([shape.a]))
-            ends.append(np.array([shape.b]))
-            edge_owners.append(np.array([k]))
+            starts.append(shape.a)
+            ends.append(shape.b)
+            edge_owners.append(k)
         elif shape.contains(origin):
             inside.append(k)
         else:
-            starts.append(shape._starts)
-            ends.append(shape._ends)
-            edge_owners.append(np.full(len(shape._starts), k))
+            starts.extend(shape.vertices)
+            ends.extend(shape.vertices[1:] + shape.vertices[:1])
+            edge_owners.extend([k] * len(shape.vertices))
+    world = heading + angles
+    dx, dy = np.cos(world)[:, None], np.sin(world)[:, None]  # (N, 1)
     blocks, owners = [], []
-    if centres:
-        blocks.append(_ray_circles(origin, directions, np.array(centres), np.array(radii)))
-        owners.append(np.array(circle_owners))
+    if circles:
+        ox, oy, c = np.array(circles).T
+        blocks.append(_ray_circles(dx, dy, ox, oy, c))
+        owners.append(circle_owners)
     if starts:
-        blocks.append(_ray_segments(origin, directions, np.concatenate(starts),
-                                    np.concatenate(ends)))
-        owners.append(np.concatenate(edge_owners))
+        blocks.append(_ray_segments(dx, dy, origin, np.array(starts), np.array(ends)))
+        owners.append(edge_owners)
     if inside:
-        blocks.append(np.zeros((len(directions), len(inside))))
-        owners.append(np.array(inside))
-    distances, owner = blocks[0], owners[0]
-    if len(blocks) > 1:  # columns in shape order
-        distances, owner = np.concatenate(blocks, axis=1), np.concatenate(owners)
+        blocks.append(np.zeros((len(angles), len(inside))))
+        owners.append(inside)
+    if len(blocks) == 1:
+        distances, owner = blocks[0], np.array(owners[0])
+    else:  # columns in shape order
+        owner = np.concatenate(owners)
         order = np.argsort(owner, kind='stable')
-        distances, owner = distances[:, order], owner[order]
+        distances, owner = np.concatenate(blocks, axis=1)[:, order], owner[order]
     nearest = np.argmin(distances, axis=1)
-    return distances[np.arange(len(directions)), nearest], owner[nearest]
+    return distances[np.arange(len(angles)), nearest], owner[nearest]
 
 
 # ---- motion
@@ -446,15 +449,6 @@ def shapes_at(obstacles: Iterable['Obstacle | Shape'], t: float = 0.0,
 
 # ---- ray casting and clearance
 
-def beam_directions(heading: float, angles: np.ndarray) -> np.ndarray:
-    """World-frame unit vectors (N, 2) of beams at `angles` [rad] relative to `heading`."""
-    world = heading + np.asarray(angles, dtype=float)
-    directions = np.empty((len(world), 2))
-    np.cos(world, out=directions[:, 0])
-    np.sin(world, out=directions[:, 1])
-    return directions
-
-
 def _nearest_hits(origin: Point, heading: float, angles: np.ndarray, shapes: Sequence[Shape],
                   reach: float) -> tuple[np.ndarray, np.ndarray] | None:
     """(distance, shape index) of every beam's nearest hit (inf: none); None: nothing in reach.
@@ -464,8 +458,7 @@ def _nearest_hits(origin: Point, heading: float, angles: np.ndarray, shapes: Seq
     near = [k for k, shape in enumerate(shapes) if _bound_distance(shape, origin) <= reach]
     if not near:
         return None
-    distances, index = _ray_shapes(origin, beam_directions(heading, angles),
-                                   [shapes[k] for k in near])
+    distances, index = _ray_shapes(origin, heading, angles, [shapes[k] for k in near])
     return distances, np.array(near)[index]
 
 
