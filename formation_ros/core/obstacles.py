@@ -302,13 +302,12 @@ def _ray_segments(dx: np.ndarray, dy: np.ndarray, origin: Point, starts: np.ndar
     return distances
 
 
-def _ray_shapes(origin: Point, heading: float, angles: np.ndarray, shapes: Sequence[Shape]
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """(distance, shape index) of every beam's nearest hit on any of the shapes (inf, 0: none).
+def _ray_columns(origin: Point, heading: float, angles: np.ndarray, shapes: Sequence[Shape]
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(distances (N, K), shape index (K,)): every beam cast on all the shapes at once.
 
-    All shapes at once: one column per disc, per segment and per polygon edge, and one column of
-    zeros per shape the origin is in or on (every beam hits it at 0). Columns are in shape order,
-    so that of equally near hits the first shape's is taken.
+    One column per disc, per segment and per polygon edge (inf: a miss), and one column of zeros
+    per shape the origin is in or on (every beam hits it at 0), in shape order.
     """
     circles, circle_owners = [], []  # (ox, oy, c) of each disc
     starts, ends, edge_owners = [], [], []
@@ -351,8 +350,7 @@ def _ray_shapes(origin: Point, heading: float, angles: np.ndarray, shapes: Seque
         owner = np.concatenate(owners)
         order = np.argsort(owner, kind='stable')
         distances, owner = np.concatenate(blocks, axis=1)[:, order], owner[order]
-    nearest = np.argmin(distances, axis=1)
-    return distances[np.arange(len(angles)), nearest], owner[nearest]
+    return distances, owner
 
 
 # ---- motion
@@ -458,8 +456,11 @@ def _nearest_hits(origin: Point, heading: float, angles: np.ndarray, shapes: Seq
     near = [k for k, shape in enumerate(shapes) if _bound_distance(shape, origin) <= reach]
     if not near:
         return None
-    distances, index = _ray_shapes(origin, heading, angles, [shapes[k] for k in near])
-    return distances, np.array(near)[index]
+    distances, owner = _ray_columns(origin, heading, angles, [shapes[k] for k in near])
+    if len(near) == 1:
+        return distances.min(axis=1), np.full(len(angles), near[0])
+    nearest = np.argmin(distances, axis=1)  # of equally near hits, the first shape's
+    return distances[np.arange(len(angles)), nearest], np.array(near)[owner[nearest]]
 
 
 def ray_cast_hits(origin: Point, heading: float, angles: Sequence[float] | np.ndarray,
