@@ -622,8 +622,9 @@ class ObstacleField:
         """Obstacles `indices` (-1 ignored) were seen at t: the first time is kept."""
         if all(when is not None for when in self.detected_at):
             return
-        for k in np.unique(np.asarray(indices, dtype=int)).tolist():
-            if k >= 0 and self.detected_at[k] is None:
+        indices = np.asarray(indices, dtype=int)
+        for k in set(indices[indices >= 0].tolist()):
+            if self.detected_at[k] is None:
                 self.detected_at[k] = t
 
     def clearance(self, point: Point, t: float) -> float:
