@@ -17,7 +17,8 @@ beam angles are relative to the robot heading (CCW positive, REP 103), ranges fo
 A beam that grazes a circle or hits a segment or polygon corner exactly counts as a hit (the tests
 pin tangents). The origin inside a filled shape, or on its boundary, is a hit at distance 0 for
 every beam, so with range_min = 0 the scan reads all zeros and with range_min > 0 all -inf. A
-segment seen exactly edge-on hits at its nearer end.
+segment seen exactly edge-on hits at its nearer end. A scan casts all its beams on every shape
+within reach at once (arrays with one column per disc, segment and polygon edge).
 
 `Scan` is what sensor_msgs/LaserScan carries; `ScanSensor` is the simulated lidar (field of view,
 beams, range limits, seeded Gaussian range noise) that makes one from a robot's pose.
