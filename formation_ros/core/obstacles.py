@@ -17,7 +17,8 @@ beam angles are relative to the robot heading (CCW positive, REP 103), ranges fo
 A beam that grazes a circle or hits a segment or polygon corner exactly counts as a hit (the tests
 pin tangents). The origin inside a filled shape, or on its boundary, is a hit at distance 0 for
 every beam, so with range_min = 0 the scan reads all zeros and with range_min > 0 all -inf. A
-segment seen exactly edge-on hits at its nearer end.
+segment seen exactly edge-on hits at its nearer end. A scan casts all its beams on every shape
+within reach at once (arrays with one column per disc, segment and polygon edge).
 
 `Scan` is what sensor_msgs/LaserScan carries; `ScanSensor` is the simulated lidar (field of view,
 beams, range limits, seeded Gaussian range noise) that makes one from a robot's pose.
@@ -119,17 +120,6 @@ class Circle:
         """Signed distance from segment ab to the disc (minus the depth of its deepest point)."""
         return point_segment_distance(self.center, a, b) - self.radius
 
-    def ray_distances(self, origin: Point, directions: np.ndarray) -> np.ndarray:
-        """Distance along each unit direction (N, 2) to the first hit, inf when it misses."""
-        ox, oy = origin[0] - self.center[0], origin[1] - self.center[1]
-        c = ox * ox + oy * oy - self.radius * self.radius
-        if c <= 0.0:  # inside or on the circle
-            return np.zeros(len(directions))
-        b = directions[:, 0] * ox + directions[:, 1] * oy  # D·(o - c)
-        disc = b * b - c
-        t = -b - np.sqrt(np.maximum(disc, 0.0))  # the nearer root (both share its sign: c > 0)
-        return np.where((disc >= 0.0) & (b <= 0.0), t, np.inf)
-
 
 @dataclass(frozen=True)
 class Segment:
@@ -155,9 +145,6 @@ class Segment:
 
     def segment_distance(self, a: Point, b: Point) -> float:
         return segment_segment_distance(a, b, self.a, self.b)
-
-    def ray_distances(self, origin: Point, directions: np.ndarray) -> np.ndarray:
-        return _ray_segments(origin, directions, np.array([self.a]), np.array([self.b]))
 
 
 @dataclass(frozen=True)
@@ -193,7 +180,6 @@ class Polygon:
         object.__setattr__(self, 'vertices', tuple(points))
         object.__setattr__(self, '_edges', tuple((points[i], points[(i + 1) % n])
                                                  for i in range(n)))
-        object.__setattr__(self, '_starts', np.array(points))
 
     @property
     def edges(self) -> tuple[tuple[Point, Point], ...]:
@@ -212,7 +198,6 @@ class Polygon:
         object.__setattr__(moved, 'vertices', points)
         object.__setattr__(moved, '_edges', tuple((points[i], points[(i + 1) % n])
                                                   for i in range(n)))
-        object.__setattr__(moved, '_starts', np.array(points))
         return moved
 
     def _odd_crossings(self, p: Point) -> bool:
@@ -251,11 +236,6 @@ class Polygon:
         # no contact: the nearest pair involves an end of ab or a vertex
         return min(signed_a, signed_b, *(point_segment_distance(c, a, b) for c in self.vertices))
 
-    def ray_distances(self, origin: Point, directions: np.ndarray) -> np.ndarray:
-        if self.contains(origin):
-            return np.zeros(len(directions))
-        return _ray_segments(origin, directions, self._starts, np.roll(self._starts, -1, axis=0))
-
 
 Shape = Circle | Segment | Polygon
 
@@ -285,27 +265,93 @@ def _bound_distance(shape: Shape, point: Point) -> float:
     return math.hypot(point[0] - centre[0], point[1] - centre[1]) - radius
 
 
-def _ray_segments(origin: Point, directions: np.ndarray, starts: np.ndarray,
+def _ray_circles(dx: np.ndarray, dy: np.ndarray, ox: np.ndarray, oy: np.ndarray,
+                 c: np.ndarray) -> np.ndarray:
+    """Distance (N, C) along beams (dx, dy) (N, 1) to discs the origin is outside of; inf: miss.
+
+    Disc j seen from the origin at (ox, oy)_j = o - centre_j, with c_j = |o - centre_j|² - r_j²
+    > 0: the nearer root of |o + t D - centre| = r, t = -b - sqrt(b² - c) with b = D·(o - centre)
+    (both roots share its sign: ahead only if b <= 0).
+    """
+    b = dx * ox + dy * oy
+    disc = b * b - c
+    t = -b - np.sqrt(np.maximum(disc, 0.0))
+    return np.where((disc >= 0.0) & (b <= 0.0), t, np.inf)
+
+
+def _ray_segments(dx: np.ndarray, dy: np.ndarray, origin: Point, starts: np.ndarray,
                   ends: np.ndarray) -> np.ndarray:
-    """Nearest hit of every ray (N directions) on any of M segments; inf when none."""
-    dx, dy = directions[:, 0:1], directions[:, 1:2]  # (N, 1)
-    ex, ey = (ends - starts)[:, 0][None, :], (ends - starts)[:, 1][None, :]  # (1, M)
-    wx, wy = (starts[:, 0] - origin[0])[None, :], (starts[:, 1] - origin[1])[None, :]
+    """Distance (N, M) along beams (dx, dy) (N, 1) to the segments starts -> ends; inf: miss."""
+    e = ends - starts
+    w = starts - origin
+    ex, ey, wx, wy = e[:, 0], e[:, 1], w[:, 0], w[:, 1]  # (M,)
     den = dx * ey - dy * ex  # D × e
+    w_d = wx * dy - wy * dx  # w × D
     with np.errstate(divide='ignore', invalid='ignore'):
         t = (wx * ey - wy * ex) / den  # w × e / D × e
-        u = (wx * dy - wy * dx) / den  # w × D / D × e
+        u = w_d / den
     hit = (den != 0.0) & (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
     distances = np.where(hit, t, np.inf)
     # a segment on the ray's own line (D × e = 0 and w × D = 0): its nearer end ahead, or 0
-    collinear = (den == 0.0) & (wx * dy - wy * dx == 0.0)
+    collinear = (den == 0.0) & (w_d == 0.0)
     if np.any(collinear):
         t_a = wx * dx + wy * dy  # projections of both ends on the ray
         t_b = (wx + ex) * dx + (wy + ey) * dy
         near = np.where((t_a <= 0.0) != (t_b <= 0.0), 0.0, np.minimum(t_a, t_b))
         near = np.where(near >= 0.0, near, np.inf)
         distances = np.where(collinear, near, distances)
-    return distances.min(axis=1)
+    return distances
+
+
+def _ray_columns(origin: Point, heading: float, angles: np.ndarray, shapes: Sequence[Shape]
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(distances (N, K), shape index (K,)): every beam cast on all the shapes at once.
+
+    One column per disc, per segment and per polygon edge (inf: a miss), and one column of zeros
+    per shape the origin is in or on (every beam hits it at 0), in shape order.
+    """
+    circles, circle_owners = [], []  # (ox, oy, c) of each disc
+    starts, ends, edge_owners = [], [], []
+    inside = []
+    for k, shape in enumerate(shapes):
+        if isinstance(shape, Circle):
+            ox, oy = origin[0] - shape.center[0], origin[1] - shape.center[1]
+            c = ox * ox + oy * oy - shape.radius * shape.radius
+            if c <= 0.0:
+                inside.append(k)
+            else:
+                circles.append((ox, oy, c))
+                circle_owners.append(k)
+        elif isinstance(shape, Segment):
+            starts.append(shape.a)
+            ends.append(shape.b)
+            edge_owners.append(k)
+        elif shape.contains(origin):
+            inside.append(k)
+        else:
+            starts.extend(shape.vertices)
+            ends.extend(shape.vertices[1:] + shape.vertices[:1])
+            edge_owners.extend([k] * len(shape.vertices))
+    world = heading + angles
+    dx, dy = np.cos(world)[:, None], np.sin(world)[:, None]  # (N, 1)
+    blocks, owners = [], []
+    if circles:
+        ox, oy, c = np.array(circles).T
+        blocks.append(_ray_circles(dx, dy, ox, oy, c))
+        owners.append(circle_owners)
+    if starts:
+        blocks.append(_ray_segments(dx, dy, origin, np.array(starts), np.array(ends)))
+        owners.append(edge_owners)
+    if inside:
+        blocks.append(np.zeros((len(angles), len(inside))))
+        owners.append(inside)
+    if len(blocks) == 1:
+        distances, owner = blocks[0], np.array(owners[0])
+    else:  # columns in shape order
+        owner = np.concatenate(owners)
+        order = np.argsort(owner, kind='stable')
+        distances, owner = np.concatenate(blocks, axis=1)[:, order], owner[order]
+    return distances, owner
 
 
 # ---- motion
@@ -402,10 +448,20 @@ def shapes_at(obstacles: Iterable['Obstacle | Shape'], t: float = 0.0,
 
 # ---- ray casting and clearance
 
-def beam_directions(heading: float, angles: np.ndarray) -> np.ndarray:
-    """World-frame unit vectors (N, 2) of beams at `angles` [rad] relative to `heading`."""
-    world = heading + np.asarray(angles, dtype=float)
-    return np.stack((np.cos(world), np.sin(world)), axis=1)
+def _nearest_hits(origin: Point, heading: float, angles: np.ndarray, shapes: Sequence[Shape],
+                  reach: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """(distance, shape index) of every beam's nearest hit (inf: none); None: nothing in reach.
+
+    Only the shapes whose bounding circle comes within `reach` of the origin are cast.
+    """
+    near = [k for k, shape in enumerate(shapes) if _bound_distance(shape, origin) <= reach]
+    if not near:
+        return None
+    distances, owner = _ray_columns(origin, heading, angles, [shapes[k] for k in near])
+    if len(near) == 1:
+        return distances.min(axis=1), np.full(len(angles), near[0])
+    nearest = np.argmin(distances, axis=1)  # of equally near hits, the first shape's
+    return distances[np.arange(len(angles)), nearest], np.array(near)[owner[nearest]]
 
 
 def ray_cast_hits(origin: Point, heading: float, angles: Sequence[float] | np.ndarray,
@@ -421,20 +477,12 @@ def ray_cast_hits(origin: Point, heading: float, angles: Sequence[float] | np.nd
     if not (range_min >= 0.0 and range_max > range_min):
         raise ValueError(f'range_max: need 0 <= range_min < range_max, got '
                          f'[{range_min}, {range_max}]')
-    directions = beam_directions(heading, np.asarray(angles, dtype=float))
-    reach = range_max if cull is None else cull
-    shapes = [(k, shape) for k, shape in enumerate(shapes_at(obstacles, t, detected_at))
-              if _bound_distance(shape, origin) <= reach]
-    if not shapes:
-        return np.full(len(directions), np.inf), np.full(len(directions), -1)
-    if len(shapes) == 1:
-        (k, shape), = shapes
-        distances, index = shape.ray_distances(origin, directions), np.full(len(directions), k)
-    else:
-        all_hits = np.stack([shape.ray_distances(origin, directions) for _, shape in shapes])
-        nearest = np.argmin(all_hits, axis=0)
-        distances = all_hits[nearest, np.arange(len(directions))]
-        index = np.array([k for k, _ in shapes])[nearest]
+    angles = np.asarray(angles, dtype=float)
+    hits = _nearest_hits(origin, heading, angles, shapes_at(obstacles, t, detected_at),
+                         range_max if cull is None else cull)
+    if hits is None:
+        return np.full(len(angles), np.inf), np.full(len(angles), -1)
+    distances, index = hits
     index = np.where(distances <= range_max, index, -1)
     ranges = np.where(distances <= range_max, distances, np.inf)
     ranges = np.where(ranges < range_min, -np.inf, ranges)
@@ -575,8 +623,9 @@ class ObstacleField:
         """Obstacles `indices` (-1 ignored) were seen at t: the first time is kept."""
         if all(when is not None for when in self.detected_at):
             return
-        for k in np.unique(np.asarray(indices, dtype=int)).tolist():
-            if k >= 0 and self.detected_at[k] is None:
+        indices = np.asarray(indices, dtype=int)
+        for k in set(indices[indices >= 0].tolist()):
+            if self.detected_at[k] is None:
                 self.detected_at[k] = t
 
     def clearance(self, point: Point, t: float) -> float:
@@ -695,13 +744,22 @@ class ScanSensor:
         angles.flags.writeable = False
         return angles
 
+    @cached_property
+    def _clear(self) -> Scan:
+        """The scan when nothing is within reach: every beam +inf."""
+        return as_laser_scan(self.angle_min, self.angle_increment, np.full(self.beams, np.inf),
+                             self.range_min, self.range_max)
+
     def sense(self, shapes: Sequence[Shape], state: RobotState, front_offset: float,
               robot: str = '', stamp_ns: int = 0) -> tuple[Scan, np.ndarray]:
         """(the scan, the obstacle index each beam returns from or -1) of a robot at `state`."""
         origin = state.front_point(front_offset)
         # noise can bring a return from just beyond range_max into it: cull 10 σ further out
-        distances, index = ray_cast_hits(origin, state.yaw, self.angles, shapes,
-                                         cull=self.range_max + 10.0 * self.noise_std)
+        hits = _nearest_hits(origin, state.yaw, self.angles, shapes,
+                             self.range_max + 10.0 * self.noise_std)
+        if hits is None:
+            return self._clear, np.full(self.beams, -1)
+        distances, index = hits
         if self.noise_std > 0.0:
             rng = np.random.default_rng([self.seed, _stable_key(robot), int(stamp_ns)])
             noise = rng.normal(0.0, self.noise_std, len(distances))
