@@ -41,6 +41,8 @@ READY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 READY_LISTENER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                                 reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# realtime: the orchestrator publishes here the time it released the barrier (rosgraph_msgs/Clock).
+START_TOPIC = '/formation/start'
 # The obstacles node publishes the obstacles here (visualization_msgs/MarkerArray).
 OBSTACLES_TOPIC = '/formation/obstacles'
 # The recorder reports here the stamp up to which it has written every topic.
@@ -115,13 +117,15 @@ def now_ns(node: Node) -> int:
     return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
 
 
-def finish_setup(node: Node, optional: Sequence[str] = ()) -> None:
+def finish_setup(node: Node, optional: Sequence[str] = (),
+                 awaiting: Callable[[], list[str]] | None = None) -> None:
     """End of a node's constructor: refuse unknown parameters, then join the start-up barrier.
 
-    `optional` topics may have no publisher (the barrier does not wait for them).
+    `optional` topics may have no publisher (the barrier does not wait for them); `awaiting`
+    returns the topics whose first message the node still waits for (the barrier waits for them).
     """
     reject_unknown_overrides(node)
-    ReadyAnnouncer(node, optional)
+    ReadyAnnouncer(node, optional, awaiting)
     process = intra.of(node)
     topics = [sub.topic_name for sub in node.subscriptions]
     topics = ', '.join(topic for topic in topics + (process.topics_of(node) if process else [])
@@ -132,12 +136,15 @@ def finish_setup(node: Node, optional: Sequence[str] = ()) -> None:
 class ReadyAnnouncer:
     """Publishes the node's name on /formation/ready once every subscription has a publisher.
 
-    The orchestrator starts the lockstep clock only when every node it started has announced.
+    And, with `awaiting`, once that returns no topic (e.g. a realtime controller's first
+    odometry). The orchestrator starts the run only when every node it started has announced.
     """
 
-    def __init__(self, node: Node, optional: Sequence[str] = ()) -> None:
+    def __init__(self, node: Node, optional: Sequence[str] = (),
+                 awaiting: Callable[[], list[str]] | None = None) -> None:
         self._node = node
         self._optional = set(optional)
+        self._awaiting = awaiting or list
         self._since = time.monotonic()
         self._publisher = node.create_publisher(String, READY_TOPIC, READY_QOS)
         self._timer = node.create_timer(_READY_POLL, self._check,
@@ -150,10 +157,12 @@ class ReadyAnnouncer:
                          and (sub.topic_name != '/clock' or lockstep)]
         unmatched = sorted({sub.topic_name for sub in subscriptions
                             if sub.get_publisher_count() == 0})
-        if unmatched:
+        silent = [] if unmatched else self._awaiting()
+        if unmatched or silent:
             if time.monotonic() - self._since > _UNMATCHED_LOG_PERIOD:
-                self._node.get_logger().info(f'no publisher yet on {", ".join(unmatched)}',
-                                             throttle_duration_sec=_UNMATCHED_LOG_PERIOD)
+                what = (f'no publisher yet on {", ".join(unmatched)}' if unmatched
+                        else f'no message yet on {", ".join(silent)}')
+                self._node.get_logger().info(what, throttle_duration_sec=_UNMATCHED_LOG_PERIOD)
         else:
             self._publisher.publish(String(data=self._node.get_fully_qualified_name()))
             self._timer.cancel()

@@ -12,22 +12,26 @@ from typing import Sequence
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, UInt64
 
 from formation_ros.conversions import effort_array_message, fill_weights, ns_from_time
 from formation_ros.core.control import CONTROL_MODES, torque_law, TorqueLaw
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import Command, TorqueCommand, VelocityCommand, ZERO_TORQUE
 from formation_ros.core.nn import NNTorque
+from formation_ros.core.timing import period_ns
 from formation_ros.nodes import intra
-from formation_ros.nodes.common import declare_common, now_ns, set_sim_time, STATE_QOS
+from formation_ros.nodes.common import (declare_common, now_ns, READY_QOS, set_sim_time,
+                                        START_TOPIC, STATE_QOS)
 from formation_ros.params import (build, declare_bool, declare_float, declare_model, declare_nn,
                                   declare_string)
-from formation_ros.wire import (decode_odometry, encode_command, JointStateEncoder,
-                                PoseStampedEncoder, WireError)
+from formation_ros.wire import (decode_clock, decode_odometry, encode_command, JointStateEncoder,
+                                PoseStampedEncoder, stamp_ns, WireError)
 
 WARN_PERIOD = 2.0  # [s] between repeats of one warning
+CATCH_UP = 0.0  # [s] realtime: from a stale sample to the control of the newest one since
 
 
 class ControllerNode(Node):
@@ -62,7 +66,19 @@ class ControllerNode(Node):
         self.sent: list[tuple[intra.AnyPublisher, object]] = []
         self.last_odom_time: int | None = None  # [ns]; none yet: waiting, not braking
         self.braking = False
+        self.wait_for_start = declare_bool(
+            self, 'wait_for_start', False, 'realtime: zero commands until the orchestrator '
+            'publishes the start of the run on /formation/start; the reference time runs from '
+            'it (set by formation run).')
+        self.start_ns: int | None = None  # realtime, wait_for_start: the run's start [ns]
+        self.backlog: bytes | None = None  # realtime: the newest stale odometry, to control
+        self.dropped = self.dropped_reported = 0  # realtime: stale odometry samples dropped
         if not self.lockstep:
+            self.stale_ns = period_ns(self.dt)
+            self.catch_up = self.create_timer(CATCH_UP, self.control_backlog, autostart=False)
+            self.dropped_pub = self.create_publisher(UInt64, 'formation/dropped', READY_QOS)
+            if self.wait_for_start:
+                self.create_subscription(Clock, START_TOPIC, self.on_start, READY_QOS, raw=True)
             self.create_timer(self.odom_timeout / 2.0, self.watchdog)
 
     def make_law(self, k4: float) -> TorqueLaw:
@@ -96,6 +112,73 @@ class ControllerNode(Node):
             for publisher, msg in self.sent:
                 publisher.publish(msg)
         return True
+
+    def on_odom(self, data: bytes) -> None:
+        """An odometry sample (raw): control its instant; in realtime the newest sample only.
+
+        realtime: a sample older than a period when it arrives has a successor on its way (the
+        plant publishes every dt), so it waits until the samples delivered meanwhile are taken
+        (control_backlog), and only the newest of them is controlled; the others are dropped
+        and counted. After a stall the reliable queues deliver up to 100 old samples at once,
+        which would otherwise each be acted on.
+        """
+        stamp = stamp_ns(data)
+        if self.lockstep:
+            if not self.already_handled(stamp):
+                self.note_odometry(stamp)
+                self.control_odometry(stamp, data)
+            return
+        stale = now_ns(self) - stamp > self.stale_ns
+        if self.backlog is not None:
+            self.dropped += 1
+        elif stale:
+            self.catch_up.reset()
+        if stale:
+            self.backlog = data
+            return
+        self.backlog = None
+        self.control_newest(stamp, data)
+
+    def control_backlog(self) -> None:
+        """realtime: control the newest of the stale samples taken since the wake-up."""
+        self.catch_up.cancel()
+        data, self.backlog = self.backlog, None
+        if data is not None:
+            self.control_newest(stamp_ns(data), data)
+
+    def control_newest(self, stamp: int, data: bytes) -> None:
+        """realtime: control the newest odometry sample; zero until the start of the run."""
+        self.note_odometry(stamp)
+        if self.wait_for_start and (self.start_ns is None or stamp < self.start_ns):
+            self.get_logger().info(f'waiting for the start of the run on {START_TOPIC}: zero '
+                                   'command until then', once=True)
+            self.publish_outputs(stamp, self.zero_command(), data)
+        else:
+            self.control_odometry(stamp, data)
+        if self.dropped != self.dropped_reported:
+            self.get_logger().warning(f'{self.dropped} stale odometry samples dropped so far (a '
+                                      'newer one had arrived): acting on the newest only',
+                                      throttle_duration_sec=WARN_PERIOD)
+            self.dropped_reported = self.dropped
+            self.dropped_pub.publish(UInt64(data=self.dropped))
+
+    def control_odometry(self, stamp_ns: int, data: bytes) -> None:
+        """Control the instant of a fresh odometry sample (raw); the subclass' law."""
+        raise NotImplementedError
+
+    def on_start(self, data: bytes) -> None:
+        """realtime: the orchestrator released the barrier at this time (rosgraph_msgs/Clock)."""
+        self.start_ns = decode_clock(data)
+        self.get_logger().info('the run has started')
+
+    def awaiting(self) -> list[str]:
+        """realtime: the inputs with no sample yet (the start-up barrier waits for them)."""
+        return [] if self.last_odom_time is not None else [self.resolve_topic_name('odom')]
+
+    def destroy_node(self) -> None:
+        if self.dropped:
+            self.get_logger().info(f'{self.dropped} stale odometry samples dropped in all')
+        super().destroy_node()
 
     def note_odometry(self, stamp_ns: int) -> None:
         """Fresh odometry of instant stamp_ns arrived: lockstep sim time, realtime watchdog."""

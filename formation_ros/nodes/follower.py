@@ -4,7 +4,8 @@ Inputs: its own odom, and its leader's formation/state and wheel_torques (Assump
 the leader's namespace (`leader` parameter). Outputs each sampling instant: wheel_torques,
 formation/state (so it can lead another follower) and formation/target (q_jr of eq 17).
 lockstep: computes instant t_k only once all three inputs stamped t_k are in. realtime: runs on
-each odom sample with the latest leader data, braking while that is older than leader_timeout.
+the newest odom sample with the latest leader data, braking while that is older than
+leader_timeout.
 """
 
 import math
@@ -68,21 +69,27 @@ class FollowerNode(ControllerNode):
         self.latest: list = [None, None, None]  # realtime: leader state, torque, scan
         self.latest_time: list[int | None] = [None, None]  # [ns] of receipt
         intra.create_subscription(self, Odometry, 'odom', self.on_odom, STATE_QOS)
-        intra.create_subscription(self, Odometry, f'{self.leader_ns}/formation/state',
+        self.leader_topics = (f'{self.leader_ns}/formation/state',
+                              f'{self.leader_ns}/wheel_torques')
+        intra.create_subscription(self, Odometry, self.leader_topics[0],
                                   lambda data: self.on_leader(data, 1), STATE_QOS)
-        intra.create_subscription(self, JointState, f'{self.leader_ns}/wheel_torques',
+        intra.create_subscription(self, JointState, self.leader_topics[1],
                                   lambda data: self.on_leader(data, 2), STATE_QOS)
         if avoidance:
             intra.create_subscription(self, LaserScan, 'scan', self.on_scan,
                                       scan_qos(self.lockstep), raw=False)
         self.scan_time: int | None = None  # [ns]
-        finish_setup(self, optional=() if self.lockstep else (self.resolve_topic_name('scan'),))
+        if self.lockstep:
+            finish_setup(self)
+        else:
+            finish_setup(self, (self.resolve_topic_name('scan'),), self.awaiting)
 
-    def on_odom(self, data: bytes) -> None:
-        stamp = stamp_ns(data)
-        if self.already_handled(stamp):
-            return
-        self.note_odometry(stamp)
+    def awaiting(self) -> list[str]:
+        """realtime: own odometry and the leader's data until each has arrived once."""
+        return super().awaiting() + [topic for topic, received in zip(
+            self.leader_topics, self.latest_time) if received is None]
+
+    def control_odometry(self, stamp: int, data: bytes) -> None:
         if self.lockstep:
             self.join(stamp, 0, data)
             return

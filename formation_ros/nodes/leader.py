@@ -2,8 +2,10 @@
 
 On each odom sample (a sampling instant) it publishes wheel_torques, formation/state and
 formation/target: the reference cart's pose, where it steers its front point (eq 49). The
-reference time runs from the first odometry stamp; the cart starts at `reference.start`, or at the
-leader's front point and heading of that first sample when it is left empty.
+reference time runs from the start of the run (realtime with `wait_for_start`: the orchestrator's
+/formation/start), else from the first odometry stamp it controls; the cart starts at
+`reference.start`, or at the leader's front point and heading of that first sample when it is left
+empty.
 """
 
 import math
@@ -20,7 +22,6 @@ from formation_ros.nodes.common import finish_setup, run_node, STATE_QOS
 from formation_ros.nodes.controller import ControllerNode, read_state, UnusableInput
 from formation_ros.params import (build, declare_float, declare_floats, declare_leader_gains,
                                   declare_string, ParameterError)
-from formation_ros.wire import stamp_ns
 
 
 class LeaderNode(ControllerNode):
@@ -42,7 +43,7 @@ class LeaderNode(ControllerNode):
         self.controller: LeaderController | None = None
         self.start_stamp = 0
         intra.create_subscription(self, Odometry, 'odom', self.on_odom, STATE_QOS)
-        finish_setup(self)
+        finish_setup(self, awaiting=None if self.lockstep else self.awaiting)
 
     def declare_reference(self) -> dict:
         """reference.* parameters: keyword arguments of core.trajectory.reference_trajectory."""
@@ -76,14 +77,10 @@ class LeaderNode(ControllerNode):
             start = self.start or (front[0], front[1], state.yaw)
             self.controller = LeaderController(self.model, self.gains, reference_trajectory(
                 start=start, **self.reference), self.law)
-            self.start_stamp = stamp
+            self.start_stamp = stamp if self.start_ns is None else self.start_ns
         return self.controller
 
-    def on_odom(self, data: bytes) -> None:
-        stamp = stamp_ns(data)
-        if self.already_handled(stamp):
-            return
-        self.note_odometry(stamp)
+    def control_odometry(self, stamp: int, data: bytes) -> None:
         try:
             state = read_state(data, 'odometry')
         except UnusableInput as error:

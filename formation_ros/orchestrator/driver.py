@@ -5,7 +5,10 @@ formation/state of t_k is in (each controller publishes it after its wheel_torqu
 answers for `resend_after` seconds the instant is re-sent (nodes re-publish what they cached);
 after `step_timeout` the run fails naming the robots that did not answer. When a recorder runs,
 the clock also waits while it lags more than RECORDER_WINDOW instants behind.
-realtime: no clock; the run lasts `duration` seconds of wall time after the barrier.
+realtime: no clock (and no /clock publisher); when the barrier is complete the driver publishes
+the wall-clock time on /formation/start, from which the controllers' reference time runs, and the
+run lasts `duration` seconds of wall time. Each controller reports the stale odometry samples it
+dropped on formation/dropped.
 """
 
 from dataclasses import dataclass
@@ -17,12 +20,12 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import String
+from std_msgs.msg import String, UInt64
 
 from formation_ros.core.geometry import RobotState
 from formation_ros.nodes import intra
-from formation_ros.nodes.common import (PROGRESS_TOPIC, READY_LISTENER_QOS, READY_TOPIC,
-                                        STATE_QOS)
+from formation_ros.nodes.common import (PROGRESS_TOPIC, READY_LISTENER_QOS, READY_QOS,
+                                        READY_TOPIC, START_TOPIC, STATE_QOS)
 from formation_ros.wire import decode_clock, decode_odometry, decode_pose_stamped, encode_clock
 
 
@@ -62,13 +65,13 @@ class Driver(Node):
     """Watches the barrier and the controllers' formation/state; drives /clock in lockstep."""
 
     def __init__(self, expected_nodes: list[str], controllers: list[str], leaders: list[str],
-                 plants: int, dt_ns: int, steps: int, lockstep: bool, reports: Reports,
+                 clock_readers: int, dt_ns: int, steps: int, lockstep: bool, reports: Reports,
                  timeouts: Timeouts = Timeouts(), recorder: bool = False,
                  **node_options: object) -> None:
         super().__init__('orchestrator', namespace='/formation', **node_options)
         self.expected = set(expected_nodes)
         self.controllers = controllers
-        self.plants = plants
+        self.clock_readers = clock_readers  # lockstep: /clock subscribers to wait for
         self.dt_ns = dt_ns
         self.steps = steps
         self.lockstep = lockstep
@@ -86,7 +89,15 @@ class Driver(Node):
         self.recorder = recorder
         self.recorded = -1  # stamp up to which the recorder has written every topic
         self.waiting_for_recorder = False
-        self.clock_pub = intra.create_publisher(self, Clock, '/clock', STATE_QOS)
+        self.dropped: dict[str, int] = {}  # realtime: stale odometry samples each dropped
+        if lockstep:
+            self.clock_pub = intra.create_publisher(self, Clock, '/clock', STATE_QOS)
+        else:
+            self.start_pub = self.create_publisher(Clock, START_TOPIC, READY_QOS)
+            self.dropped = dict.fromkeys(controllers, 0)
+            for robot in controllers:
+                self.create_subscription(UInt64, f'/{robot}/formation/dropped',
+                                         partial(self.on_dropped, robot), READY_QOS)
         if recorder:
             intra.create_subscription(self, Clock, PROGRESS_TOPIC, self.on_recorded, STATE_QOS)
         self.create_subscription(String, READY_TOPIC, self.on_ready, READY_LISTENER_QOS)
@@ -156,6 +167,9 @@ class Driver(Node):
         if self.waiting_for_recorder:
             self.advance()
 
+    def on_dropped(self, robot: str, msg: UInt64) -> None:
+        self.dropped[robot] = msg.data
+
     def on_target(self, robot: str, data: bytes) -> None:
         if self.started is not None:
             self.reports.on_target(robot, *decode_pose_stamped(data))
@@ -174,6 +188,8 @@ class Driver(Node):
                 self.last_progress = now
                 if self.lockstep:
                     self.publish_clock()
+                else:
+                    self.start_pub.publish(encode_clock(time.time_ns()))
             elif now - self.created > self.timeouts.startup:
                 missing = tuple(sorted(self.expected - self.ready))
                 raise RunFailure(f'start-up: {", ".join(missing) or "the clock subscribers"} not '
@@ -205,10 +221,10 @@ class Driver(Node):
             self.publish_clock()
 
     def barrier_complete(self) -> bool:
-        """Every node announced, and the clock reaches every plant (lockstep)."""
+        """Every node announced; lockstep: the clock reaches every plant, external ones too."""
         if not self.expected <= self.ready:
             return False
         subscribers_known = all(sub.get_publisher_count() > 0
                                 for sub in intra.dds_subscriptions(self))
         return subscribers_known and (
-            not self.lockstep or self.clock_pub.get_subscription_count() >= self.plants)
+            not self.lockstep or self.clock_pub.get_subscription_count() >= self.clock_readers)

@@ -79,7 +79,8 @@ def clock_parameters(scenario: Scenario) -> dict:
 
 def controller_node(scenario: Scenario, robot: RobotSpec) -> NodeSpec:
     """The leader or follower node of a robot."""
-    parameters = {**clock_parameters(scenario), 'mode': robot.mode, 'dt': float(scenario.dt),
+    parameters = {**clock_parameters(scenario), 'wait_for_start': scenario.clock == 'realtime',
+                  'mode': robot.mode, 'dt': float(scenario.dt),
                   **model_parameters(robot.model), **nn_parameters(robot.nn)}
     if robot.role == 'leader':
         gains = robot.leader_gains
@@ -161,6 +162,15 @@ def graph_nodes(scenario: Scenario, directory: Path, bag: Path | None = None) ->
               for index, robot in enumerate(simulated)]
     return (recorder + obstacle_nodes(scenario, directory) + plants
             + [controller_node(scenario, robot) for robot in scenario.robots])
+
+
+def clock_readers(scenario: Scenario, nodes: list[NodeSpec]) -> int:
+    """lockstep: the /clock subscribers of a run, each in a process of its own or not.
+
+    Every robot's plant, external ones too, and the recorder and obstacles nodes when they run.
+    """
+    return len(scenario.robots) + sum(node.executable in ('recorder', 'obstacles')
+                                      for node in nodes)
 
 
 def write_params_file(node: NodeSpec, directory: Path) -> Path:

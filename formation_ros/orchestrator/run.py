@@ -29,7 +29,8 @@ from formation_ros.core.timing import seconds
 from formation_ros.nodes import intra
 from formation_ros.nodes.common import import_type_support_without_generator, make_executor
 from formation_ros.orchestrator.driver import Driver, RunFailure, Timeouts
-from formation_ros.orchestrator.graph import graph_nodes, node_arguments, NodeSpec, TEAM
+from formation_ros.orchestrator.graph import (clock_readers, graph_nodes, node_arguments,
+                                              NodeSpec, TEAM)
 from formation_ros.orchestrator.graph import write_params_file
 from formation_ros.orchestrator.host import host_command, HostedNode, write_host_file
 from formation_ros.orchestrator.processes import (Child, cpu_seconds, executable_command,
@@ -134,6 +135,7 @@ class RunResult:
     cpu_time: float = 0.0  # [s] CPU of every process of the run from the clock's start
     startup_time: float = 0.0  # [s] from the call to the start-up barrier's completion
     shutdown_time: float = 0.0  # [s] from the last instant to every process stopped
+    dropped: dict[str, int] = field(default_factory=dict)  # realtime: stale odometry samples
 
     @property
     def real_time_factor(self) -> float:
@@ -144,7 +146,7 @@ class RunResult:
         return {'scenario': self.scenario.name, 'clock': self.scenario.clock,
                 'steps': self.steps, 'wall_time_s': self.wall_time,
                 'real_time_factor': self.real_time_factor, 'startup_s': self.startup_time,
-                'shutdown_s': self.shutdown_time,
+                'shutdown_s': self.shutdown_time, 'stale_samples_dropped': self.dropped,
                 'final_states': {name: [s.x, s.y, s.yaw, s.v, s.w]
                                  for name, s in self.final_states.items()},
                 'metrics': self.metrics.as_dict()}
@@ -203,7 +205,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         driver = Driver([node.fqn for node in nodes],
                         [robot.name for robot in scenario.robots],
                         [robot.name for robot in scenario.leaders()],
-                        sum(node.executable == 'plant' for node in nodes), scenario.dt_ns,
+                        clock_readers(scenario, nodes), scenario.dt_ns,
                         scenario.steps, scenario.clock == 'lockstep', collector,
                         options.timeouts, recorder=bag is not None, context=context)
         own_nodes.append(driver)
@@ -241,7 +243,8 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     times = driver.answered_at
     result = RunResult(scenario, collector.metrics, collector.history, final, steps, wall_time,
                        run_dir, bag, tuple(b - a for a, b in zip(times, times[1:])), rss,
-                       cpu_time, driver.started - called, all_stopped - ended)
+                       cpu_time, driver.started - called, all_stopped - ended,
+                       dict(driver.dropped))
     (run_dir / 'summary.json').write_text(json.dumps(result.summary(), indent=2))
     return result
 
