@@ -82,6 +82,7 @@ def test_a_stalled_follower_acts_on_its_newest_odometry_only(iso: Isolated) -> N
     assert set(dropped) == {'robot1', 'robot2', 'robot3'}
     assert dropped['robot2'] >= 50, dropped  # the backlog of about 100 samples
     assert f'{dropped["robot2"]} stale odometry samples dropped in all' in log_text(log)
+    assert f'stale odometry samples dropped: robot1 {dropped["robot1"]}, ' in result.stdout
 
 
 def odometry(bag: Path, topic: str) -> list[tuple[int, RobotState]]:

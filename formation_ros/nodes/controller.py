@@ -31,7 +31,7 @@ from formation_ros.wire import (decode_clock, decode_odometry, encode_command, J
                                 PoseStampedEncoder, stamp_ns, WireError)
 
 WARN_PERIOD = 2.0  # [s] between repeats of one warning
-CATCH_UP = 0.0  # [s] realtime: from a stale sample to the control of the newest one since
+CATCH_UP = 0.0  # [s] realtime: the catch-up timer runs once the samples delivered are taken
 
 
 class ControllerNode(Node):

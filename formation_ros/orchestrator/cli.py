@@ -120,6 +120,9 @@ def run_command(args: argparse.Namespace) -> int:
     print(f'{scenario.name}: {result.steps} steps of {scenario.dt:g} s, {scenario.clock}, '
           f'{layout}, real-time factor {result.real_time_factor:.2f}x')
     print(result.metrics.table())
+    if result.dropped:
+        print('stale odometry samples dropped: ' + ', '.join(
+            f'{robot} {count}' for robot, count in result.dropped.items()))
     print(f'run directory: {result.run_dir}')
     if result.bag is not None:
         print(f'bag: {result.bag}')
