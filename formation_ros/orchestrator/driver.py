@@ -192,7 +192,7 @@ class Driver(Node):
                     self.start_pub.publish(encode_clock(time.time_ns()))
             elif now - self.created > self.timeouts.startup:
                 missing = tuple(sorted(self.expected - self.ready))
-                raise RunFailure(f'start-up: {", ".join(missing) or "the clock subscribers"} not '
+                raise RunFailure(f'start-up: {", ".join(missing) or self.clock_reach()} not '
                                  f'ready after {self.timeouts.startup:g} s (inputs unmatched)',
                                  missing)
             return
@@ -219,6 +219,12 @@ class Driver(Node):
             self.get_logger().warning(f'instant {self.sim_time:.3f} s unanswered after '
                                       f'{waited:.1f} s: re-sending it')
             self.publish_clock()
+
+    def clock_reach(self) -> str:
+        """lockstep: how many of the /clock subscribers the clock reaches."""
+        return (f'the clock subscribers (/clock reaches {self.clock_pub.get_subscription_count()} '
+                f'of {self.clock_readers}: every plant, external ones too, the recorder, the '
+                'obstacles node)' if self.lockstep else "the orchestrator's subscriptions")
 
     def barrier_complete(self) -> bool:
         """Every node announced; lockstep: the clock reaches every plant, external ones too."""
