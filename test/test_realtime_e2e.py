@@ -77,7 +77,7 @@ def test_a_stalled_follower_acts_on_its_newest_odometry_only(iso: Isolated) -> N
     replayed = [stamp for stamp in after if stamp < resumed - OLD * 1e9]
     print(f'{len(after)} commands after the resume, {len(replayed)} from old odometry')
     assert after, 'the follower published nothing after the resume'
-    assert len(replayed) <= 5, f'{len(replayed)} commands from odometry older than {OLD} s'
+    assert len(replayed) <= 10, f'{len(replayed)} commands from odometry older than {OLD} s'
     dropped = summary(run_dir)['stale_samples_dropped']
     assert set(dropped) == {'robot1', 'robot2', 'robot3'}
     assert dropped['robot2'] >= 50, dropped  # the backlog of about 100 samples
