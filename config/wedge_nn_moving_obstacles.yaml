@@ -12,6 +12,10 @@ clock: lockstep
 physics_substeps: 10
 sensor: {fov_deg: 360.0, beams: 180, range_min: 0.0, range_max: 4.0}
 body_radius: 0.25
+# Avoidance bends each follower's set point off its slot (eq 66): measured against the slot, the
+# followers are up to 0.93 m / 17.5° off while they pass the obstacles (lockstep), so the verdict
+# allows that much with a margin.
+tolerance: {separation: 1.2, bearing_deg: 30.0}
 obstacles:
 - name: rock
   type: circle

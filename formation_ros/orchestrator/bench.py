@@ -1,18 +1,18 @@
 """`formation bench`: lockstep speed of a team per layout, against the pure-core floor.
 
-Layouts: `core` (the scenario stepped by core.team in one loop, no middleware: the floor), and
-the run layouts `composed` (every node in one process and executor), `robot` (one process per
-robot) and `node` (one process per node), recording on. Teams: the scenario given (default the
-installed config/wedge.yaml), or with `--robots N ...` teams of N robots generated from it: its
-leader and reference, followers in two chains at its first follower's separation and ±bearing,
-each starting in its slot. Figures are medians over the repeats: real-time factor, CPU per step
-(every process of the run, from the clock's start), wall time per step (median, and p50 / p99 of
-the single instants), resident memory of all the run's processes at its end; start-up is
-excluded throughout. `x core` is a graph run's wall time per step over the core's, timed just
-before that run: the middleware's cost, which the machine's speed of the hour moves less than
-the RTF. The core row has no percentiles, RSS or `x core`. Every row also has the share of the
-machine's CPU time the hypervisor stole during its runs (start-up included; /proc/stat), the
-first thing to look at when figures differ between two days on the same machine.
+Layouts: `core` (the scenario stepped by core.team in one loop, no middleware: the floor), and the
+run layouts `composed` (every node in one process and executor), `robot` (one process per robot)
+and `node` (one process per node), recording on. Teams: the scenario given (default the installed
+config/wedge.yaml), or with `--robots N ...` teams of N robots generated from it: its leader and
+reference, a wedge of followers at its first follower's slot, further followers in columns behind
+the wedge's robots (generated_team), each starting in its slot. Figures are medians over the
+repeats: real-time factor, CPU per step (every process of the run, from the clock's start), wall
+time per step (median, and p50 / p99 of the single instants), resident memory of all the run's
+processes at its end; start-up is excluded throughout. `x core` is a graph run's wall time per step
+over the core's, timed just before that run: the middleware's cost, which the machine's speed of
+the hour moves less than the RTF. The core row has no percentiles, RSS or `x core`. Every row also
+has the share of the machine's CPU time the hypervisor stole during its runs (start-up included;
+/proc/stat), the first thing to look at when figures differ between two days on the same machine.
 
 `--realtime` runs the team in realtime instead and reports, per layout, the timing of the
 sampling instants read back from the bag (report.timing): period jitter, command latency, missed
@@ -84,8 +84,19 @@ class Figures:
     shutdown_s: float = math.nan
 
 
+WEDGE_SIZE = 5  # robots of a generated team's wedge: the leader and two chains of two
+
+
 def generated_team(base: Scenario, robots: int) -> Scenario:
-    """`robots` robots: base's leader, then followers alternating left/right in two chains."""
+    """`robots` robots: base's leader and wedge, then columns behind the wedge's robots.
+
+    The first WEDGE_SIZE robots are the wedge of config/wedge.yaml: followers alternating left
+    and right in two chains of two at base's first follower's separation and ±bearing. Each
+    further robot follows the last robot of a column, in turn behind each wedge robot, directly
+    behind it (bearing 180°) at that separation. Short chains keep every body clear of the
+    others through the leader's turn: longer chains amplify the errors down the chain until the
+    tails drive through each other (two chains of 10 at 120° did in the wedge's turn).
+    """
     if robots < 1:
         raise ValueError(f'--robots: needs at least 1 robot, got {robots}')
     data = dict(base.data)
@@ -94,10 +105,19 @@ def generated_team(base: Scenario, robots: int) -> Scenario:
     d = sample.model.front_offset
     poses = {'robot1': RobotState(0.0, 0.0, 0.0)}
     team = [dict(leader, name='robot1', pose={'x': 0.0, 'y': 0.0, 'yaw_deg': 0.0})]
+    columns = [['robot1']]  # a column per wedge robot, from its head
     for k in range(2, robots + 1):
-        side = 1.0 if k % 2 == 0 else -1.0
-        name, ahead = f'robot{k}', ('robot1' if k <= 3 else f'robot{k - 2}')
-        slot = Slot(sample.slot.separation, side * abs(sample.slot.bearing))
+        name = f'robot{k}'
+        if k <= WEDGE_SIZE:
+            ahead = 'robot1' if k <= 3 else f'robot{k - 2}'
+            side = 1.0 if k % 2 == 0 else -1.0
+            slot = Slot(sample.slot.separation, side * abs(sample.slot.bearing))
+            columns.append([name])
+        else:
+            column = columns[(k - WEDGE_SIZE - 1) % len(columns)]
+            ahead = column[-1]
+            slot = Slot(sample.slot.separation, math.pi)
+            column.append(name)
         front = target_point(poses[ahead], slot)
         poses[name] = RobotState(front[0] - d, front[1], 0.0)
         team.append({'name': name, 'role': 'follower', 'leader': ahead,

@@ -1,7 +1,8 @@
 """`formation`: run a scenario through the node graph, report on a bag, or benchmark it.
 
-Exit codes: 0 the run completed; 1 it failed (a node died or stopped answering); 2 bad usage or
-scenario; 130 interrupted.
+Exit codes: 0 the run completed within tolerance; 1 it failed (a node died or stopped answering);
+2 bad usage or scenario; 3 the run completed but a follower was out of tolerance or two robots'
+bodies touched; 130 interrupted.
 """
 
 import argparse
@@ -16,6 +17,7 @@ from formation_ros.orchestrator.run import (LAYOUTS, run_scenario, RunInterrupte
 from formation_ros.orchestrator.scenario import load_scenario, ScenarioError
 from formation_ros.report.cli import add_report_parser, report_after_run, report_command
 
+OUT_OF_TOLERANCE = 3  # exit code: the run completed, but not within its tolerance
 # `formation bench` layouts: the pure-core floor, then the run layouts, fewest processes first.
 BENCH_LAYOUTS = ('core', *reversed(LAYOUTS))
 
@@ -123,9 +125,11 @@ def run_command(args: argparse.Namespace) -> int:
     print(f'run directory: {result.run_dir}')
     if result.bag is not None:
         print(f'bag: {result.bag}')
-    if args.report:
-        return report_after_run(result.bag, result.run_dir / 'report')
-    return 0
+    code = report_after_run(result.bag, result.run_dir / 'report') if args.report else 0
+    if not result.metrics.within_tolerance:
+        print(f'formation: run completed; {result.metrics.verdict()}', file=sys.stderr)
+        return code or OUT_OF_TOLERANCE
+    return code
 
 
 def main(argv: Sequence[str] | None = None) -> int:

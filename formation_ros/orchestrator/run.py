@@ -22,6 +22,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 import yaml
 
+from formation_ros.core.contact import RobotClearance
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.metrics import (ErrorStats, FollowerMetrics, FormationMetrics,
                                         leader_tracking_error, slot_errors)
@@ -76,7 +77,9 @@ class ScenarioMetrics:
     start_stamp: int | None = None
 
     def __post_init__(self) -> None:
-        self.metrics = FormationMetrics(self.scenario.transient)
+        self.metrics = FormationMetrics(self.scenario.transient,
+                                        tolerance=self.scenario.tolerance,
+                                        clearance=RobotClearance(self.scenario.bodies()))
         for robot in self.scenario.robots:  # the table lists robots in scenario order
             if robot.role == 'leader':
                 self.metrics.leaders[robot.name] = ErrorStats()
@@ -89,6 +92,7 @@ class ScenarioMetrics:
             self.start_stamp = stamp
         if self.scenario.clock == 'lockstep':
             self.history.append((stamp, dict(states)))
+        self.metrics.clearance.add(self.time(stamp), states, reported)
         for name in reported:
             robot = self.scenario.robot(name)
             if robot.role == 'leader':

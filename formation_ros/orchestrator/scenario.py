@@ -6,6 +6,9 @@
     clock: lockstep           # lockstep | realtime (default lockstep)
     physics_substeps: 10      # RK4 substeps per period, integer >= 1 (default 10)
     transient: 10.0           # [s] metrics ignore t < transient, < duration (default duration / 3)
+    tolerance:                # how far off its slot a follower may be once it has reached it,
+      separation: 0.5         # [m] > 0 (default 0.5); else `formation run` exits 3
+      bearing_deg: 30.0       # [deg] in (0, 180] (default 30)
     friction_seed: 0          # integer >= 0 for `friction: random` plants (default 0)
     defaults:                 # optional, under every robot's own keys (mappings merge key by key)
       mode: computed_torque   # computed_torque | kinematic | nn | case1 (default computed_torque)
@@ -74,6 +77,7 @@ from formation_ros.core.control import CONTROL_MODES, torque_law
 from formation_ros.core.follower import FollowerController, FollowerGains, Slot
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.leader import LeaderController, LeaderGains
+from formation_ros.core.metrics import Tolerance
 from formation_ros.core.model import Disturbance, Plant, PlantState, RobotModel
 from formation_ros.core.nn import NNParams
 from formation_ros.core.obstacles import (check_initial_poses, Circle, DETECTION, Motion, Obstacle,
@@ -91,7 +95,8 @@ CLOCKS = ('lockstep', 'realtime')
 PLANTS = ('sim', 'external')
 
 _TOP_KEYS = ('name', 'dt', 'duration', 'clock', 'physics_substeps', 'transient',
-             'friction_seed', 'defaults', 'robots', 'obstacles', 'sensor', 'body_radius')
+             'friction_seed', 'defaults', 'robots', 'obstacles', 'sensor', 'body_radius',
+             'tolerance')
 _CHOICES = {'mode': CONTROL_MODES, 'plant': PLANTS}
 _SECTIONS = {'model': RobotModel, 'plant_model': RobotModel, 'leader_gains': LeaderGains,
              'follower_gains': FollowerGains, 'disturbance': Disturbance, 'nn': NNParams,
@@ -604,10 +609,16 @@ class Scenario:
     sensor: ScanSensor = ScanSensor()  # the lidar of every robot with `lidar` (obstacles only)
     body_radius: float = RobotBody.radius  # [m] robot bodies for clearances (obstacles.RobotBody)
     robots_visible: bool = False  # sensor.see_robots: lidars also return from the other robots
+    tolerance: Tolerance = Tolerance()  # beyond it `formation run` exits 3
 
     def lidar_robots(self) -> tuple[RobotSpec, ...]:
         """The robots that carry a lidar: none without obstacles."""
         return tuple(robot for robot in self.robots if robot.lidar) if self.obstacles else ()
+
+    def bodies(self) -> dict[str, RobotBody]:
+        """Every robot's body, in file order (front offset of its controller model)."""
+        return {robot.name: RobotBody(robot.model.front_offset, self.body_radius)
+                for robot in self.robots}
 
     def simulation(self) -> TeamSimulation:
         """The scenario stepped by the pure core, obstacles and lidars included."""
@@ -710,7 +721,22 @@ def parse_scenario(data: object, source: str = '<scenario>') -> Scenario:
     sensor = top.get('sensor', {})
     return Scenario(name, dt, duration, clock, substeps, transient, robots, source,
                     deepcopy(top), obstacles, _sensor(sensor), body_radius,
-                    _robots_visible(sensor))
+                    _robots_visible(sensor), _tolerance(top.get('tolerance', {})))
+
+
+_TOLERANCE_KEYS = ('separation', 'bearing_deg')
+
+
+def _tolerance(value: object) -> Tolerance:
+    """tolerance: {separation [m] > 0, bearing_deg in (0, 180]}, each defaulted."""
+    data = _mapping(value, 'tolerance')
+    _known(data, 'tolerance', _TOLERANCE_KEYS)
+    d = Tolerance()
+    separation = _number(data.get('separation', d.separation), 'tolerance.separation',
+                         _POSITIVE)
+    bearing = _number(data.get('bearing_deg', math.degrees(d.bearing)), 'tolerance.bearing_deg',
+                      _Range(0.0, 180.0, open_low=True))
+    return Tolerance(separation, math.radians(bearing))
 
 
 _SENSOR_KEYS = ('fov_deg', 'beams', 'range_min', 'range_max', 'noise_std', 'seed', 'see_robots')

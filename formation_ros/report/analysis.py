@@ -12,6 +12,10 @@ Two clearances, which measure different things:
   and the obstacles where they were at the same instant, core.obstacles.body_clearance of each
   odom sample and the latest obstacles at or before it; <= 0 means contact. In lockstep it equals
   the `clearances` the pure core records for the scenario.
+
+Robot-robot clearance: the smallest gap between any two robots' bodies (core.contact), measured
+at every odom stamp of any robot from each robot's latest odometry at or before it; in lockstep
+every robot has the same stamps and it is the orchestrator's.
 """
 
 from dataclasses import dataclass
@@ -19,16 +23,16 @@ import math
 
 import numpy as np
 
+from formation_ros.core.contact import RobotClearance
 from formation_ros.core.follower import separation_bearing
 from formation_ros.core.geometry import wrap_angle
 from formation_ros.core.metrics import ErrorStats, FollowerMetrics, FormationMetrics
-from formation_ros.core.metrics import leader_tracking_error
+from formation_ros.core.metrics import leader_tracking_error, SETTLE_BEARING, SETTLE_SEPARATION
+from formation_ros.core.metrics import Tolerance
 from formation_ros.core.obstacles import body_clearance, RobotBody
 from formation_ros.core.timing import seconds
 from formation_ros.report.bag import Bag, ReportError, RobotData, topic_name
 
-SETTLE_SEPARATION = 0.05  # [m] the band a follower must enter and stay in
-SETTLE_BEARING = math.radians(2.0)  # [rad]
 DEFAULT_FRONT_OFFSET = 0.45  # [m] the paper's d
 DEFAULT_BODY_RADIUS = RobotBody.radius  # [m] 0.25, as scenarios default to
 # A desired separation / bearing further than this from the slot is "bent" (avoidance, eq 66).
@@ -53,6 +57,12 @@ class Team:
     members: tuple[Member, ...]
     transient: float  # [s]
     body_radius: float = DEFAULT_BODY_RADIUS  # [m] of every robot's body (body clearance)
+    tolerance: Tolerance = Tolerance()  # the scenario's, for the verdict
+
+    def bodies(self) -> dict[str, RobotBody]:
+        """Every member's body, in team order."""
+        return {member.name: RobotBody(member.front_offset, self.body_radius)
+                for member in self.members}
 
     def member(self, name: str) -> Member:
         """The member called `name`."""
@@ -152,7 +162,8 @@ def team_of(bag: Bag, options: TeamOptions = TeamOptions()) -> Team:
     _check_topics(bag, members)
     radius = bag.scenario.body_radius if bag.scenario else (
         options.body_radius or DEFAULT_BODY_RADIUS)
-    return Team(members, _transient(bag, options), radius)
+    return Team(members, _transient(bag, options), radius,
+                bag.scenario.tolerance if bag.scenario else Tolerance())
 
 
 @dataclass(frozen=True)
@@ -303,6 +314,26 @@ def body_clearances(bag: Bag, team: Team) -> dict[str, BodyClearance] | None:
     return result
 
 
+def robot_clearance(bag: Bag, team: Team) -> RobotClearance:
+    """The smallest gap between two robots' bodies, from each robot's latest odometry.
+
+    Measured at every odom stamp of any robot once every robot has odometry, for the pairs of
+    the robots with a sample at that stamp.
+    """
+    found = RobotClearance({name: body for name, body in team.bodies().items()
+                            if name in bag.robots})
+    odoms = {name: bag.robots[name].odom for name in found.bodies}
+    stamps = np.unique(np.concatenate([odom.stamps for odom in odoms.values()] or [[]]))
+    rows = {name: odom.at(stamps) for name, odom in odoms.items()}
+    for k, stamp in enumerate(stamps.astype(np.int64)):
+        if any(row[k] < 0 for row in rows.values()):
+            continue
+        states = {name: bag.robots[name].pose(int(row[k])) for name, row in rows.items()}
+        fresh = [name for name, odom in odoms.items() if odom.stamps[rows[name][k]] == stamp]
+        found.add(seconds(int(stamp) - bag.start), states, fresh)
+    return found
+
+
 def peak_torques(bag: Bag) -> dict[str, float]:
     """Largest |τ| [N·m] of either wheel per robot that commanded torques."""
     return {name: float(np.abs(robot.torques.values).max())
@@ -417,7 +448,8 @@ class Analysis:
 
 def analyse(bag: Bag, team: Team) -> Analysis:
     """Metrics and series of a bag for the given team."""
-    metrics = FormationMetrics(team.transient)
+    metrics = FormationMetrics(team.transient, tolerance=team.tolerance,
+                               clearance=robot_clearance(bag, team))
     followers = {}
     for member in team.members:  # the table lists robots in team order
         if member.leader is not None:
