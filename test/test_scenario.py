@@ -7,13 +7,16 @@ from pathlib import Path
 
 import pytest
 
+from formation_ros.core.contact import RobotClearance
 from formation_ros.core.control import ComputedTorque, PerfectVelocityTracking
 from formation_ros.core.follower import FollowerController, FollowerGains, Slot, target_point
 from formation_ros.core.geometry import rear_from_front, RobotState, wrap_angle
 from formation_ros.core.leader import LeaderController, LeaderGains
+from formation_ros.core.metrics import FormationMetrics, slot_errors, Tolerance
 from formation_ros.core.model import Disturbance, RobotModel
 from formation_ros.core.nn import Case1, NNParams, NNTorque
 from formation_ros.core.team import TeamSimulation
+from formation_ros.core.timing import seconds
 from formation_ros.orchestrator.scenario import (load_scenario, parse_scenario, random_friction,
                                                  RobotSpec, Scenario, ScenarioError)
 
@@ -577,3 +580,51 @@ def test_bad_avoidance_and_sensor_are_named(changes: tuple, match: str) -> None:
 def test_avoidance_law_none_turns_avoidance_off() -> None:
     scenario = parse((('obstacles',), [ROCK]), (('robots', 1, 'avoidance'), {'law': 'none'}))
     assert scenario.robot('robot2').avoidance is None
+
+
+# ---- tolerance (the verdict of `formation run`)
+
+@pytest.mark.parametrize(('value', 'match'), [
+    ({'separation': 0.0}, r'^tolerance.separation: must be > 0, got 0'),
+    ({'separation': -0.5}, r'^tolerance.separation: must be > 0'),
+    ({'separation': float('nan')}, r'^tolerance.separation: must be finite'),
+    ({'bearing_deg': float('inf')}, r'^tolerance.bearing_deg: must be finite'),
+    ({'bearing_deg': 0.0}, r'^tolerance.bearing_deg: must be in \(0, 180\]'),
+    ({'bearing_deg': 181.0}, r'^tolerance.bearing_deg: must be in \(0, 180\]'),
+    ({'separation': '1e-3'}, r'^tolerance.separation: must be a number, got str .*1.0e-3'),
+    ({'sep': 0.5}, r'^tolerance.sep: unknown key \(allowed: separation, bearing_deg\)'),
+    ({'bearing': 30.0}, r'^tolerance.bearing: unknown key'),
+    (0.5, r'^tolerance: must be a mapping, got float'),
+    (None, r'^tolerance: must be a mapping, got null'),
+])
+def test_a_bad_tolerance_is_named(value: object, match: str) -> None:
+    with pytest.raises(ScenarioError, match=match):
+        parse((('tolerance',), value))
+
+
+def test_tolerance_defaults_and_each_key_overrides() -> None:
+    assert parse().tolerance == Tolerance(0.5, math.radians(30.0))
+    assert parse((('tolerance',), {'separation': 0.2})).tolerance == Tolerance(
+        0.2, math.radians(30.0))
+    assert parse((('tolerance',), {'bearing_deg': 10})).tolerance == Tolerance(
+        0.5, math.radians(10.0))
+
+
+def core_verdict(scenario: Scenario) -> FormationMetrics:
+    """The verdict the orchestrator gives the scenario in lockstep, from the pure core."""
+    metrics = FormationMetrics(scenario.transient, tolerance=scenario.tolerance,
+                               clearance=RobotClearance(scenario.bodies()))
+    for record in scenario.simulation().run(scenario.steps):
+        t, states = seconds(record.stamp_ns), record.states
+        for robot in scenario.followers():
+            metrics.add_follower(robot.name, t, slot_errors(
+                states[robot.leader], states[robot.name], robot.slot, robot.model.front_offset))
+        metrics.clearance.add(t, states)
+    return metrics
+
+
+@pytest.mark.parametrize('path', sorted(CONFIG.glob('*.yaml')), ids=lambda path: path.stem)
+def test_every_config_runs_within_its_tolerance_and_without_contact(path: Path) -> None:
+    metrics = core_verdict(load_scenario(path))
+    assert metrics.within_tolerance, metrics.verdict()
+    assert metrics.clearance.minimum.distance > 0.5  # every shipped team keeps its distance

@@ -6,7 +6,7 @@ the distance between their core segments less both radii; <= 0 means the bodies 
 """
 
 from dataclasses import dataclass, field
-from typing import Collection, Iterable, Mapping
+from typing import Collection, Mapping, Sequence
 
 import numpy as np
 
@@ -39,21 +39,24 @@ def segment_distances(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray
     """
     crossing = ((_orientation(a, b, c) * _orientation(a, b, d) < 0.0)
                 & (_orientation(c, d, a) * _orientation(c, d, b) < 0.0))
-    ends = np.minimum.reduce([point_segment_distances(a, c, d), point_segment_distances(b, c, d),
-                              point_segment_distances(c, a, b), point_segment_distances(d, a, b)])
+    ends = point_segment_distances(np.concatenate((a, b, c, d)), np.concatenate((c, c, a, a)),
+                                   np.concatenate((d, d, b, b))).reshape(4, -1).min(axis=0)
     return np.where(crossing, 0.0, ends)
 
 
-def body_cores(states: Iterable[RobotState], bodies: Iterable[RobotBody]) -> np.ndarray:
-    """(n, 2, 2): each body's core segment, base_link then front point [m]."""
-    return np.array([body.core(state) for state, body in zip(states, bodies)], dtype=float)
+def body_cores(states: Sequence[RobotState], front_offsets: np.ndarray) -> np.ndarray:
+    """(n, 2, 2): each body's core segment, base_link then the front point (eq 8) [m]."""
+    pose = np.array([(state.x, state.y, state.yaw) for state in states], dtype=float)
+    heading = np.column_stack((np.cos(pose[:, 2]), np.sin(pose[:, 2])))
+    return np.stack((pose[:, :2], pose[:, :2] + front_offsets[:, None] * heading), axis=1)
 
 
-def capsule_gaps(first: np.ndarray, second: np.ndarray, first_radii: np.ndarray,
-                 second_radii: np.ndarray) -> np.ndarray:
-    """Gap [m] between capsule k of `first` and of `second` ((n, 2, 2) cores); <= 0: contact."""
-    distance = segment_distances(first[:, 0], first[:, 1], second[:, 0], second[:, 1])
-    return distance - first_radii - second_radii
+def capsule_gaps(first: np.ndarray, second: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Gap [m] between capsules k of two (n, 2, 2) core arrays, radii[k] their radii's sum.
+
+    <= 0: contact.
+    """
+    return segment_distances(first[:, 0], first[:, 1], second[:, 0], second[:, 1]) - radii
 
 
 @dataclass(frozen=True)
@@ -77,6 +80,7 @@ class RobotClearance:
     minimum: PairClearance | None = None
     first_contact: PairClearance | None = None
     instants: int = 0  # instants at which any pair was measured
+    _layouts: dict = field(default_factory=dict, repr=False, compare=False)  # of self._pairs
 
     def add(self, t: float, states: Mapping[str, RobotState],
             reported: Collection[str] | None = None) -> None:
@@ -84,16 +88,17 @@ class RobotClearance:
 
         Only robots with a body and a finite state in `states` are measured.
         """
-        names = [name for name in self.bodies if name in states and states[name].is_finite()]
-        fresh = np.array([reported is None or name in reported for name in names], dtype=bool)
-        i, j = np.triu_indices(len(names), 1)
-        keep = fresh[i] | fresh[j]
-        if not keep.any():
+        names = tuple(name for name in self.bodies
+                      if name in states and states[name].is_finite())
+        i, j, radii, offsets = self._pairs(names)
+        if reported is not None:
+            fresh = np.array([name in reported for name in names], dtype=bool)
+            keep = fresh[i] | fresh[j]
+            i, j, radii = i[keep], j[keep], radii[keep]
+        if not i.size:
             return
-        i, j = i[keep], j[keep]
-        cores = body_cores((states[name] for name in names), (self.bodies[n] for n in names))
-        radii = np.array([self.bodies[name].radius for name in names])
-        gaps = capsule_gaps(cores[i], cores[j], radii[i], radii[j])
+        cores = body_cores([states[name] for name in names], offsets)
+        gaps = capsule_gaps(cores[i], cores[j], radii)
         self.instants += 1
         nearest = int(np.argmin(gaps))
         found = PairClearance(float(gaps[nearest]), t, (names[i[nearest]], names[j[nearest]]))
@@ -101,6 +106,15 @@ class RobotClearance:
             self.minimum = found
         if self.first_contact is None and found.contact:
             self.first_contact = found
+
+    def _pairs(self, names: tuple[str, ...]) -> tuple[np.ndarray, ...]:
+        """Indices (i < j) of every pair of `names`, their radii summed, and each front offset."""
+        if names not in self._layouts:
+            i, j = np.triu_indices(len(names), 1)
+            radius = np.array([self.bodies[name].radius for name in names], dtype=float)
+            offsets = np.array([self.bodies[name].front_offset for name in names], dtype=float)
+            self._layouts[names] = (i, j, radius[i] + radius[j], offsets)
+        return self._layouts[names]
 
     @property
     def contact(self) -> bool:
