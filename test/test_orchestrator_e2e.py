@@ -190,3 +190,46 @@ def test_a_missing_scenario_file_exits_2(iso: Isolated) -> None:
 def test_bad_command_line_values_are_refused(iso: Isolated) -> None:
     result = iso.formation('run', str(CONFIG / 'wedge.yaml'), '--duration', 'nan')
     assert result.returncode == 2 and '--duration' in result.stderr
+
+
+def test_a_follower_out_of_its_tolerance_exits_3_naming_it_and_when(iso: Isolated) -> None:
+    # robot3 is 0.218 m off at t = 1 s (lockstep): within the default 0.5 m, not within 0.1 m
+    scenario = iso.scenario('wedge.yaml', duration=3.0, tolerance={'separation': 0.1})
+    run_dir = iso.tmp / 'run'
+    result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet',
+                           '--composed', '--no-record')
+    assert result.returncode == 3, result.stderr
+    assert 'OUT OF TOLERANCE (0.1 m / 30°): robot3 separation error 0.218 m at t = 1.00 s' in (
+        result.stderr)
+    assert 'in slot' in result.stdout and 'robot-robot clearance' in result.stdout
+    data = summary(run_dir)['metrics']
+    assert data['tolerance'] == {'separation_m': 0.1, 'bearing_deg': pytest.approx(30.0)}
+    assert data['verdict']['within_tolerance'] is False and not data['verdict']['contact']
+    assert [(v['robot'], v['error']) for v in data['verdict']['violations']] == [
+        ('robot3', 'separation')]
+    assert data['followers']['robot3']['held']['separation_m']['max'] == pytest.approx(
+        0.218, abs=5e-4)
+    assert data['robot_clearance']['min_m'] > 1.0
+    default = iso.scenario('wedge.yaml', duration=3.0)  # the same run under the defaults
+    result = iso.formation('run', str(default), '--run-dir', str(iso.tmp / 'ok'), '--quiet',
+                           '--composed', '--no-record')
+    assert result.returncode == 0, result.stderr
+    assert 'verdict: within tolerance (0.5 m / 30°), no robots touched' in result.stdout
+
+
+def test_robots_whose_bodies_touch_exit_3_naming_the_pair(iso: Isolated) -> None:
+    # robot2's slot is 0.5 m behind robot1's front point: the 0.25 m capsules overlap by 0.45 m
+    scenario = iso.tmp / 'touching.yaml'
+    scenario.write_text(yaml.safe_dump({'dt': 0.01, 'duration': 1.0, 'robots': [
+        {'name': 'robot1', 'role': 'leader', 'reference': {'type': 'line', 'speed': 0.5}},
+        {'name': 'robot2', 'role': 'follower', 'leader': 'robot1', 'separation': 0.5,
+         'bearing_deg': 180.0, 'pose': {'x': -0.5, 'y': 0.0}}]}))
+    run_dir = iso.tmp / 'run'
+    result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet',
+                           '--composed', '--no-record')
+    assert result.returncode == 3, result.stderr
+    assert 'bodies of robot1 and robot2 touch at t = 0.00 s' in result.stderr
+    assert 'CONTACT' in result.stdout
+    clearance = summary(run_dir)['metrics']['robot_clearance']
+    assert clearance['contact'] and clearance['pair'] == ['robot1', 'robot2']
+    assert clearance['min_m'] == pytest.approx(-0.45, abs=0.02)
