@@ -6,10 +6,12 @@ from pathlib import Path
 
 import pytest
 
+from formation_ros.core.contact import RobotClearance
+from formation_ros.core.timing import seconds
 from formation_ros.orchestrator import bench
 from formation_ros.orchestrator.bench import generated_team, median_measured, with_steal
 from formation_ros.orchestrator.cli import BENCH_LAYOUTS
-from formation_ros.orchestrator.scenario import load_scenario
+from formation_ros.orchestrator.scenario import load_scenario, Scenario
 from run_support import CONFIG, Isolated, isolated_environment
 
 pytestmark = pytest.mark.ros
@@ -64,13 +66,33 @@ def test_generated_teams_start_in_formation() -> None:
     base = load_scenario(CONFIG / 'wedge.yaml')
     team = generated_team(base, 7)
     assert [robot.leader for robot in team.robots] == [
-        None, 'robot1', 'robot1', 'robot2', 'robot3', 'robot4', 'robot5']
+        None, 'robot1', 'robot1', 'robot2', 'robot3', 'robot1', 'robot2']
     first = team.simulation().run(1)[0]
     for robot in team.followers():
         output = first.outputs[robot.name]
         assert abs(output.separation - robot.slot.separation) < 1e-9
     with pytest.raises(ValueError, match='--robots'):
         generated_team(base, 0)
+
+
+@pytest.mark.parametrize('robots', [10, 20])
+def test_generated_teams_keep_their_bodies_apart_through_the_turn(robots: int) -> None:
+    # 14 s: past the wedge's 90° turn (2-12 s), where two chains of 10 at ±120° collided
+    team = generated_team(load_scenario(CONFIG / 'wedge.yaml').with_overrides(duration=14.0),
+                          robots)
+    clearance = RobotClearance(team.bodies())
+    for record in team.simulation().run(team.steps):
+        clearance.add(seconds(record.stamp_ns), record.states)
+    assert clearance.minimum.distance > 0.25, clearance.line()
+    assert max(len(chain(team, robot.name)) for robot in team.robots) <= 6  # short chains
+
+
+def chain(team: Scenario, name: str) -> list[str]:
+    """The robots from `name` up to the formation leader."""
+    names = [name]
+    while team.robot(names[-1]).leader is not None:
+        names.append(team.robot(names[-1]).leader)
+    return names
 
 
 def test_steal_is_unmeasured_when_no_clock_tick_passed(monkeypatch: pytest.MonkeyPatch) -> None:
