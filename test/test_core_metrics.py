@@ -41,8 +41,8 @@ def test_a_follower_far_off_before_the_transient_is_out_of_tolerance() -> None:
     assert 'robot2 separation error 1.300 m at t = 2.00 s' in table
     assert 'OUT OF TOLERANCE (0.5 m / 30°)' in table
     data = metrics.as_dict()
-    assert data['followers']['robot2']['in_slot_s'] == 1.0
-    assert data['followers']['robot2']['held']['separation_m']['max'] == 1.3
+    assert data['held']['robot2']['in_slot_s'] == 1.0
+    assert data['held']['robot2']['separation_m']['max'] == 1.3
     assert data['verdict']['violations'] == [{'robot': 'robot2', 'error': 'separation',
                                               'value': 1.3, 'unit': 'm', 't_s': 2.0}]
 

@@ -207,7 +207,7 @@ def test_a_follower_out_of_its_tolerance_exits_3_naming_it_and_when(iso: Isolate
     assert data['verdict']['within_tolerance'] is False and not data['verdict']['contact']
     assert [(v['robot'], v['error']) for v in data['verdict']['violations']] == [
         ('robot3', 'separation')]
-    assert data['followers']['robot3']['held']['separation_m']['max'] == pytest.approx(
+    assert data['held']['robot3']['separation_m']['max'] == pytest.approx(
         0.218, abs=5e-4)
     assert data['robot_clearance']['min_m'] > 1.0
     default = iso.scenario('wedge.yaml', duration=3.0)  # the same run under the defaults

@@ -115,6 +115,47 @@ def test_run_report_metrics_equal_the_orchestrators_table(recorded: Recorded) ->
     assert metrics['bag']['scenario'] == 'wedge' and metrics['compare'] == []
 
 
+def test_report_gives_the_orchestrators_clearance_verdict_and_held_errors(
+        recorded: Recorded) -> None:
+    ours = json.loads((recorded.wedge / 'report' / 'metrics.json').read_text())
+    theirs = recorded.summary()['metrics']
+    assert ours['robot_clearance'] == theirs['robot_clearance']  # lockstep: the same instants
+    assert ours['robot_clearance']['min_m'] > 1.0 and not ours['robot_clearance']['contact']
+    assert ours['verdict'] == theirs['verdict'] == {'within_tolerance': True, 'contact': False,
+                                                    'violations': []}
+    for name in ROBOTS[1:]:
+        mine, other = ours['held'][name], theirs['held'][name]
+        assert mine['in_slot_s'] == pytest.approx(other['in_slot_s'], abs=1e-9), name
+        assert mine['separation_m']['max'] == pytest.approx(other['separation_m']['max'],
+                                                            abs=TOLERANCE), name
+    code, stdout, stderr = report(str(recorded.wedge / 'bag'), '--out',
+                                  str(recorded.wedge / 'report_again'))
+    assert code == 0, stderr
+    assert 'robot-robot clearance (body capsules): min ' in stdout and 'CONTACT' not in stdout
+
+
+def test_report_flags_robots_whose_bodies_touch_from_their_odometry(tmp_path: Path) -> None:
+    # robot2 samples 5 ms after robot1 (as realtime plants do) and drives into it from behind:
+    # at 30 ms its base_link is 0.9 m behind robot1's, 0.45 m behind the front point -> gap -0.05
+    frames = {name: Frames('world', f'{name}/base_link') for name in ('robot1', 'robot2')}
+    messages = []
+    for k in range(4):
+        stamp = k * 10_000_000
+        messages.append(('/robot1/odom', odometry_message(RobotState(0.0, 0.0, 0.0), stamp,
+                                                          frames['robot1'])))
+        messages.append(('/robot2/odom', odometry_message(
+            RobotState(-1.2 + 0.1 * k, 0.0, 0.0), stamp + 5_000_000, frames['robot2'])))
+    bag = write_bag(tmp_path / 'bag', messages)
+    code, stdout, stderr = report(str(bag))
+    assert code == 0, stderr
+    clearance = json.loads((tmp_path / 'report' / 'metrics.json').read_text())['robot_clearance']
+    assert clearance['pair'] == ['robot1', 'robot2'] and clearance['contact']
+    assert clearance['min_m'] == pytest.approx(-0.05)
+    assert clearance['first_contact']['t_s'] == pytest.approx(0.035)  # robot2's last sample
+    assert clearance['instants'] == 7  # every stamp after both robots have odometry
+    assert 'CONTACT (first: robot1-robot2 at t = 0.04 s)' in stdout
+
+
 def decode_with_rosbags(bag: Path) -> dict[str, list]:
     """Map topic -> messages, strictly deserialised with the Jazzy typestore."""
     messages: dict[str, list] = {}

@@ -216,12 +216,12 @@ class FormationMetrics:
         degrees = math.degrees(1.0)
         return {'transient_s': self.transient,
                 'followers': {name: {'separation_m': stats(m.separation),
-                                     'bearing_deg': stats(m.bearing, degrees),
-                                     'in_slot_s': m.in_slot,
-                                     'held': {'from_s': m.held_from,
-                                              'separation_m': stats(m.held_separation),
-                                              'bearing_deg': stats(m.held_bearing, degrees)}}
+                                     'bearing_deg': stats(m.bearing, degrees)}
                               for name, m in self.followers.items()},
+                'held': {name: {'in_slot_s': m.in_slot, 'from_s': m.held_from,
+                                'separation_m': stats(m.held_separation),
+                                'bearing_deg': stats(m.held_bearing, degrees)}
+                         for name, m in self.followers.items()},
                 'leaders': {name: {'tracking_m': stats(s)} for name, s in self.leaders.items()},
                 'tolerance': {'separation_m': self.tolerance.separation,
                               'bearing_deg': math.degrees(self.tolerance.bearing)},
