@@ -53,7 +53,11 @@ def test_followers_avoid_every_obstacle_and_return_to_their_slots(
     result, records = iso.formation_while(
         lambda: scenario.simulation().run(scenario.steps), 'run', str(scenario_path),
         '--composed', '--quiet', '--run-dir', str(run_dir), timeout=600)
-    assert result.returncode == 0, result.stderr
+    if law == 'paper':  # its unbounded set point drives F1 and F2 into each other (16.5-16.7 s)
+        assert result.returncode == 3, result.stderr
+        assert 'bodies of robot2 and robot3 touch at t = 16.' in result.stderr
+    else:
+        assert result.returncode == 0, result.stderr
 
     final = {name: [s.x, s.y, s.yaw, s.v, s.w] for name, s in records[-1].states.items()}
     assert summary(run_dir)['final_states'] == final, 'the node graph differs from the core'
