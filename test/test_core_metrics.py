@@ -31,7 +31,7 @@ def test_a_follower_far_off_before_the_transient_is_out_of_tolerance() -> None:
         metrics.add_follower('robot2', t, errors)
     stats = metrics.followers['robot2']
     assert stats.separation.peak == 0.0 and stats.separation.count == 2
-    assert stats.in_slot == 1.0 and stats.held_from == 1.0
+    assert stats.in_slot == 1.0
     assert stats.held_separation.peak == 1.3 and stats.held_separation.peak_t == 2.0
     (violation,) = metrics.violations()
     assert (violation.robot, violation.error, violation.value, violation.t) == (
@@ -47,14 +47,14 @@ def test_a_follower_far_off_before_the_transient_is_out_of_tolerance() -> None:
                                               'value': 1.3, 'unit': 'm', 't_s': 2.0}]
 
 
-def test_the_initial_approach_is_not_judged_but_the_transient_end_is() -> None:
+def test_a_follower_never_in_its_slot_is_judged_after_the_transient() -> None:
     # 0.9 m off at the start, approaching: never in the band before the transient, within the
     # tolerance after it
     metrics = FormationMetrics(2.0)
     for t, sep in ((0.0, 0.9), (1.0, 0.7), (2.0, 0.3), (3.0, 0.2)):
         metrics.add_follower('robot2', t, (sep, 0.0))
     assert metrics.within_tolerance and metrics.followers['robot2'].in_slot is None
-    assert metrics.followers['robot2'].held_from == 2.0
+    assert metrics.as_dict()['held']['robot2']['from_s'] == 2.0
     assert 'never' in metrics.table() and 'verdict: within tolerance' in metrics.table()
     # one that never settles and stays out after the transient fails
     metrics.add_follower('robot3', 0.0, (0.0, 40 * DEG))
@@ -86,3 +86,13 @@ def test_bodies_that_touch_fail_the_verdict_naming_the_pair_and_time() -> None:
     assert not metrics.within_tolerance and metrics.violations() == []
     assert 'bodies of robot1 and robot2 touch at t = 4.20 s' in metrics.verdict()
     assert metrics.as_dict()['verdict']['contact'] is True
+
+
+def test_the_approach_to_the_slot_is_not_judged_even_after_the_transient() -> None:
+    # overshoots to 0.7 m after the transient while forming, then settles and holds
+    metrics = FormationMetrics(0.5)
+    for t, sep in ((0.0, 0.3), (0.8, 0.7), (1.3, 0.04), (2.0, 0.2)):
+        metrics.add_follower('robot3', t, (sep, 0.0))
+    assert metrics.followers['robot3'].in_slot == 1.3 and metrics.within_tolerance
+    assert metrics.followers['robot3'].separation.peak == 0.7  # the transient's column shows it
+    assert metrics.as_dict()['held']['robot3']['separation_m']['max'] == 0.2

@@ -4,9 +4,9 @@ The follower errors come from the function the controllers use (follower.separat
 applied to the states the robots reported; the leader's from the cart pose it reported.
 
 The verdict of a run: a follower is *in its slot* from the first instant both its errors are
-within the settle band (0.05 m / 2°, or the tolerance where that is tighter); from then on, or
-from the transient if that is earlier, neither may exceed the tolerance (default 0.5 m / 30°).
-Two robots' bodies touching (core.contact) fails it too.
+within the settle band (0.05 m / 2°, or the tolerance where that is tighter); from then on
+neither may exceed the tolerance (default 0.5 m / 30°). A follower never in its slot is judged
+after the transient. Two robots' bodies touching (core.contact) fails it too.
 """
 
 from dataclasses import dataclass, field
@@ -89,8 +89,7 @@ class FollowerMetrics:
     """Separation [m] and bearing [rad] error statistics of one follower.
 
     `separation` and `bearing` cover the samples after the transient; `held_separation` and
-    `held_bearing` those from `in_slot` (its first sample within the settle band) or the
-    transient, whichever is earlier: what the verdict judges.
+    `held_bearing` those from `in_slot`, its first sample within the settle band.
     """
 
     separation: ErrorStats = field(default_factory=ErrorStats)
@@ -98,12 +97,17 @@ class FollowerMetrics:
     in_slot: float | None = None  # [s]
     held_separation: ErrorStats = field(default_factory=ErrorStats)
     held_bearing: ErrorStats = field(default_factory=ErrorStats)
-    held_from: float | None = None  # [s] the first sample of the held statistics
+
+    def judged(self) -> tuple[ErrorStats, ErrorStats]:
+        """What the verdict judges: the held statistics; never in its slot, the transient's."""
+        if self.in_slot is None:
+            return self.separation, self.bearing
+        return self.held_separation, self.held_bearing
 
 
 @dataclass(frozen=True)
 class Violation:
-    """A follower's error over the tolerance: its largest while in its slot."""
+    """A follower's error over the tolerance: its largest while judged."""
 
     robot: str
     error: str  # separation | bearing
@@ -134,9 +138,7 @@ class FormationMetrics:
             stats.bearing.add(errors[1], t)
         if stats.in_slot is None and self.tolerance.in_slot(errors):
             stats.in_slot = t
-        if stats.in_slot is not None or t >= self.transient:
-            if stats.held_from is None:
-                stats.held_from = t
+        if stats.in_slot is not None:
             stats.held_separation.add(errors[0], t)
             stats.held_bearing.add(errors[1], t)
 
@@ -144,9 +146,9 @@ class FormationMetrics:
         """Each follower error that exceeded the tolerance while judged, in team order."""
         found = []
         for name, stats in self.followers.items():
-            for error, held, limit in (('separation', stats.held_separation,
-                                        self.tolerance.separation),
-                                       ('bearing', stats.held_bearing, self.tolerance.bearing)):
+            separation, bearing = stats.judged()
+            for error, held, limit in (('separation', separation, self.tolerance.separation),
+                                       ('bearing', bearing, self.tolerance.bearing)):
                 if held.count and held.peak > limit:
                     found.append(Violation(name, error, held.peak, held.peak_t))
         return found
@@ -172,12 +174,12 @@ class FormationMetrics:
         """Per follower: when it reached its slot and its largest errors from then on."""
         band = Tolerance(min(SETTLE_SEPARATION, self.tolerance.separation),
                          min(SETTLE_BEARING, self.tolerance.bearing))
-        lines = [f'in slot: first t within {band}; max from then on, or from the transient if '
-                 'earlier:',
+        lines = [f'in slot: first t within {band}; max from then on (never: after the '
+                 'transient):',
                  f'{"robot":<12}{"in slot":>9}{"sep max":>10}{"at":>8}{"bear max":>10}{"at":>8}',
                  f'{"":<12}{"[s]":>9}{"[m]":>10}{"[s]":>8}{"[deg]":>10}{"[s]":>8}']
         for name, stats in self.followers.items():
-            sep, bear = stats.held_separation, stats.held_bearing
+            sep, bear = stats.judged()
             reached = 'never' if stats.in_slot is None else f'{stats.in_slot:.2f}'
             lines.append(f'{name:<12}{reached:>9}{sep.peak:>10.4f}{sep.peak_t:>8.2f}'
                          f'{math.degrees(bear.peak):>10.3f}{bear.peak_t:>8.2f}')
@@ -218,9 +220,10 @@ class FormationMetrics:
                 'followers': {name: {'separation_m': stats(m.separation),
                                      'bearing_deg': stats(m.bearing, degrees)}
                               for name, m in self.followers.items()},
-                'held': {name: {'in_slot_s': m.in_slot, 'from_s': m.held_from,
-                                'separation_m': stats(m.held_separation),
-                                'bearing_deg': stats(m.held_bearing, degrees)}
+                'held': {name: {'in_slot_s': m.in_slot,
+                                'from_s': self.transient if m.in_slot is None else m.in_slot,
+                                'separation_m': stats(m.judged()[0]),
+                                'bearing_deg': stats(m.judged()[1], degrees)}
                          for name, m in self.followers.items()},
                 'leaders': {name: {'tracking_m': stats(s)} for name, s in self.leaders.items()},
                 'tolerance': {'separation_m': self.tolerance.separation,
