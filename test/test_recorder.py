@@ -87,7 +87,8 @@ def test_an_existing_bag_is_never_overwritten(iso: Isolated) -> None:
 
 
 def test_no_record_writes_no_bag(iso: Isolated) -> None:
-    result = iso.formation('run', str(iso.scenario('wedge.yaml', duration=0.5)), '--no-record',
+    # 2 s: the wedge is in its slots by 1.3 s; a shorter run ends out of tolerance (exit 3)
+    result = iso.formation('run', str(iso.scenario('wedge.yaml', duration=2.0)), '--no-record',
                            '--run-dir', str(iso.tmp / 'run'), '--quiet')
     assert result.returncode == 0, result.stderr
     assert not (iso.tmp / 'run' / 'bag').exists()
