@@ -628,3 +628,12 @@ def test_every_config_runs_within_its_tolerance_and_without_contact(path: Path) 
     metrics = core_verdict(load_scenario(path))
     assert metrics.within_tolerance, metrics.verdict()
     assert metrics.clearance.minimum.distance > 0.5  # every shipped team keeps its distance
+
+
+def test_a_turn_over_before_the_transient_still_shows_in_the_held_errors() -> None:
+    # wedge_fast turns at 5 m/s from t = 2 s; its transient is 6.7 s (a third of 20 s)
+    metrics = core_verdict(load_scenario(CONFIG / 'wedge_fast.yaml'))
+    robot3 = metrics.followers['robot3']
+    assert robot3.separation.peak < 1e-3  # after the transient: as if nothing happened
+    assert robot3.in_slot < 2.0 and robot3.held_separation.peak > 0.02  # then the turn
+    assert 'robot3' in metrics.table() and metrics.within_tolerance
