@@ -193,23 +193,28 @@ def test_bad_command_line_values_are_refused(iso: Isolated) -> None:
 
 
 def test_a_follower_out_of_its_tolerance_exits_3_naming_it_and_when(iso: Isolated) -> None:
-    # robot3 is 0.218 m off at t = 1 s (lockstep): within the default 0.5 m, not within 0.1 m
-    scenario = iso.scenario('wedge.yaml', duration=3.0, tolerance={'separation': 0.1})
+    # the wedge at 2 m/s with a sharp turn from 0.5 s: F4 (robot5), at 30 N·m, is lost in it
+    data = yaml.safe_load((CONFIG / 'wedge.yaml').read_text())
+    data['duration'] = 9.0
+    data['robots'][0]['reference'].update(speed=2.0, turn_start=0.5, angular_acceleration=2.0,
+                                          max_yaw_rate=1.0)
+    scenario = iso.tmp / 'sharp_turn.yaml'
+    scenario.write_text(yaml.safe_dump(data))
     run_dir = iso.tmp / 'run'
     result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet',
                            '--composed', '--no-record')
     assert result.returncode == 3, result.stderr
-    assert 'OUT OF TOLERANCE (0.1 m / 30°): robot3 separation error 0.218 m at t = 1.00 s' in (
-        result.stderr)
+    assert ('OUT OF TOLERANCE (0.5 m / 30°): robot5 separation error 5.936 m at t = 8.59 s; '
+            'robot5 bearing error 100.47° at t = 3.08 s') in result.stderr
     assert 'in slot' in result.stdout and 'robot-robot clearance' in result.stdout
     data = summary(run_dir)['metrics']
-    assert data['tolerance'] == {'separation_m': 0.1, 'bearing_deg': pytest.approx(30.0)}
+    assert data['tolerance'] == {'separation_m': 0.5, 'bearing_deg': pytest.approx(30.0)}
     assert data['verdict']['within_tolerance'] is False and not data['verdict']['contact']
     assert [(v['robot'], v['error']) for v in data['verdict']['violations']] == [
-        ('robot3', 'separation')]
-    assert data['held']['robot3']['separation_m']['max'] == pytest.approx(
-        0.218, abs=5e-4)
-    assert data['robot_clearance']['min_m'] > 1.0
+        ('robot5', 'separation'), ('robot5', 'bearing')]
+    assert data['held']['robot5']['in_slot_s'] is None  # never in its slot: after the transient
+    assert data['held']['robot3']['in_slot_s'] == pytest.approx(2.10)
+    assert data['robot_clearance']['min_m'] > 0.5
     default = iso.scenario('wedge.yaml', duration=3.0)  # the same run under the defaults
     result = iso.formation('run', str(default), '--run-dir', str(iso.tmp / 'ok'), '--quiet',
                            '--composed', '--no-record')
