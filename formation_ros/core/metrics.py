@@ -174,8 +174,8 @@ class FormationMetrics:
         """Per follower: when it reached its slot and its largest errors from then on."""
         band = Tolerance(min(SETTLE_SEPARATION, self.tolerance.separation),
                          min(SETTLE_BEARING, self.tolerance.bearing))
-        lines = [f'in slot: first t within {band}; max from then on (never: after the '
-                 'transient):',
+        lines = [f'in slot: first t within {band}; max from then on (never in it: from '
+                 'the transient on):',
                  f'{"robot":<12}{"in slot":>9}{"sep max":>10}{"at":>8}{"bear max":>10}{"at":>8}',
                  f'{"":<12}{"[s]":>9}{"[m]":>10}{"[s]":>8}{"[deg]":>10}{"[s]":>8}']
         for name, stats in self.followers.items():
