@@ -202,3 +202,51 @@ def test_a_stop_and_go_run_rests_through_the_graph_as_in_the_core(iso: Isolated)
     assert finals == core_final_states(scenario), 'the node graph differs from the pure core'
     for name, (_, _, _, v, w) in finals.items():
         assert abs(v) < 1e-9 and abs(w) < 1e-9, name  # every robot holds still
+
+
+def test_a_follower_out_of_its_tolerance_exits_3_naming_it_and_when(iso: Isolated) -> None:
+    # the wedge at 2 m/s with a sharp turn from 0.5 s: F4 (robot5), at 30 N·m, is lost in it
+    data = yaml.safe_load((CONFIG / 'wedge.yaml').read_text())
+    data['duration'] = 9.0
+    data['robots'][0]['reference'].update(speed=2.0, turn_start=0.5, angular_acceleration=2.0,
+                                          max_yaw_rate=1.0)
+    scenario = iso.tmp / 'sharp_turn.yaml'
+    scenario.write_text(yaml.safe_dump(data))
+    run_dir = iso.tmp / 'run'
+    result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet',
+                           '--composed', '--no-record')
+    assert result.returncode == 3, result.stderr
+    assert ('OUT OF TOLERANCE (0.5 m / 30°): robot5 separation error 5.936 m at t = 8.59 s; '
+            'robot5 bearing error 100.47° at t = 3.08 s') in result.stderr
+    assert 'in slot' in result.stdout and 'robot-robot clearance' in result.stdout
+    data = summary(run_dir)['metrics']
+    assert data['tolerance'] == {'separation_m': 0.5, 'bearing_deg': pytest.approx(30.0)}
+    assert data['verdict']['within_tolerance'] is False and not data['verdict']['contact']
+    assert [(v['robot'], v['error']) for v in data['verdict']['violations']] == [
+        ('robot5', 'separation'), ('robot5', 'bearing')]
+    assert data['held']['robot5']['in_slot_s'] is None  # never in its slot: after the transient
+    assert data['held']['robot3']['in_slot_s'] == pytest.approx(2.10)
+    assert data['robot_clearance']['min_m'] > 0.5
+    default = iso.scenario('wedge.yaml', duration=3.0)  # the same run under the defaults
+    result = iso.formation('run', str(default), '--run-dir', str(iso.tmp / 'ok'), '--quiet',
+                           '--composed', '--no-record')
+    assert result.returncode == 0, result.stderr
+    assert 'verdict: within tolerance (0.5 m / 30°), no robots touched' in result.stdout
+
+
+def test_robots_whose_bodies_touch_exit_3_naming_the_pair(iso: Isolated) -> None:
+    # robot2's slot is 0.5 m behind robot1's front point: the 0.25 m capsules overlap by 0.45 m
+    scenario = iso.tmp / 'touching.yaml'
+    scenario.write_text(yaml.safe_dump({'dt': 0.01, 'duration': 1.0, 'robots': [
+        {'name': 'robot1', 'role': 'leader', 'reference': {'type': 'line', 'speed': 0.5}},
+        {'name': 'robot2', 'role': 'follower', 'leader': 'robot1', 'separation': 0.5,
+         'bearing_deg': 180.0, 'pose': {'x': -0.5, 'y': 0.0}}]}))
+    run_dir = iso.tmp / 'run'
+    result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet',
+                           '--composed', '--no-record')
+    assert result.returncode == 3, result.stderr
+    assert 'bodies of robot1 and robot2 touch at t = 0.00 s' in result.stderr
+    assert 'CONTACT' in result.stdout
+    clearance = summary(run_dir)['metrics']['robot_clearance']
+    assert clearance['contact'] and clearance['pair'] == ['robot1', 'robot2']
+    assert clearance['min_m'] == pytest.approx(-0.45, abs=0.02)
