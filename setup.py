@@ -24,13 +24,13 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'plant = formation_ros.nodes.plant:main',
-            'leader = formation_ros.nodes.leader:main',
-            'follower = formation_ros.nodes.follower:main',
-            'recorder = formation_ros.nodes.recorder:main',
-            'obstacle_sensor = formation_ros.nodes.obstacle_sensor:main',
-            'obstacles = formation_ros.nodes.obstacles:main',
-            'formation = formation_ros.orchestrator.cli:console_main',
+            'plant = formation_ros.entry:plant',
+            'leader = formation_ros.entry:leader',
+            'follower = formation_ros.entry:follower',
+            'recorder = formation_ros.entry:recorder',
+            'obstacle_sensor = formation_ros.entry:obstacle_sensor',
+            'obstacles = formation_ros.entry:obstacles',
+            'formation = formation_ros.entry:formation',
         ],
     },
 )

@@ -11,6 +11,7 @@ from formation_ros.orchestrator.processes import (Child, Grace, isolated_environ
 from run_support import DomainLease, wait_for
 
 # A child that needs `delay` seconds to stop after SIGINT; `deaf` ignores SIGINT and SIGTERM.
+# Like formation_ros' programs it unblocks both once its handlers are in place (start_child).
 SLOW_TO_STOP = """
 import signal, sys, time
 def stop(signum, frame):
@@ -19,6 +20,7 @@ def stop(signum, frame):
 signal.signal(signal.SIGINT, signal.SIG_IGN if {deaf} else stop)
 if {deaf}:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
 print('ready', flush=True)
 while True:
     time.sleep(1.0)

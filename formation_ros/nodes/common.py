@@ -23,6 +23,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from std_msgs.msg import String
 
+from formation_ros import entry
 from formation_ros.conversions import Frames, WheelJoints
 from formation_ros.nodes import intra
 from formation_ros.params import (declare_bool, declare_string, ParameterError,
@@ -50,7 +51,6 @@ _SPIN_TIMEOUT = 0.1  # [s]
 _UNMATCHED_LOG_PERIOD = 2.0  # [s]
 _CODE_GENERATOR = 'rosidl_generator_py.generate_py_impl'  # what that package imports if it can
 EXECUTOR_ENV = 'FORMATION_EXECUTOR'
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def scan_qos(lockstep: bool) -> QoSProfile:
@@ -182,26 +182,6 @@ def spin_forever(executor: Executor, process: intra.IntraProcess,
         process.spin_once(executor, _SPIN_TIMEOUT)
 
 
-def _stop_on_signals(spinning: Callable[[], bool]) -> Callable[[], bool]:
-    """While spinning, make the first SIGINT or SIGTERM stop the nodes between two callbacks.
-
-    Returns whether a stop was asked for. rclpy's own handlers (not installed: see run_nodes)
-    shut the context down inside the signal handler, i.e. in the middle of whatever callback runs
-    at that moment, whose next publish then fails ('publisher's context is invalid') and which
-    EventsExecutor reports as a FATAL exception. Before the nodes spin, and from the second
-    signal on, the signal raises KeyboardInterrupt.
-    """
-    asked: list[int] = []
-
-    def handler(signum: int, frame: object) -> None:
-        if asked or not spinning():
-            raise KeyboardInterrupt
-        asked.append(signum)
-    for signum in STOP_SIGNALS:
-        signal.signal(signum, handler)
-    return lambda: bool(asked)
-
-
 @contextmanager
 def signals_held() -> Iterator[None]:
     """Hold SIGINT and SIGTERM until the block ends, then act on the first one that came.
@@ -210,12 +190,12 @@ def signals_held() -> Iterator[None]:
     handles signals in the main thread only, and cannot put back a handler that it did not
     install: in those cases the block runs unguarded.
     """
-    previous = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
+    previous = {signum: signal.getsignal(signum) for signum in entry.STOP_SIGNALS}
     if threading.current_thread() is not threading.main_thread() or None in previous.values():
         yield
         return
     held: list[int] = []
-    for signum in STOP_SIGNALS:
+    for signum in entry.STOP_SIGNALS:
         signal.signal(signum, lambda received, _frame: held.append(received))
     try:
         yield
@@ -265,9 +245,13 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
 
     Messages between the nodes are delivered in-process (see intra). Returns 2 when a node
     refuses a parameter (printed with its name); the nodes already made are destroyed then too.
+    A first SIGINT or SIGTERM (see formation_ros.entry) stops the set-up after its current step,
+    or the spin between two callbacks, then the nodes are destroyed: exit code 0. rclpy's own
+    handlers (not installed) would shut the context down inside the handler, i.e. in the middle
+    of whatever callback runs, whose next publish then fails ('publisher's context is invalid'),
+    which EventsExecutor reports as a FATAL exception.
     """
-    spinning = False
-    stop = _stop_on_signals(lambda: spinning)
+    stop = entry.hold()
     import_type_support_without_generator()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
@@ -275,6 +259,8 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
     try:
         process = intra.enable(rclpy.get_default_context())
         for name, factory in factories:
+            if stop():
+                return 0
             try:
                 nodes.append(factory())
             except (ParameterError, ParameterException) as error:
@@ -284,9 +270,8 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
-        spinning = True
         spin_forever(executor, process, stop)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     finally:
         if executor is not None:

@@ -1,6 +1,8 @@
 """Several nodes in one process on one executor: how the composed and robot layouts run them.
 
-`python -m formation_ros.orchestrator.host HOST.json` starts the nodes HOST.json lists, each as
+`python -m formation_ros.entry HOST.json` (or `python -m formation_ros.orchestrator.host
+HOST.json`, whose imports a signal interrupts with a traceback: see formation_ros.entry) starts
+the nodes HOST.json lists, each as
 {"executable": "plant", "arguments": ["--ros-args", ...]}: the same node classes with the same
 --ros-args as their console scripts. The orchestrator's `robot` layout writes one such file per
 robot (its plant, controller and obstacle_sensor: what its onboard computer would run).
@@ -45,8 +47,8 @@ class HostedNode:
 
 
 def host_command(path: Path) -> list[str]:
-    """The command that runs the host file at `path`."""
-    return [sys.executable, '-m', __name__, str(path)]
+    """The command that runs the host file at `path` (stop handlers installed first)."""
+    return [sys.executable, '-m', 'formation_ros.entry', str(path)]
 
 
 def write_host_file(path: Path, nodes: Sequence[HostedNode]) -> Path:

@@ -129,23 +129,31 @@ class Child:
         return '\n'.join(text[-lines:])
 
 
-def _die_with_parent() -> None:
-    """In the child before exec (Linux): receive SIGTERM when the orchestrator dies."""
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+def _prepare_child() -> None:
+    """In the child before exec: block SIGINT and SIGTERM; receive SIGTERM when we die (Linux).
+
+    The blocked signals wait for the node's own handlers, which unblock them (formation_ros.entry):
+    a stop sent during the interpreter's start-up is neither lost nor a traceback.
+    """
+    signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))
+    if sys.platform == 'linux':
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def start_child(name: str, command: Sequence[str], env: dict[str, str], log_dir: Path) -> Child:
     """Start a node process.
 
     It gets its own session, so that a terminal's Ctrl-C reaches only the orchestrator, which
-    then stops it in order; on Linux it is also sent SIGTERM if the orchestrator itself dies.
+    then stops it in order; on Linux it is also sent SIGTERM if the orchestrator itself dies. It
+    starts with SIGINT and SIGTERM blocked, for formation_ros' handlers to unblock (see
+    _prepare_child): a `command` must be one of its programs.
     """
     log_path = log_dir / f'{name.strip("/").replace("/", "_")}.log'
     log = open(log_path, 'wb')
     process = subprocess.Popen(
         list(command), env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-        start_new_session=True, preexec_fn=_die_with_parent if sys.platform == 'linux' else None)
+        start_new_session=True, preexec_fn=_prepare_child)
     return Child(name, process, log_path, log)
 
 

@@ -1,0 +1,117 @@
+"""The console scripts' first code: how a formation_ros process stops on SIGINT or SIGTERM.
+
+A console script runs one of the functions at the end of this module, which installs the stop
+handlers before anything heavy is imported (rclpy, numpy: most of a node's start-up), then imports
+and runs the program. From then on the first SIGINT or SIGTERM
+- ends the process at once with the program's exit code for it (a node 0, `formation` 130) while
+  the process holds nothing to release: during its imports;
+- afterwards asks for a stop (see hold), which the program makes at its next check, releasing
+  what it holds (a node: between two steps of its set-up, or two callbacks);
+and a second one ends the process at once, releasing nothing.
+
+Only the interpreter's own start-up (~60 ms before the first line here) keeps the default
+dispositions (SIGINT: KeyboardInterrupt; SIGTERM: killed). The orchestrator starts its processes
+with both signals blocked (processes.start_child), which install() unblocks: a signal sent to
+them that early waits for these handlers. This module imports only the standard library.
+"""
+
+from importlib import import_module
+import os
+import signal
+import sys
+import threading
+from typing import Callable
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+NODE_EXIT_CODE = 0  # a node that stops on a signal has done what it was asked
+INTERRUPTED_EXIT_CODE = 130  # `formation` (SPEC): interrupted
+_asked: list[int] = []  # the signals received, once a stop can be asked for
+_state = {'holding': False, 'exit_code': NODE_EXIT_CODE}
+
+
+def _exit_now() -> None:
+    """End the process at once (what is printed so far is flushed)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:  # a stream the signal caught mid-write refuses a reentrant flush
+            pass
+    os._exit(_state['exit_code'])
+
+
+def _handle(signum: int, _frame: object) -> None:
+    if _asked or not _state['holding']:
+        _exit_now()
+    _asked.append(signum)
+
+
+def install(exit_code: int = NODE_EXIT_CODE) -> None:
+    """Handle SIGINT and SIGTERM as described above, then unblock them.
+
+    `exit_code` is the code of a process ended at once. Python handles signals in the main thread
+    only: elsewhere this does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return
+    _state['exit_code'] = exit_code
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, _handle)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
+def hold() -> Callable[[], bool]:
+    """From now on the process holds what it must release: a first signal asks for a stop.
+
+    Returns whether a stop was asked for (installs the handlers if no console script did).
+    """
+    if signal.getsignal(signal.SIGINT) is not _handle:
+        install()
+    _state['holding'] = True
+    return stop_asked
+
+
+def stop_asked() -> bool:
+    """Whether a SIGINT or SIGTERM asked this process to stop."""
+    return bool(_asked)
+
+
+def _run(module: str, function: str = 'main', exit_code: int = NODE_EXIT_CODE) -> None:
+    install(exit_code)
+    getattr(import_module(module), function)()
+
+
+def plant() -> None:
+    _run('formation_ros.nodes.plant')
+
+
+def leader() -> None:
+    _run('formation_ros.nodes.leader')
+
+
+def follower() -> None:
+    _run('formation_ros.nodes.follower')
+
+
+def recorder() -> None:
+    _run('formation_ros.nodes.recorder')
+
+
+def obstacle_sensor() -> None:
+    _run('formation_ros.nodes.obstacle_sensor')
+
+
+def obstacles() -> None:
+    _run('formation_ros.nodes.obstacles')
+
+
+def formation() -> None:
+    _run('formation_ros.orchestrator.cli', 'console_main', INTERRUPTED_EXIT_CODE)
+
+
+def host() -> None:
+    """`python -m formation_ros.entry HOST.json`: the nodes of a host file (orchestrator.host)."""
+    _run('formation_ros.orchestrator.host')
+
+
+if __name__ == '__main__':
+    host()

@@ -1,0 +1,112 @@
+"""A node stops on SIGINT or SIGTERM at any moment of its life: exit 0, no traceback, promptly.
+
+The moments: the interpreter's start-up (the orchestrator's processes start with the signals
+blocked, see processes.start_child), the imports (the stop handlers are the console script's
+first code), rclpy's initialisation, the node's construction, the start-up barrier, the spin.
+"""
+
+import os
+from pathlib import Path
+import signal
+import sys
+import time
+
+import pytest
+
+from formation_ros.orchestrator.host import host_command, HostedNode, write_host_file
+from formation_ros.orchestrator.processes import Grace, start_child, stop_children
+from rostest_support import domain_lease, NodeProcess, ros_environment
+from run_support import wait_for
+
+pytestmark = pytest.mark.ros
+
+BIN = Path(sys.executable).parent
+FOLLOWER = [str(BIN / 'follower'), '--ros-args', '-p', 'leader:=robot1']
+START_TIMEOUT = 20.0  # [s] generous: a loaded machine starts Python slowly
+STOP_DEADLINE = 5.0  # [s] from the signal to the exit; the goal (docs/running.md) is 2 s
+# [s] after the handlers are installed: the imports, rclpy.init, the node's construction
+DELAYS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.5)
+STOPS = {'SIGINT': signal.SIGINT, 'SIGTERM': signal.SIGTERM}
+
+
+def handles(pid: int, signum: int) -> bool:
+    """Whether the process has a handler of its own for signum (SigCgt in /proc/PID/status)."""
+    try:
+        status = Path(f'/proc/{pid}/status').read_text()
+    except OSError:
+        return False
+    caught = next(line.split()[1] for line in status.splitlines() if line.startswith('SigCgt:'))
+    return bool(int(caught, 16) >> (signum - 1) & 1)
+
+
+@pytest.fixture
+def domain():
+    lease = domain_lease()
+    yield lease.domain_id
+    lease.release()
+
+
+def stopped_within(process: NodeProcess, signums: list[int]) -> float:
+    """Send the signals to the process' group; the time until it exited, checked to be clean."""
+    for signum in signums:
+        os.killpg(process.pgid, signum)
+    sent = time.monotonic()
+    code = process.wait(STOP_DEADLINE)
+    elapsed = time.monotonic() - sent
+    assert code == 0, process.output
+    for bad in ('Traceback', 'KeyboardInterrupt', 'FATAL', 'context is invalid'):
+        assert bad not in process.output, process.output
+    return elapsed
+
+
+@pytest.mark.parametrize('name', STOPS)
+@pytest.mark.parametrize('delay', DELAYS)
+def test_a_signal_during_the_start_up_stops_the_node_cleanly(domain, name: str, delay: float):
+    process = NodeProcess(FOLLOWER, domain)
+    try:
+        # SIGTERM is caught once the console script's first line has run: the imports begin
+        wait_for(lambda: handles(process.process.pid, signal.SIGTERM)
+                 or process.process.poll() is not None, START_TIMEOUT, 'the stop handlers',
+                 period=0.005)
+        time.sleep(delay)  # a moment of the start-up, whichever phase it falls in
+        elapsed = stopped_within(process, [STOPS[name]])
+        if delay == 0.0:
+            assert 'waiting for' not in process.output, 'the signal came after the imports'
+        assert elapsed < STOP_DEADLINE
+    finally:
+        process.stop()
+
+
+@pytest.mark.parametrize('signums', [[signal.SIGINT], [signal.SIGTERM],
+                                     [signal.SIGINT, signal.SIGTERM]],
+                         ids=['SIGINT', 'SIGTERM', 'SIGINT-then-SIGTERM'])
+def test_a_signal_at_the_barrier_stops_the_node_cleanly(domain, signums: list[int]):
+    # the follower waits for its leader's topics; a second signal ends it at once
+    process = NodeProcess(FOLLOWER, domain)
+    try:
+        process.wait_for_output('waiting for', START_TIMEOUT)
+        assert stopped_within(process, signums) < STOP_DEADLINE
+    finally:
+        process.stop()
+
+
+@pytest.mark.parametrize('host', [False, True], ids=['node', 'host'])
+@pytest.mark.parametrize('name', STOPS)
+def test_a_signal_before_the_interpreter_runs_waits_for_the_handlers(
+        domain, tmp_path: Path, name: str, host: bool):
+    # the orchestrator's processes start with the signals blocked: one sent before the Python
+    # code runs is delivered once the handlers are in place, instead of killing the process
+    if host:
+        command = host_command(write_host_file(tmp_path / 'host.json', [
+            HostedNode('/robot2/follower', 'follower',
+                       ['--ros-args', '-r', '__ns:=/robot2', '-p', 'leader:=robot1'])]))
+    else:
+        command = FOLLOWER
+    child = start_child('follower', command, ros_environment(domain), tmp_path)
+    try:
+        os.killpg(child.process.pid, STOPS[name])
+        code = child.process.wait(START_TIMEOUT)
+        assert code == 0, child.log_tail()
+        assert 'Traceback' not in child.log_tail()
+    finally:
+        stop_children([child], Grace(0.0, 0.0, 0.0))
