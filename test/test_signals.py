@@ -1,8 +1,9 @@
 """A node stops on SIGINT or SIGTERM at any moment of its life: exit 0, no traceback, promptly.
 
-The moments: the interpreter's start-up (the orchestrator's processes start with the signals
-blocked, see processes.start_child), the imports (the stop handlers are the console script's
-first code), rclpy's initialisation, the node's construction, the start-up barrier, the spin.
+And the orchestrator stops spawning at once, and refuses more processes than the machine can
+start. The moments of a node: the interpreter's start-up (the orchestrator's processes start
+with the signals blocked, see processes.start_child), the imports (the stop handlers are the
+console script's first code), rclpy's initialisation, its construction, the barrier, the spin.
 """
 
 import os
@@ -12,11 +13,16 @@ import sys
 import time
 
 import pytest
+import yaml
 
+from formation_ros.orchestrator.bench import generated_team
 from formation_ros.orchestrator.host import host_command, HostedNode, write_host_file
-from formation_ros.orchestrator.processes import Grace, start_child, stop_children
+from formation_ros.orchestrator.processes import (Grace, process_limit, start_child,
+                                                  stop_children)
+from formation_ros.orchestrator.scenario import load_scenario
 from rostest_support import domain_lease, NodeProcess, ros_environment
-from run_support import wait_for
+from run_support import (CONFIG, finish, Isolated, isolated_environment, processes_in_domain,
+                         stop, wait_for)
 
 pytestmark = pytest.mark.ros
 
@@ -110,3 +116,53 @@ def test_a_signal_before_the_interpreter_runs_waits_for_the_handlers(
         assert 'Traceback' not in child.log_tail()
     finally:
         stop_children([child], Grace(0.0, 0.0, 0.0))
+
+
+@pytest.fixture
+def iso(tmp_path: Path):
+    yield from isolated_environment(tmp_path)
+
+
+def team_scenario(iso: Isolated, robots: int) -> Path:
+    """The wedge's leader with `robots` - 1 followers (bench's generated team), as a file."""
+    team = generated_team(load_scenario(CONFIG / 'wedge.yaml'), robots)
+    path = iso.tmp / f'team_{robots}.yaml'
+    path.write_text(yaml.safe_dump(dict(team.data, duration=60.0)))
+    return path
+
+
+def test_a_team_with_more_processes_than_the_machine_can_start_is_refused(iso: Isolated):
+    limit, _ = process_limit()
+    scenario = team_scenario(iso, limit)  # one process per node: 2 per robot, and the recorder
+    run_dir = iso.tmp / 'run'
+    result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), timeout=60.0)
+    assert result.returncode == 2, result.stderr
+    assert f'{2 * limit + 1} processes (--layout node)' in result.stderr
+    assert 'per core' in result.stderr or 'memory' in result.stderr
+    assert '--ignore-process-limit' in result.stderr
+    assert not run_dir.exists() and processes_in_domain(iso.domain) == []
+
+
+def test_a_signal_while_the_processes_start_stops_the_spawning_at_once(iso: Isolated):
+    robots = 20
+    total = 2 * robots + 1
+    scenario = team_scenario(iso, robots)
+    logs = iso.tmp / 'run' / 'logs'
+    process = iso.start([str(BIN / 'formation'), 'run', str(scenario), '--run-dir',
+                         str(iso.tmp / 'run'), '--quiet'])
+    try:
+        wait_for(lambda: logs.is_dir() and any(logs.iterdir()), 60.0, 'the first node process',
+                 period=0.005)
+        process.send_signal(signal.SIGINT)
+        sent = time.monotonic()
+        result = finish(process, 60.0)
+        elapsed = time.monotonic() - sent
+    finally:
+        stop(process)
+    assert result.returncode == 130, result.stderr
+    assert 'every node was stopped' in result.stderr
+    assert 'needed SIGKILL' not in result.stderr
+    started = len(list(logs.iterdir()))
+    assert started < total / 2, f'{started} of {total} processes started after the signal'
+    assert processes_in_domain(iso.domain) == []
+    assert elapsed < 30.0

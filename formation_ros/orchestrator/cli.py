@@ -82,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help='lockstep: fail when an instant is unanswered this long [s]')
     run.add_argument('--startup-timeout', type=positive_float, default=Timeouts.startup,
                      help='fail when the nodes are not all ready after this long [s]')
+    run.add_argument('--ignore-process-limit', action='store_true',
+                     help='start the run even when its processes are more than this machine '
+                          'can start (32 per core, ~100 MB each; otherwise exit 2)')
     run.add_argument('--quiet', action='store_true', help='no progress line')
     run.add_argument('--report', action='store_true',
                      help='then write the report of the bag to <run dir>/report')
@@ -113,7 +116,8 @@ def run_command(args: argparse.Namespace) -> int:
     options = RunOptions(layout=args.layout, run_dir=args.run_dir,
                          record=not args.no_record, bag=args.record,
                          domain_id=args.domain_id, network_discovery=args.network_discovery,
-                         timeouts=timeouts, progress=not args.quiet)
+                         timeouts=timeouts, progress=not args.quiet,
+                         ignore_process_limit=args.ignore_process_limit)
     result = run_scenario(scenario, options)
     layout = {'node': 'one process per node', 'robot': 'one process per robot',
               'composed': 'composed'}[args.layout]

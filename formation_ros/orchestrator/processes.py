@@ -180,6 +180,36 @@ def stop_children(children: Sequence[Child], grace: Grace = Grace()) -> list[str
     return killed
 
 
+# What a machine can start at once: the most processes measured to start on 2 cores is 51 (a
+# 50-robot team with a process per robot, in 161-190 s; docs/benchmarks.md), and each takes
+# ~100 MB of memory.
+PROCESSES_PER_CORE = 32
+PROCESS_MEMORY = 100 * 2 ** 20  # [bytes] resident memory of a Python process with rclpy
+
+
+def _available_memory() -> int | None:
+    """The available memory (MemAvailable, /proc/meminfo) [bytes]; None where unknown."""
+    try:
+        lines = Path('/proc/meminfo').read_text().splitlines()
+    except OSError:
+        return None
+    return next((int(line.split()[1]) * 1024 for line in lines
+                 if line.startswith('MemAvailable:')), None)
+
+
+def process_limit() -> tuple[int, str]:
+    """How many node processes this machine can start for a run, and what sets that limit."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else os.cpu_count()
+    limit = PROCESSES_PER_CORE * (cores or 1)
+    reason = f'{cores} cores start at most {limit} ({PROCESSES_PER_CORE} per core)'
+    memory = _available_memory()
+    if memory is not None and memory // PROCESS_MEMORY < limit:
+        limit = memory // PROCESS_MEMORY
+        reason = (f'{memory / 2 ** 30:.1f} GiB of available memory hold at most {limit} '
+                  f'(~{PROCESS_MEMORY // 2 ** 20} MB each)')
+    return limit, reason
+
+
 def _proc_files(pids: Sequence[int], name: str) -> Iterator[str]:
     """/proc/<pid>/<name> of each process of `pids` still alive."""
     for pid in pids:

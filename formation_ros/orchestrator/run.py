@@ -33,7 +33,7 @@ from formation_ros.orchestrator.graph import graph_nodes, node_arguments, NodeSp
 from formation_ros.orchestrator.graph import write_params_file
 from formation_ros.orchestrator.host import host_command, HostedNode, write_host_file
 from formation_ros.orchestrator.processes import (Child, cpu_seconds, executable_command,
-                                                  isolated_environment,
+                                                  isolated_environment, process_limit,
                                                   remove_stale_shared_memory, resident_bytes,
                                                   start_child, stop_children)
 from formation_ros.orchestrator.scenario import Scenario
@@ -64,6 +64,7 @@ class RunOptions:
     network_discovery: bool = False
     timeouts: Timeouts = Timeouts()
     progress: bool = True
+    ignore_process_limit: bool = False  # start more processes than processes.process_limit()
 
 
 @dataclass
@@ -161,6 +162,11 @@ class _StopFlag:
     def handle(self, signum: int, _frame: object) -> None:
         self.signum = signum
 
+    def check(self) -> None:
+        """Raise RunInterrupted once a signal came."""
+        if self.signum is not None:
+            raise RunInterrupted(f'stopped by {signal.Signals(self.signum).name}')
+
     def restore(self) -> None:
         for sig, handler in self.previous.items():
             signal.signal(sig, handler)
@@ -181,9 +187,11 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     bag = Path(options.bag or run_dir / 'bag') if options.record else None
     if bag is not None and bag.exists():
         raise RunSetupError(f'{bag}: exists already; a bag is never overwritten')
+    nodes = graph_nodes(scenario, run_dir / 'params', bag)
+    if not options.ignore_process_limit:
+        _check_process_count(options.layout, nodes)
     (run_dir / 'params').mkdir(parents=True, exist_ok=True)
     (run_dir / 'logs').mkdir(exist_ok=True)
-    nodes = graph_nodes(scenario, run_dir / 'params', bag)
     hosted = [HostedNode(node.fqn, node.executable,
                          node_arguments(node, write_params_file(node, run_dir / 'params')))
               for node in nodes]
@@ -208,13 +216,15 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                         options.timeouts, recorder=bag is not None, context=context)
         own_nodes.append(driver)
         here = [_in_this_process(options.layout, node) for node in nodes]
-        own_nodes += _compose([item for item, local in zip(hosted, here) if local], context)
+        _compose([item for item, local in zip(hosted, here) if local], context, own_nodes,
+                 stop.check)
         process.connect()
         for node in own_nodes:
             executor.add_node(node)
         outside = [pair for pair, local in zip(zip(nodes, hosted), here) if not local]
-        children = [start_child(name, command, env, run_dir / 'logs') for name, command
-                    in _process_commands(options.layout, outside, run_dir)]
+        for name, command in _process_commands(options.layout, outside, run_dir):
+            stop.check()  # a signal stops the spawning at once; the finally stops the started
+            children.append(start_child(name, command, env, run_dir / 'logs'))
         pids = [os.getpid()] + [child.process.pid for child in children]
         wall_time, cpu_time = _loop(driver, lambda: process.spin_once(executor, _CHECK_PERIOD),
                                     children, stop, options.progress, scenario,
@@ -261,17 +271,35 @@ def _close_this_process(nodes: list[Node], executor: Executor,
     rclpy.try_shutdown(context=context)
 
 
-def _compose(hosted: list[HostedNode], context: rclpy.context.Context) -> list[Node]:
-    """Create every node in this process; on a constructor failure destroy those made."""
-    made: list[Node] = []
-    try:
-        for node in hosted:
+def _compose(hosted: list[HostedNode], context: rclpy.context.Context, made: list[Node],
+             check: Callable[[], None]) -> None:
+    """Create every node in this process into `made`, calling check() before each.
+
+    A constructor's failure is a RunFailure naming the node; whoever made `made` destroys them.
+    """
+    for node in hosted:
+        check()
+        try:
             made.append(node.factory(context)())
-    except Exception as error:
-        for done in made:
-            done.destroy_node()
-        raise RunFailure(f'{node.name}: {error}') from error
-    return made
+        except Exception as error:
+            raise RunFailure(f'{node.name}: {error}') from error
+
+
+def process_count(layout: str, nodes: list[NodeSpec]) -> int:
+    """How many processes a run starts besides this one."""
+    outside = [node for node in nodes if not _in_this_process(layout, node)]
+    return len(outside) if layout == 'node' else len({node.namespace for node in outside})
+
+
+def _check_process_count(layout: str, nodes: list[NodeSpec]) -> None:
+    """Refuse a run that would start more processes than this machine can (RunSetupError)."""
+    count = process_count(layout, nodes)
+    limit, reason = process_limit()
+    if count > limit:
+        raise RunSetupError(
+            f'{count} processes (--layout {layout}) are more than this machine can start: '
+            f'{reason}; choose a layout with fewer processes (robot, composed), a smaller '
+            'team, or --ignore-process-limit to start them anyway')
 
 
 def _in_this_process(layout: str, node: NodeSpec) -> bool:
@@ -306,8 +334,7 @@ def _loop(driver: Driver, spin_once: Callable[[], None], children: list[Child],
     cpu_start: float | None = None
     period = _PROGRESS_PERIOD if sys.stderr.isatty() else 10 * _PROGRESS_PERIOD
     while not driver.done:
-        if stop.signum is not None:
-            raise RunInterrupted(f'stopped by {signal.Signals(stop.signum).name}')
+        stop.check()
         spin_once()
         now = time.monotonic()
         if now - last_check < _CHECK_PERIOD:
