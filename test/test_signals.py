@@ -166,3 +166,52 @@ def test_a_signal_while_the_processes_start_stops_the_spawning_at_once(iso: Isol
     assert started < total / 2, f'{started} of {total} processes started after the signal'
     assert processes_in_domain(iso.domain) == []
     assert elapsed < 30.0
+
+
+def shared_memory_in_use(pids: list[int] | None = None) -> set[Path]:
+    """/dev/shm files that these processes (default: every live one) map or hold open."""
+    if pids is None:
+        pids = [int(entry.name) for entry in Path('/proc').iterdir() if entry.name.isdigit()]
+    used = set()
+    for pid in pids:
+        try:
+            maps = Path(f'/proc/{pid}/maps').read_text().splitlines()
+            fds = [os.readlink(fd) for fd in Path(f'/proc/{pid}/fd').iterdir()]
+        except OSError:
+            continue
+        used.update(line.split()[-1] for line in maps if '/dev/shm/' in line)
+        used.update(fd for fd in fds if fd.startswith('/dev/shm/'))
+    return {Path(name) for name in used}
+
+
+def companions(path: Path) -> set[Path]:
+    """A Fast DDS segment's files: itself, its _el lock, its sem.*_mutex."""
+    base = path.name.removeprefix('sem.').removesuffix('_mutex').removesuffix('_el')
+    return {path.parent / base, path.parent / f'{base}_el', path.parent / f'sem.{base}_mutex'}
+
+
+def test_a_run_removes_the_shared_memory_of_its_killed_processes(iso: Isolated):
+    # robot3's processes are SIGKILLed: they cannot unlink their segments, among them port
+    # segments (fastrtps_port70xx) that follow no domain
+    log = iso.tmp / 'formation.log'
+    process = iso.start_logged([str(BIN / 'formation'), 'run', str(CONFIG / 'wedge.yaml'),
+                                '--duration', '100', '--no-record', '--run-dir',
+                                str(iso.tmp / 'run')], log)
+    try:
+        wait_for(lambda: 'running:' in log.read_text(), 120.0, 'every node ready')
+        pids = processes_in_domain(iso.domain)
+        used = {file for name in shared_memory_in_use(pids + [process.pid])
+                for file in companions(name) if file.name.startswith(('fastrtps', 'sem.fastrtps'))}
+        killed = [pid for pid in pids if iso.node_pid('/robot3', 'plant') == pid
+                  or iso.node_pid('/robot3', 'follower') == pid]
+        assert len(killed) == 2, killed
+        for pid in killed:
+            os.kill(pid, signal.SIGKILL)
+        assert process.wait(60.0) == 1, log.read_text()
+    finally:
+        stop(process)
+    assert processes_in_domain(iso.domain) == []
+    in_use = shared_memory_in_use()  # by other runs: port segments are shared across domains
+    left = {file for file in used if file.exists() and not companions(file) & in_use}
+    assert not left, f'the run left {sorted(left)}'
+    assert '/robot3/' in log.read_text()

@@ -9,7 +9,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import IO, Iterator, Sequence
+from typing import Callable, IO, Iterator, Sequence
 
 _PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
 
@@ -157,8 +157,12 @@ def start_child(name: str, command: Sequence[str], env: dict[str, str], log_dir:
     return Child(name, process, log_path, log)
 
 
-def stop_children(children: Sequence[Child], grace: Grace = Grace()) -> list[str]:
-    """Stop every child by PID with escalating signals; returns the names that needed SIGKILL."""
+def stop_children(children: Sequence[Child], grace: Grace = Grace(),
+                  before_kill: Callable[[list[Child]], None] | None = None) -> list[str]:
+    """Stop every child by PID with escalating signals; returns the names that needed SIGKILL.
+
+    before_kill(children) is called with those about to be sent SIGKILL.
+    """
     for signum, wait in grace.waits(sum(child.exit_code() is None for child in children)):
         alive = [child for child in children if child.exit_code() is None]
         if not alive:
@@ -171,7 +175,10 @@ def stop_children(children: Sequence[Child], grace: Grace = Grace()) -> list[str
                 child.process.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 pass
-    killed = [child.name for child in children if child.exit_code() is None]
+    alive = [child for child in children if child.exit_code() is None]
+    if alive and before_kill is not None:
+        before_kill(alive)
+    killed = [child.name for child in alive]
     for child in children:
         if child.exit_code() is None:
             _signal_group(child, signal.SIGKILL)
@@ -239,17 +246,22 @@ _PORTS_PER_DOMAIN = 250  # RTPS port formula: 7400 + 250 * domain + offset
 _PORT_BASE = 7400
 
 
-def _mapped_files() -> set[str]:
-    """Every file some live process has mapped (from /proc/*/maps)."""
-    mapped: set[str] = set()
-    for maps in Path('/proc').glob('[0-9]*/maps'):
+def _shared_memory_files(pids: Sequence[int] | None = None) -> set[str]:
+    """The /dev/shm files that processes map or hold open (every live process by default)."""
+    if pids is None:
+        pids = [int(entry.name) for entry in Path('/proc').iterdir() if entry.name.isdigit()]
+    used: set[str] = set()
+    prefix = f'{SHM_DIR}/'
+    for pid in pids:
         try:
-            text = maps.read_text()
-        except OSError:
+            maps = Path(f'/proc/{pid}/maps').read_text()
+            links = [os.readlink(fd) for fd in Path(f'/proc/{pid}/fd').iterdir()]
+        except OSError:  # gone, or not ours to read
             continue
-        mapped.update(line.split(None, 5)[5] for line in text.splitlines()
-                      if '/dev/shm/' in line and len(line.split(None, 5)) == 6)
-    return mapped
+        used.update(line.split(None, 5)[5] for line in maps.splitlines()
+                    if prefix in line and len(line.split(None, 5)) == 6)
+        used.update(link for link in links if link.startswith(prefix))
+    return {path.removeprefix(prefix) for path in used}
 
 
 def _in_domain(name: str, domain_id: int) -> bool:
@@ -261,28 +273,53 @@ def _in_domain(name: str, domain_id: int) -> bool:
     return digits.isdigit() and low <= int(digits) < low + _PORTS_PER_DOMAIN
 
 
-def remove_stale_shared_memory(domain_id: int, since: float) -> list[str]:
+def _segment(name: str) -> str | None:
+    """The Fast DDS segment a /dev/shm file belongs to (itself, its _el lock, its sem mutex)."""
+    base = name.removeprefix('sem.').removesuffix('_mutex').removesuffix('_el')
+    return base if base.startswith('fastrtps_') else None
+
+
+class SharedMemoryLedger:
+    """The Fast DDS shared-memory files a run's processes used, noted while they live.
+
+    A process stopped by SIGKILL cannot unlink its segments, and the port segments of the
+    shared-memory transport (fastrtps_port7000, 7001, ...) follow no domain: the run notes what
+    its processes map or hold open, to remove at its end whatever of that no live process uses.
+    """
+
+    def __init__(self) -> None:
+        self.segments: set[str] = set()
+
+    def note(self, pids: Sequence[int]) -> None:
+        """Note the segments that these processes use now."""
+        self.segments.update(segment for name in _shared_memory_files(pids)
+                             if (segment := _segment(name)) is not None)
+
+
+def remove_stale_shared_memory(domain_id: int, since: float,
+                               ledger: SharedMemoryLedger | None = None) -> list[str]:
     """Remove the Fast DDS shared-memory files a run's killed processes left behind.
 
-    A process stopped by SIGKILL cannot unlink its segments. Removed: fastrtps_* files (and
-    their _el lock and sem.*_mutex companions) modified since `since` (epoch seconds), that no
-    live process maps, and, for port segments, whose port belongs to `domain_id`.
+    A segment is a fastrtps_* file with its _el lock and sem.*_mutex companions; one is removed
+    when no live process maps or holds open any of its files, and the run's `ledger` noted it,
+    or it was modified since `since` (epoch seconds) and, for a port segment, its port belongs
+    to `domain_id` (7400 + 250 domain + offset).
     """
     if not SHM_DIR.is_dir():
         return []
-    mapped = _mapped_files()
+    in_use = {_segment(name) for name in _shared_memory_files()}
+    noted = ledger.segments if ledger is not None else set()
     removed = []
-    for path in SHM_DIR.glob('fastrtps_*'):
-        base = path.name.removesuffix('_el')
-        segment = SHM_DIR / base
+    for path in SHM_DIR.glob('*fastrtps_*'):
+        segment = _segment(path.name)
         try:
-            stale = (path.stat().st_mtime >= since and str(segment) not in mapped
-                     and _in_domain(base, domain_id))
+            stale = segment is not None and segment not in in_use and (
+                segment in noted
+                or (path.stat().st_mtime >= since and _in_domain(segment, domain_id)))
         except OSError:
             continue
         if stale:
-            for leftover in (path, SHM_DIR / f'sem.{base}_mutex'):
-                leftover.unlink(missing_ok=True)
+            path.unlink(missing_ok=True)
             removed.append(path.name)
     return removed
 

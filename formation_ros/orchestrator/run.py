@@ -35,13 +35,14 @@ from formation_ros.orchestrator.host import host_command, HostedNode, write_host
 from formation_ros.orchestrator.processes import (Child, cpu_seconds, executable_command,
                                                   isolated_environment, process_limit,
                                                   remove_stale_shared_memory, resident_bytes,
-                                                  start_child, stop_children)
+                                                  SharedMemoryLedger, start_child, stop_children)
 from formation_ros.orchestrator.scenario import Scenario
 
 LAYOUTS = ('node', 'robot', 'composed')
 SCENARIO_FILE = 'scenario.yaml'  # the scenario of a run, kept in its bag directory
 _CHECK_PERIOD = 0.05  # [s] wall time between checks of timeouts and children
 _PROGRESS_PERIOD = 0.5  # [s] on a terminal; 10x that otherwise
+_SHM_NOTE_PERIOD = 1.0  # [s] wall time between notes of the shared memory the processes use
 
 
 class RunInterrupted(RuntimeError):
@@ -202,6 +203,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     collector = ScenarioMetrics(scenario)
     stop = _StopFlag()
     children: list[Child] = []
+    ledger = SharedMemoryLedger()
     own_nodes: list[Node] = []  # this process's: the driver, then the nodes composed here
     context = rclpy.context.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
@@ -228,20 +230,22 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         pids = [os.getpid()] + [child.process.pid for child in children]
         wall_time, cpu_time = _loop(driver, lambda: process.spin_once(executor, _CHECK_PERIOD),
                                     children, stop, options.progress, scenario,
-                                    lambda: cpu_seconds(pids))
+                                    lambda: cpu_seconds(pids), lambda: ledger.note(pids))
         ended = time.monotonic()
         rss = resident_bytes(pids)
     except RunFailure as failure:
         message = _with_logs(str(failure), failure.nodes, children)
         raise RunFailure(message, failure.nodes) from None
     finally:
+        ledger.note([os.getpid()] + [child.process.pid for child in children])
         try:
             _close_this_process(own_nodes, executor, context)
         finally:
-            stopped = stop_children(children)
+            stopped = stop_children(children, before_kill=lambda alive: ledger.note(
+                [child.process.pid for child in alive]))
         all_stopped = time.monotonic()
         stop.restore()
-        remove_stale_shared_memory(int(env['ROS_DOMAIN_ID']), started)
+        remove_stale_shared_memory(int(env['ROS_DOMAIN_ID']), started, ledger)
         if bag is not None and bag.is_dir():
             (bag / SCENARIO_FILE).write_text(yaml.safe_dump(scenario.data, sort_keys=False))
     if stopped:
@@ -327,10 +331,10 @@ def _process_commands(layout: str, nodes: list[tuple[NodeSpec, HostedNode]],
 
 
 def _loop(driver: Driver, spin_once: Callable[[], None], children: list[Child],
-          stop: _StopFlag, progress: bool, scenario: Scenario,
-          cpu: Callable[[], float]) -> tuple[float, float]:
+          stop: _StopFlag, progress: bool, scenario: Scenario, cpu: Callable[[], float],
+          note_shared_memory: Callable[[], None]) -> tuple[float, float]:
     """Spin until the run is done; returns the wall and `cpu` time from the clock's start."""
-    last_check = last_progress = 0.0
+    last_check = last_progress = last_note = 0.0
     cpu_start: float | None = None
     period = _PROGRESS_PERIOD if sys.stderr.isatty() else 10 * _PROGRESS_PERIOD
     while not driver.done:
@@ -343,7 +347,11 @@ def _loop(driver: Driver, spin_once: Callable[[], None], children: list[Child],
         driver.poll()
         if cpu_start is None and driver.started is not None:
             cpu_start = cpu()
+            note_shared_memory()  # every node is ready: each process has made its segments
         _check_children(children)
+        if now - last_note >= _SHM_NOTE_PERIOD:
+            last_note = now
+            note_shared_memory()
         if progress and now - last_progress >= period:
             last_progress = now
             _show_progress(driver, scenario)
