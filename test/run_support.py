@@ -101,6 +101,38 @@ def shm_segments() -> set[str]:
     return {p.name for p in Path('/dev/shm').glob('*fastrtps*')}
 
 
+def shared_memory_in_use(pids: Sequence[int] | None = None) -> set[str]:
+    """Names of the /dev/shm files that these processes (default every live one) map or hold."""
+    if pids is None:
+        pids = [int(entry.name) for entry in Path('/proc').iterdir() if entry.name.isdigit()]
+    used = set()
+    for pid in pids:
+        try:
+            maps = Path(f'/proc/{pid}/maps').read_text().splitlines()
+            fds = [os.readlink(fd) for fd in Path(f'/proc/{pid}/fd').iterdir()]
+        except OSError:
+            continue
+        used.update(line.split()[-1] for line in maps if '/dev/shm/' in line)
+        used.update(fd for fd in fds if fd.startswith('/dev/shm/'))
+    return {name.removeprefix('/dev/shm/') for name in used}
+
+
+def segment_files(name: str) -> set[str]:
+    """The files of the Fast DDS segment that a file belongs to: it, its _el lock, its mutex."""
+    base = name.removeprefix('sem.').removesuffix('_mutex').removesuffix('_el')
+    return {base, f'{base}_el', f'sem.{base}_mutex'}
+
+
+def shm_leftovers(files: set[str]) -> set[str]:
+    """Those of `files` still in /dev/shm whose segment no live process uses.
+
+    A segment another run uses stays (the port segments fastrtps_port70xx are shared by runs).
+    """
+    in_use = shared_memory_in_use()
+    return {name for name in files
+            if (Path('/dev/shm') / name).exists() and not segment_files(name) & in_use}
+
+
 @dataclass
 class Isolated:
     """An isolated ROS environment for one test."""

@@ -12,7 +12,8 @@ from formation_ros.orchestrator.graph import (graph_nodes, node_arguments, plant
                                               write_params_file)
 from formation_ros.orchestrator.scenario import load_scenario
 from run_support import (BIN, CONFIG, finish, Isolated, isolated_environment,
-                         processes_in_domain, shm_segments, stop, summary, wait_for)
+                         processes_in_domain, shm_leftovers, shm_segments, stop, summary,
+                         wait_for)
 
 pytestmark = pytest.mark.ros
 
@@ -144,7 +145,8 @@ def test_a_node_that_dies_fails_the_run_naming_it(iso: Isolated) -> None:
         stop(process)
     assert result.returncode == 1
     assert '/robot3/follower exited' in result.stderr
-    assert shm_segments() - before == set(), "the killed node's shared memory was left"
+    left = shm_leftovers(shm_segments() - before)
+    assert left == set(), f"the killed node's shared memory was left: {sorted(left)}"
 
 
 def test_sigint_stops_every_child_and_leaves_no_shared_memory(iso: Isolated) -> None:
@@ -164,7 +166,7 @@ def test_sigint_stops_every_child_and_leaves_no_shared_memory(iso: Isolated) -> 
     assert result.returncode == 130, result.stderr
     assert 'every node was stopped' in result.stderr
     assert processes_in_domain(iso.domain) == []
-    assert shm_segments() - before == set()
+    assert shm_leftovers(shm_segments() - before) == set()
 
 
 @pytest.mark.parametrize('content, field', [

@@ -22,7 +22,7 @@ from formation_ros.orchestrator.processes import (Grace, process_limit, start_ch
 from formation_ros.orchestrator.scenario import load_scenario
 from rostest_support import domain_lease, NodeProcess, ros_environment
 from run_support import (CONFIG, finish, Isolated, isolated_environment, processes_in_domain,
-                         stop, wait_for)
+                         segment_files, shared_memory_in_use, shm_leftovers, stop, wait_for)
 
 pytestmark = pytest.mark.ros
 
@@ -168,28 +168,6 @@ def test_a_signal_while_the_processes_start_stops_the_spawning_at_once(iso: Isol
     assert elapsed < 30.0
 
 
-def shared_memory_in_use(pids: list[int] | None = None) -> set[Path]:
-    """/dev/shm files that these processes (default: every live one) map or hold open."""
-    if pids is None:
-        pids = [int(entry.name) for entry in Path('/proc').iterdir() if entry.name.isdigit()]
-    used = set()
-    for pid in pids:
-        try:
-            maps = Path(f'/proc/{pid}/maps').read_text().splitlines()
-            fds = [os.readlink(fd) for fd in Path(f'/proc/{pid}/fd').iterdir()]
-        except OSError:
-            continue
-        used.update(line.split()[-1] for line in maps if '/dev/shm/' in line)
-        used.update(fd for fd in fds if fd.startswith('/dev/shm/'))
-    return {Path(name) for name in used}
-
-
-def companions(path: Path) -> set[Path]:
-    """A Fast DDS segment's files: itself, its _el lock, its sem.*_mutex."""
-    base = path.name.removeprefix('sem.').removesuffix('_mutex').removesuffix('_el')
-    return {path.parent / base, path.parent / f'{base}_el', path.parent / f'sem.{base}_mutex'}
-
-
 def test_a_run_removes_the_shared_memory_of_its_killed_processes(iso: Isolated):
     # robot3's processes are SIGKILLed: they cannot unlink their segments, among them port
     # segments (fastrtps_port70xx) that follow no domain
@@ -201,7 +179,7 @@ def test_a_run_removes_the_shared_memory_of_its_killed_processes(iso: Isolated):
         wait_for(lambda: 'running:' in log.read_text(), 120.0, 'every node ready')
         pids = processes_in_domain(iso.domain)
         used = {file for name in shared_memory_in_use(pids + [process.pid])
-                for file in companions(name) if file.name.startswith(('fastrtps', 'sem.fastrtps'))}
+                for file in segment_files(name) if 'fastrtps_' in file}
         killed = [pid for pid in pids if iso.node_pid('/robot3', 'plant') == pid
                   or iso.node_pid('/robot3', 'follower') == pid]
         assert len(killed) == 2, killed
@@ -211,7 +189,22 @@ def test_a_run_removes_the_shared_memory_of_its_killed_processes(iso: Isolated):
     finally:
         stop(process)
     assert processes_in_domain(iso.domain) == []
-    in_use = shared_memory_in_use()  # by other runs: port segments are shared across domains
-    left = {file for file in used if file.exists() and not companions(file) & in_use}
+    left = shm_leftovers(used)  # those other runs use stay: port segments are shared by domains
     assert not left, f'the run left {sorted(left)}'
     assert '/robot3/' in log.read_text()
+
+
+@pytest.mark.parametrize('name', STOPS)
+def test_a_signal_during_the_orchestrators_imports_exits_130_cleanly(iso: Isolated, name: str):
+    process = iso.start([str(BIN / 'formation'), 'run', str(CONFIG / 'wedge.yaml'),
+                         '--run-dir', str(iso.tmp / 'run')])
+    try:
+        wait_for(lambda: handles(process.pid, signal.SIGTERM) or process.poll() is not None,
+                 START_TIMEOUT, 'the stop handlers', period=0.005)
+        process.send_signal(STOPS[name])
+        result = finish(process, STOP_DEADLINE)
+    finally:
+        stop(process)
+    assert result.returncode == 130, result.stderr
+    assert 'Traceback' not in result.stderr
+    assert processes_in_domain(iso.domain) == []

@@ -42,7 +42,7 @@ LAYOUTS = ('node', 'robot', 'composed')
 SCENARIO_FILE = 'scenario.yaml'  # the scenario of a run, kept in its bag directory
 _CHECK_PERIOD = 0.05  # [s] wall time between checks of timeouts and children
 _PROGRESS_PERIOD = 0.5  # [s] on a terminal; 10x that otherwise
-_SHM_NOTE_PERIOD = 1.0  # [s] wall time between notes of the shared memory the processes use
+_SHM_NOTE_PERIOD = 1.0  # [s] during the start-up, between notes of the processes' shared memory
 
 
 class RunInterrupted(RuntimeError):
@@ -349,7 +349,7 @@ def _loop(driver: Driver, spin_once: Callable[[], None], children: list[Child],
             cpu_start = cpu()
             note_shared_memory()  # every node is ready: each process has made its segments
         _check_children(children)
-        if now - last_note >= _SHM_NOTE_PERIOD:
+        if driver.started is None and now - last_note >= _SHM_NOTE_PERIOD:
             last_note = now
             note_shared_memory()
         if progress and now - last_progress >= period:
