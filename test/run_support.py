@@ -109,11 +109,16 @@ def shared_memory_in_use(pids: Sequence[int] | None = None) -> set[str]:
     for pid in pids:
         try:
             maps = Path(f'/proc/{pid}/maps').read_text().splitlines()
-            fds = [os.readlink(fd) for fd in Path(f'/proc/{pid}/fd').iterdir()]
+            fds = list(Path(f'/proc/{pid}/fd').iterdir())
         except OSError:
             continue
         used.update(line.split()[-1] for line in maps if '/dev/shm/' in line)
-        used.update(fd for fd in fds if fd.startswith('/dev/shm/'))
+        for fd in fds:
+            try:
+                used.add(os.readlink(fd))
+            except OSError:  # closed meanwhile
+                continue
+        used = {name for name in used if name.startswith('/dev/shm/')}
     return {name.removeprefix('/dev/shm/') for name in used}
 
 

@@ -168,6 +168,17 @@ def test_a_signal_while_the_processes_start_stops_the_spawning_at_once(iso: Isol
     assert elapsed < 30.0
 
 
+def inodes(names: set[str]) -> dict[str, int]:
+    """The inode of each of these /dev/shm files that exists."""
+    found = {}
+    for name in names:
+        try:
+            found[name] = (Path('/dev/shm') / name).stat().st_ino
+        except OSError:
+            continue
+    return found
+
+
 def test_a_run_removes_the_shared_memory_of_its_killed_processes(iso: Isolated):
     # robot3's processes are SIGKILLed: they cannot unlink their segments, among them port
     # segments (fastrtps_port70xx) that follow no domain
@@ -178,8 +189,8 @@ def test_a_run_removes_the_shared_memory_of_its_killed_processes(iso: Isolated):
     try:
         wait_for(lambda: 'running:' in log.read_text(), 120.0, 'every node ready')
         pids = processes_in_domain(iso.domain)
-        used = {file for name in shared_memory_in_use(pids + [process.pid])
-                for file in segment_files(name) if 'fastrtps_' in file}
+        used = inodes({file for name in shared_memory_in_use(pids + [process.pid])
+                       for file in segment_files(name) if 'fastrtps_' in file})
         killed = [pid for pid in pids if iso.node_pid('/robot3', 'plant') == pid
                   or iso.node_pid('/robot3', 'follower') == pid]
         assert len(killed) == 2, killed
@@ -189,7 +200,9 @@ def test_a_run_removes_the_shared_memory_of_its_killed_processes(iso: Isolated):
     finally:
         stop(process)
     assert processes_in_domain(iso.domain) == []
-    left = shm_leftovers(used)  # those other runs use stay: port segments are shared by domains
+    # those other runs use stay: port segments are shared by domains, and a port number freed
+    # during the run may be another run's file by now (another inode)
+    left = {name for name in shm_leftovers(set(used)) if inodes({name}) == {name: used[name]}}
     assert not left, f'the run left {sorted(left)}'
     assert '/robot3/' in log.read_text()
 

@@ -246,22 +246,49 @@ _PORTS_PER_DOMAIN = 250  # RTPS port formula: 7400 + 250 * domain + offset
 _PORT_BASE = 7400
 
 
-def _shared_memory_files(pids: Sequence[int] | None = None) -> set[str]:
-    """The /dev/shm files that processes map or hold open (every live process by default)."""
-    if pids is None:
-        pids = [int(entry.name) for entry in Path('/proc').iterdir() if entry.name.isdigit()]
-    used: set[str] = set()
+def _held_shared_memory(pid: int) -> set[str]:
+    """The /dev/shm files that a process holds open (its file descriptors)."""
     prefix = f'{SHM_DIR}/'
-    for pid in pids:
+    held = set()
+    for fd in Path(f'/proc/{pid}/fd').iterdir():
         try:
-            maps = Path(f'/proc/{pid}/maps').read_text()
-            links = [os.readlink(fd) for fd in Path(f'/proc/{pid}/fd').iterdir()]
+            link = os.readlink(fd)
+        except OSError:  # closed meanwhile (this listing's own descriptor, in this process)
+            continue
+        if link.startswith(prefix):
+            held.add(link.removeprefix(prefix))
+    return held
+
+
+def _used_shared_memory(pid: int) -> set[str]:
+    """The /dev/shm files that a process maps or holds open (OSError once it is gone)."""
+    prefix = f'{SHM_DIR}/'
+    maps = Path(f'/proc/{pid}/maps').read_text()
+    return _held_shared_memory(pid) | {
+        line.split(None, 5)[5].removeprefix(prefix) for line in maps.splitlines()
+        if prefix in line and len(line.split(None, 5)) == 6}
+
+
+def _segments_in_use() -> set[str]:
+    """The Fast DDS segments that some live process uses.
+
+    This process's own mappings of other participants' data segments do not count: Fast DDS
+    keeps them after its context is shut down, until the process exits.
+    """
+    used: set[str | None] = set()
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            names = _used_shared_memory(int(entry.name))
         except OSError:  # gone, or not ours to read
             continue
-        used.update(line.split(None, 5)[5] for line in maps.splitlines()
-                    if prefix in line and len(line.split(None, 5)) == 6)
-        used.update(link for link in links if link.startswith(prefix))
-    return {path.removeprefix(prefix) for path in used}
+        segments = {_segment(name) for name in names}
+        if int(entry.name) == os.getpid():
+            segments = {segment for segment in segments
+                        if segment is not None and segment.startswith('fastrtps_port')}
+        used |= segments
+    return {segment for segment in used if segment is not None}
 
 
 def _in_domain(name: str, domain_id: int) -> bool:
@@ -280,20 +307,26 @@ def _segment(name: str) -> str | None:
 
 
 class SharedMemoryLedger:
-    """The Fast DDS shared-memory files a run's processes used, noted while they live.
+    """The Fast DDS shared-memory segments of a run's processes, noted while they live.
 
     A process stopped by SIGKILL cannot unlink its segments, and the port segments of the
-    shared-memory transport (fastrtps_port7000, 7001, ...) follow no domain: the run notes what
-    its processes map or hold open, to remove at its end whatever of that no live process uses.
+    shared-memory transport (fastrtps_port7000, 7001, ...) follow no domain. Fast DDS holds the
+    _el lock file of each segment a process owns (its participant's, its listening ports') open:
+    the run notes those, to remove at its end the ones that no live process uses any more.
     """
 
     def __init__(self) -> None:
         self.segments: set[str] = set()
 
     def note(self, pids: Sequence[int]) -> None:
-        """Note the segments that these processes use now."""
-        self.segments.update(segment for name in _shared_memory_files(pids)
-                             if (segment := _segment(name)) is not None)
+        """Note the segments that these processes own now."""
+        for pid in pids:
+            try:
+                held = _held_shared_memory(pid)
+            except OSError:  # gone
+                continue
+            self.segments.update(segment for name in held if name.endswith('_el')
+                                 and (segment := _segment(name)) is not None)
 
 
 def remove_stale_shared_memory(domain_id: int, since: float,
@@ -301,13 +334,13 @@ def remove_stale_shared_memory(domain_id: int, since: float,
     """Remove the Fast DDS shared-memory files a run's killed processes left behind.
 
     A segment is a fastrtps_* file with its _el lock and sem.*_mutex companions; one is removed
-    when no live process maps or holds open any of its files, and the run's `ledger` noted it,
-    or it was modified since `since` (epoch seconds) and, for a port segment, its port belongs
-    to `domain_id` (7400 + 250 domain + offset).
+    when no live process uses any of its files (see _segments_in_use), and the run's `ledger`
+    noted it, or it was modified since `since` (epoch seconds) and, for a port segment, its port
+    belongs to `domain_id` (7400 + 250 domain + offset).
     """
     if not SHM_DIR.is_dir():
         return []
-    in_use = {_segment(name) for name in _shared_memory_files()}
+    in_use = _segments_in_use()
     noted = ledger.segments if ledger is not None else set()
     removed = []
     for path in SHM_DIR.glob('*fastrtps_*'):
