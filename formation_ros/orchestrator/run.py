@@ -188,11 +188,11 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     bag = Path(options.bag or run_dir / 'bag') if options.record else None
     if bag is not None and bag.exists():
         raise RunSetupError(f'{bag}: exists already; a bag is never overwritten')
+    (run_dir / 'params').mkdir(parents=True, exist_ok=True)
+    (run_dir / 'logs').mkdir(exist_ok=True)
     nodes = graph_nodes(scenario, run_dir / 'params', bag)
     if not options.ignore_process_limit:
         _check_process_count(options.layout, nodes)
-    (run_dir / 'params').mkdir(parents=True, exist_ok=True)
-    (run_dir / 'logs').mkdir(exist_ok=True)
     hosted = [HostedNode(node.fqn, node.executable,
                          node_arguments(node, write_params_file(node, run_dir / 'params')))
               for node in nodes]
