@@ -17,8 +17,9 @@ import yaml
 
 from formation_ros.orchestrator.bench import generated_team
 from formation_ros.orchestrator.host import host_command, HostedNode, write_host_file
-from formation_ros.orchestrator.processes import (Grace, process_limit, start_child,
-                                                  stop_children)
+from formation_ros.orchestrator.processes import (Grace, process_limit,
+                                                  remove_stale_shared_memory, SharedMemoryLedger,
+                                                  start_child, stop_children)
 from formation_ros.orchestrator.scenario import load_scenario
 from rostest_support import domain_lease, NodeProcess, ros_environment
 from run_support import (CONFIG, finish, Isolated, isolated_environment, processes_in_domain,
@@ -87,13 +88,17 @@ def test_a_signal_during_the_start_up_stops_the_node_cleanly(domain, name: str, 
                                      [signal.SIGINT, signal.SIGTERM]],
                          ids=['SIGINT', 'SIGTERM', 'SIGINT-then-SIGTERM'])
 def test_a_signal_at_the_barrier_stops_the_node_cleanly(domain, signums: list[int]):
-    # the follower waits for its leader's topics; a second signal ends it at once
+    # the follower waits for its leader's topics; a second signal ends it at once, leaving its
+    # shared memory as a SIGKILL would: removed here as the orchestrator does
     process = NodeProcess(FOLLOWER, domain)
+    ledger = SharedMemoryLedger()
     try:
         process.wait_for_output('waiting for', START_TIMEOUT)
+        ledger.note([process.process.pid])
         assert stopped_within(process, signums) < STOP_DEADLINE
     finally:
         process.stop()
+        remove_stale_shared_memory(domain, time.time(), ledger)
 
 
 @pytest.mark.parametrize('host', [False, True], ids=['node', 'host'])
