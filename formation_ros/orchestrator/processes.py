@@ -9,7 +9,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import IO, Iterator, Sequence
+from typing import Callable, IO, Iterator, Sequence
 
 _PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
 
@@ -148,28 +148,40 @@ class Child:
         return '\n'.join(text[-lines:])
 
 
-def _die_with_parent() -> None:
-    """In the child before exec (Linux): receive SIGTERM when the orchestrator dies."""
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+def _prepare_child() -> None:
+    """In the child before exec: block SIGINT and SIGTERM; receive SIGTERM when we die (Linux).
+
+    The blocked signals wait for the node's own handlers, which unblock them (formation_ros.entry):
+    a stop sent during the interpreter's start-up is neither lost nor a traceback.
+    """
+    signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))
+    if sys.platform == 'linux':
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def start_child(name: str, command: Sequence[str], env: dict[str, str], log_dir: Path) -> Child:
     """Start a node process.
 
     It gets its own session, so that a terminal's Ctrl-C reaches only the orchestrator, which
-    then stops it in order; on Linux it is also sent SIGTERM if the orchestrator itself dies.
+    then stops it in order; on Linux it is also sent SIGTERM if the orchestrator itself dies. It
+    starts with SIGINT and SIGTERM blocked, for formation_ros' handlers to unblock (see
+    _prepare_child): a `command` must be one of its programs.
     """
     log_path = log_dir / f'{name.strip("/").replace("/", "_")}.log'
     log = open(log_path, 'wb')
     process = subprocess.Popen(
         list(command), env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-        start_new_session=True, preexec_fn=_die_with_parent if sys.platform == 'linux' else None)
+        start_new_session=True, preexec_fn=_prepare_child)
     return Child(name, process, log_path, log)
 
 
-def stop_children(children: Sequence[Child], grace: Grace = Grace()) -> list[str]:
-    """Stop every child by PID with escalating signals; returns the names that needed SIGKILL."""
+def stop_children(children: Sequence[Child], grace: Grace = Grace(),
+                  before_kill: Callable[[list[Child]], None] | None = None) -> list[str]:
+    """Stop every child by PID with escalating signals; returns the names that needed SIGKILL.
+
+    before_kill(children) is called with those about to be sent SIGKILL.
+    """
     for signum, wait in grace.waits(sum(child.exit_code() is None for child in children)):
         alive = [child for child in children if child.exit_code() is None]
         if not alive:
@@ -182,13 +194,46 @@ def stop_children(children: Sequence[Child], grace: Grace = Grace()) -> list[str
                 child.process.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 pass
-    killed = [child.name for child in children if child.exit_code() is None]
+    alive = [child for child in children if child.exit_code() is None]
+    if alive and before_kill is not None:
+        before_kill(alive)
+    killed = [child.name for child in alive]
     for child in children:
         if child.exit_code() is None:
             _signal_group(child, signal.SIGKILL)
         child.process.wait()
         child.log.close()
     return killed
+
+
+# What a machine can start at once: the most processes measured to start on 2 cores is 51 (a
+# 50-robot team with a process per robot, in 161-190 s; docs/benchmarks.md), and each takes
+# ~100 MB of memory.
+PROCESSES_PER_CORE = 32
+PROCESS_MEMORY = 100 * 2 ** 20  # [bytes] resident memory of a Python process with rclpy
+
+
+def _available_memory() -> int | None:
+    """The available memory (MemAvailable, /proc/meminfo) [bytes]; None where unknown."""
+    try:
+        lines = Path('/proc/meminfo').read_text().splitlines()
+    except OSError:
+        return None
+    return next((int(line.split()[1]) * 1024 for line in lines
+                 if line.startswith('MemAvailable:')), None)
+
+
+def process_limit() -> tuple[int, str]:
+    """How many node processes this machine can start for a run, and what sets that limit."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else os.cpu_count()
+    limit = PROCESSES_PER_CORE * (cores or 1)
+    reason = f'{cores} cores start at most {limit} ({PROCESSES_PER_CORE} per core)'
+    memory = _available_memory()
+    if memory is not None and memory // PROCESS_MEMORY < limit:
+        limit = memory // PROCESS_MEMORY
+        reason = (f'{memory / 2 ** 30:.1f} GiB of available memory hold at most {limit} '
+                  f'(~{PROCESS_MEMORY // 2 ** 20} MB each)')
+    return limit, reason
 
 
 def _proc_files(pids: Sequence[int], name: str) -> Iterator[str]:
@@ -220,17 +265,49 @@ _PORTS_PER_DOMAIN = 250  # RTPS port formula: 7400 + 250 * domain + offset
 _PORT_BASE = 7400
 
 
-def _mapped_files() -> set[str]:
-    """Every file some live process has mapped (from /proc/*/maps)."""
-    mapped: set[str] = set()
-    for maps in Path('/proc').glob('[0-9]*/maps'):
+def _held_shared_memory(pid: int) -> set[str]:
+    """The /dev/shm files that a process holds open (its file descriptors)."""
+    prefix = f'{SHM_DIR}/'
+    held = set()
+    for fd in Path(f'/proc/{pid}/fd').iterdir():
         try:
-            text = maps.read_text()
-        except OSError:
+            link = os.readlink(fd)
+        except OSError:  # closed meanwhile (this listing's own descriptor, in this process)
             continue
-        mapped.update(line.split(None, 5)[5] for line in text.splitlines()
-                      if '/dev/shm/' in line and len(line.split(None, 5)) == 6)
-    return mapped
+        if link.startswith(prefix):
+            held.add(link.removeprefix(prefix))
+    return held
+
+
+def _used_shared_memory(pid: int) -> set[str]:
+    """The /dev/shm files that a process maps or holds open (OSError once it is gone)."""
+    prefix = f'{SHM_DIR}/'
+    maps = Path(f'/proc/{pid}/maps').read_text()
+    return _held_shared_memory(pid) | {
+        line.split(None, 5)[5].removeprefix(prefix) for line in maps.splitlines()
+        if prefix in line and len(line.split(None, 5)) == 6}
+
+
+def _segments_in_use() -> set[str]:
+    """The Fast DDS segments that some live process uses.
+
+    This process's own mappings of other participants' data segments do not count: Fast DDS
+    keeps them after its context is shut down, until the process exits.
+    """
+    used: set[str | None] = set()
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            names = _used_shared_memory(int(entry.name))
+        except OSError:  # gone, or not ours to read
+            continue
+        segments = {_segment(name) for name in names}
+        if int(entry.name) == os.getpid():
+            segments = {segment for segment in segments
+                        if segment is not None and segment.startswith('fastrtps_port')}
+        used |= segments
+    return {segment for segment in used if segment is not None}
 
 
 def _in_domain(name: str, domain_id: int) -> bool:
@@ -242,28 +319,59 @@ def _in_domain(name: str, domain_id: int) -> bool:
     return digits.isdigit() and low <= int(digits) < low + _PORTS_PER_DOMAIN
 
 
-def remove_stale_shared_memory(domain_id: int, since: float) -> list[str]:
+def _segment(name: str) -> str | None:
+    """The Fast DDS segment a /dev/shm file belongs to (itself, its _el lock, its sem mutex)."""
+    base = name.removeprefix('sem.').removesuffix('_mutex').removesuffix('_el')
+    return base if base.startswith('fastrtps_') else None
+
+
+class SharedMemoryLedger:
+    """The Fast DDS shared-memory segments of a run's processes, noted while they live.
+
+    A process stopped by SIGKILL cannot unlink its segments, and the port segments of the
+    shared-memory transport (fastrtps_port7000, 7001, ...) follow no domain. Fast DDS holds the
+    _el lock file of each segment a process owns (its participant's, its listening ports') open:
+    the run notes those, to remove at its end the ones that no live process uses any more.
+    """
+
+    def __init__(self) -> None:
+        self.segments: set[str] = set()
+
+    def note(self, pids: Sequence[int]) -> None:
+        """Note the segments that these processes own now."""
+        for pid in pids:
+            try:
+                held = _held_shared_memory(pid)
+            except OSError:  # gone
+                continue
+            self.segments.update(segment for name in held if name.endswith('_el')
+                                 and (segment := _segment(name)) is not None)
+
+
+def remove_stale_shared_memory(domain_id: int, since: float,
+                               ledger: SharedMemoryLedger | None = None) -> list[str]:
     """Remove the Fast DDS shared-memory files a run's killed processes left behind.
 
-    A process stopped by SIGKILL cannot unlink its segments. Removed: fastrtps_* files (and
-    their _el lock and sem.*_mutex companions) modified since `since` (epoch seconds), that no
-    live process maps, and, for port segments, whose port belongs to `domain_id`.
+    A segment is a fastrtps_* file with its _el lock and sem.*_mutex companions; one is removed
+    when no live process uses any of its files (see _segments_in_use), and the run's `ledger`
+    noted it, or it was modified since `since` (epoch seconds) and, for a port segment, its port
+    belongs to `domain_id` (7400 + 250 domain + offset).
     """
     if not SHM_DIR.is_dir():
         return []
-    mapped = _mapped_files()
+    in_use = _segments_in_use()
+    noted = ledger.segments if ledger is not None else set()
     removed = []
-    for path in SHM_DIR.glob('fastrtps_*'):
-        base = path.name.removesuffix('_el')
-        segment = SHM_DIR / base
+    for path in SHM_DIR.glob('*fastrtps_*'):
+        segment = _segment(path.name)
         try:
-            stale = (path.stat().st_mtime >= since and str(segment) not in mapped
-                     and _in_domain(base, domain_id))
+            stale = segment is not None and segment not in in_use and (
+                segment in noted
+                or (path.stat().st_mtime >= since and _in_domain(segment, domain_id)))
         except OSError:
             continue
         if stale:
-            for leftover in (path, SHM_DIR / f'sem.{base}_mutex'):
-                leftover.unlink(missing_ok=True)
+            path.unlink(missing_ok=True)
             removed.append(path.name)
     return removed
 

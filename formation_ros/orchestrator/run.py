@@ -36,15 +36,16 @@ from formation_ros.orchestrator.graph import (clock_readers, graph_nodes, node_a
 from formation_ros.orchestrator.graph import write_params_file
 from formation_ros.orchestrator.host import host_command, HostedNode, write_host_file
 from formation_ros.orchestrator.processes import (Child, cpu_seconds, executable_command,
-                                                  isolated_environment,
+                                                  isolated_environment, process_limit,
                                                   remove_stale_shared_memory, resident_bytes,
-                                                  start_child, stop_children)
+                                                  SharedMemoryLedger, start_child, stop_children)
 from formation_ros.orchestrator.scenario import Scenario
 
 LAYOUTS = ('node', 'robot', 'composed')
 SCENARIO_FILE = 'scenario.yaml'  # the scenario of a run, kept in its bag directory
 _CHECK_PERIOD = 0.05  # [s] wall time between checks of timeouts and children
 _PROGRESS_PERIOD = 0.5  # [s] on a terminal; 10x that otherwise
+_SHM_NOTE_PERIOD = 1.0  # [s] during the start-up, between notes of the processes' shared memory
 
 
 class RunInterrupted(RuntimeError):
@@ -67,6 +68,7 @@ class RunOptions:
     network_discovery: bool = False
     timeouts: Timeouts = Timeouts()
     progress: bool = True
+    ignore_process_limit: bool = False  # start more processes than processes.process_limit()
 
 
 @dataclass
@@ -168,6 +170,11 @@ class _StopFlag:
     def handle(self, signum: int, _frame: object) -> None:
         self.signum = signum
 
+    def check(self) -> None:
+        """Raise RunInterrupted once a signal came."""
+        if self.signum is not None:
+            raise RunInterrupted(f'stopped by {signal.Signals(self.signum).name}')
+
     def restore(self) -> None:
         for sig, handler in self.previous.items():
             signal.signal(sig, handler)
@@ -191,6 +198,8 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     (run_dir / 'params').mkdir(parents=True, exist_ok=True)
     (run_dir / 'logs').mkdir(exist_ok=True)
     nodes = graph_nodes(scenario, run_dir / 'params', bag)
+    if not options.ignore_process_limit:
+        _check_process_count(options.layout, nodes)
     hosted = [HostedNode(node.fqn, node.executable,
                          node_arguments(node, write_params_file(node, run_dir / 'params')))
               for node in nodes]
@@ -201,6 +210,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     collector = ScenarioMetrics(scenario)
     stop = _StopFlag()
     children: list[Child] = []
+    ledger = SharedMemoryLedger()
     own_nodes: list[Node] = []  # this process's: the driver, then the nodes composed here
     context = rclpy.context.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
@@ -215,17 +225,19 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                         options.timeouts, recorder=bag is not None, context=context)
         own_nodes.append(driver)
         here = [_in_this_process(options.layout, node) for node in nodes]
-        own_nodes += _compose([item for item, local in zip(hosted, here) if local], context)
+        _compose([item for item, local in zip(hosted, here) if local], context, own_nodes,
+                 stop.check)
         process.connect()
         for node in own_nodes:
             executor.add_node(node)
         outside = [pair for pair, local in zip(zip(nodes, hosted), here) if not local]
-        children = [start_child(name, command, env, run_dir / 'logs') for name, command
-                    in _process_commands(options.layout, outside, run_dir)]
+        for name, command in _process_commands(options.layout, outside, run_dir):
+            stop.check()  # a signal stops the spawning at once; the finally stops the started
+            children.append(start_child(name, command, env, run_dir / 'logs'))
         pids = [os.getpid()] + [child.process.pid for child in children]
         wall_time, cpu_time = _loop(driver, lambda: process.spin_once(executor, _CHECK_PERIOD),
                                     children, stop, options.progress, scenario,
-                                    lambda: cpu_seconds(pids),
+                                    lambda: cpu_seconds(pids), lambda: ledger.note(pids),
                                     lambda: _keep_scenario(bag, scenario))
         ended = time.monotonic()
         rss = resident_bytes(pids)
@@ -233,13 +245,15 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         message = _with_logs(str(failure), failure.nodes, children)
         raise RunFailure(message, failure.nodes) from None
     finally:
+        ledger.note([os.getpid()] + [child.process.pid for child in children])
         try:
             _close_this_process(own_nodes, executor, context)
         finally:
-            stopped = stop_children(children)
+            stopped = stop_children(children, before_kill=lambda alive: ledger.note(
+                [child.process.pid for child in alive]))
         all_stopped = time.monotonic()
         stop.restore()
-        remove_stale_shared_memory(int(env['ROS_DOMAIN_ID']), started)
+        remove_stale_shared_memory(int(env['ROS_DOMAIN_ID']), started, ledger)
         _keep_scenario(bag, scenario)
         _recover_unclosed_bag(bag, own_nodes[0].sim_time if own_nodes else 0.0)
     if stopped:
@@ -294,17 +308,35 @@ def _close_this_process(nodes: list[Node], executor: Executor,
     rclpy.try_shutdown(context=context)
 
 
-def _compose(hosted: list[HostedNode], context: rclpy.context.Context) -> list[Node]:
-    """Create every node in this process; on a constructor failure destroy those made."""
-    made: list[Node] = []
-    try:
-        for node in hosted:
+def _compose(hosted: list[HostedNode], context: rclpy.context.Context, made: list[Node],
+             check: Callable[[], None]) -> None:
+    """Create every node in this process into `made`, calling check() before each.
+
+    A constructor's failure is a RunFailure naming the node; whoever made `made` destroys them.
+    """
+    for node in hosted:
+        check()
+        try:
             made.append(node.factory(context)())
-    except Exception as error:
-        for done in made:
-            done.destroy_node()
-        raise RunFailure(f'{node.name}: {error}') from error
-    return made
+        except Exception as error:
+            raise RunFailure(f'{node.name}: {error}') from error
+
+
+def process_count(layout: str, nodes: list[NodeSpec]) -> int:
+    """How many processes a run starts besides this one."""
+    outside = [node for node in nodes if not _in_this_process(layout, node)]
+    return len(outside) if layout == 'node' else len({node.namespace for node in outside})
+
+
+def _check_process_count(layout: str, nodes: list[NodeSpec]) -> None:
+    """Refuse a run that would start more processes than this machine can (RunSetupError)."""
+    count = process_count(layout, nodes)
+    limit, reason = process_limit()
+    if count > limit:
+        raise RunSetupError(
+            f'{count} processes (--layout {layout}) are more than this machine can start: '
+            f'{reason}; choose a layout with fewer processes (robot, composed), a smaller '
+            'team, or --ignore-process-limit to start them anyway')
 
 
 def _in_this_process(layout: str, node: NodeSpec) -> bool:
@@ -333,17 +365,17 @@ def _process_commands(layout: str, nodes: list[tuple[NodeSpec, HostedNode]],
 
 def _loop(driver: Driver, spin_once: Callable[[], None], children: list[Child],
           stop: _StopFlag, progress: bool, scenario: Scenario, cpu: Callable[[], float],
+          note_shared_memory: Callable[[], None],
           check: Callable[[], None]) -> tuple[float, float]:
     """Spin until the run is done; returns the wall and `cpu` time from the clock's start.
 
     `check` is called with each check of the children.
     """
-    last_check = last_progress = 0.0
+    last_check = last_progress = last_note = 0.0
     cpu_start: float | None = None
     period = _PROGRESS_PERIOD if sys.stderr.isatty() else 10 * _PROGRESS_PERIOD
     while not driver.done:
-        if stop.signum is not None:
-            raise RunInterrupted(f'stopped by {signal.Signals(stop.signum).name}')
+        stop.check()
         spin_once()
         now = time.monotonic()
         if now - last_check < _CHECK_PERIOD:
@@ -352,8 +384,12 @@ def _loop(driver: Driver, spin_once: Callable[[], None], children: list[Child],
         driver.poll()
         if cpu_start is None and driver.started is not None:
             cpu_start = cpu()
+            note_shared_memory()  # every node is ready: each process has made its segments
         _check_children(children)
         check()
+        if driver.started is None and now - last_note >= _SHM_NOTE_PERIOD:
+            last_note = now
+            note_shared_memory()
         if progress and now - last_progress >= period:
             last_progress = now
             _show_progress(driver, scenario)
