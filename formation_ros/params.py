@@ -1,5 +1,6 @@
 """Parameter declaration shared by the nodes: every parameter has a default and a descriptor.
 
+Every number's range comes from ranges.PARAMETERS, the table the scenario loader checks too.
 Values outside a descriptor's range are refused by rclpy itself at declaration, with a message
 that names the parameter; cross-parameter rules are checked by the core dataclasses and re-raised
 here as ParameterError naming the parameter.
@@ -17,6 +18,7 @@ from formation_ros.core.follower import FollowerGains
 from formation_ros.core.leader import LeaderGains
 from formation_ros.core.model import RobotModel
 from formation_ros.core.nn import NNParams
+from formation_ros.ranges import PARAMETERS
 
 T = TypeVar('T')
 
@@ -28,21 +30,22 @@ class ParameterError(ValueError):
     """A parameter value (or combination) that a node refuses at start-up."""
 
 
-def declare_float(node: Node, name: str, default: float, description: str,
-                  low: float = -1e9, high: float = 1e9) -> float:
-    """Declare a read-only double in [low, high]."""
+def declare_float(node: Node, name: str, default: float, description: str) -> float:
+    """Declare a read-only double in its range of ranges.PARAMETERS."""
+    low, high = PARAMETERS[name]
     descriptor = ParameterDescriptor(
         description=description, read_only=True,
-        floating_point_range=[FloatingPointRange(from_value=low, to_value=high, step=0.0)])
+        floating_point_range=[FloatingPointRange(from_value=float(low), to_value=float(high),
+                                                 step=0.0)])
     return node.declare_parameter(name, float(default), descriptor).value
 
 
-def declare_int(node: Node, name: str, default: int, description: str, low: int,
-                high: int) -> int:
-    """Declare a read-only integer in [low, high]."""
+def declare_int(node: Node, name: str, default: int, description: str) -> int:
+    """Declare a read-only integer in its range of ranges.PARAMETERS."""
+    low, high = PARAMETERS[name]
     descriptor = ParameterDescriptor(
         description=description, read_only=True,
-        integer_range=[IntegerRange(from_value=low, to_value=high, step=1)])
+        integer_range=[IntegerRange(from_value=int(low), to_value=int(high), step=1)])
     return node.declare_parameter(name, default, descriptor).value
 
 
@@ -97,25 +100,24 @@ def build(prefix: str, factory: Callable[..., T], **values: object) -> T:
 def declare_model(node: Node, prefix: str = '',
                   defaults: RobotModel = RobotModel()) -> RobotModel:
     """Declare the robot model parameters (paper defaults, Paper 1 §V) under `prefix`."""
-    def number(name: str, description: str, low: float, high: float) -> float:
-        return declare_float(node, prefix + name, getattr(defaults, name), description, low, high)
+    def number(name: str, description: str) -> float:
+        return declare_float(node, prefix + name, getattr(defaults, name), description)
 
     return build(
         prefix, RobotModel,
-        mass=number('mass', 'Robot mass m [kg].', 1e-3, 1e4),
+        mass=number('mass', 'Robot mass m [kg].'),
         inertia=number('inertia', "Yaw inertia I about the front point (the thesis' I) "
-                       '[kg m^2]; must exceed mass * front_offset^2.', 1e-6, 1e4),
-        wheel_radius=number('wheel_radius', 'Wheel radius r [m].', 1e-3, 10.0),
-        half_track=number('half_track', 'Half the axle track R [m].', 1e-3, 10.0),
+                       '[kg m^2]; must exceed mass * front_offset^2.'),
+        wheel_radius=number('wheel_radius', 'Wheel radius r [m].'),
+        half_track=number('half_track', 'Half the axle track R [m].'),
         front_offset=number('front_offset', 'Distance d from the rear axle (base_link) to the '
-                            'controlled front point [m].', 1e-3, 10.0),
+                            'controlled front point [m].'),
         friction=tuple(declare_floats(
             node, prefix + 'friction', defaults.friction,
             'Friction mu1..mu4: F = [mu1 sgn(v) + mu2 v, mu3 sgn(w) + mu4 w] [N, N s/m, N m, '
             'N m s/rad].', (4,))),
-        sign_band=number('sign_band', 'Width of the smoothed sgn() in friction [m/s, rad/s].',
-                         0.0, 1.0),
-        max_wheel_torque=number('max_wheel_torque', 'Wheel torque limit [N m].', 1e-6, 1e6))
+        sign_band=number('sign_band', 'Width of the smoothed sgn() in friction [m/s, rad/s].'),
+        max_wheel_torque=number('max_wheel_torque', 'Wheel torque limit [N m].'))
 
 
 def declare_leader_gains(node: Node) -> LeaderGains:
@@ -123,7 +125,7 @@ def declare_leader_gains(node: Node) -> LeaderGains:
     defaults = LeaderGains()
     return build('', LeaderGains, **{
         name: declare_float(node, name, getattr(defaults, name), f'Leader gain k_i{name[1]} '
-                            '(Paper 1 eq 51-52, Table I).', 1e-9, 1e6)
+                            '(Paper 1 eq 51-52, Table I).')
         for name in ('k1', 'k2', 'k3', 'k4')})
 
 
@@ -132,7 +134,7 @@ def declare_follower_gains(node: Node) -> FollowerGains:
     defaults = FollowerGains()
     return build('', FollowerGains, **{
         name: declare_float(node, name, getattr(defaults, name), f'Follower gain {name} '
-                            '(Paper 1 eq 26-28, 43, Table I).', 1e-9, 1e6)
+                            '(Paper 1 eq 26-28, 43, Table I).')
         for name in ('k1', 'k2', 'k3', 'k4', 'kv')})
 
 
@@ -142,22 +144,19 @@ def declare_nn(node: Node) -> NNParams:
 
     def scale(name: str, what: str) -> float:
         return declare_float(node, f'nn.{name}', getattr(d, name),
-                             f'Input scale of {what} (each input is divided by it).', 1e-9, 1e9)
+                             f'Input scale of {what} (each input is divided by it).')
 
     bound = declare_float(node, 'nn.weight_bound', 0.0, 'Bound on the Frobenius norm of the '
-                          'output weights that is monitored and reported; 0: sqrt(L) / kappa.',
-                          0.0, 1e9)
+                          'output weights that is monitored and reported; 0: sqrt(L) / kappa.')
     return build('', NNParams, hidden=declare_int(
-        node, 'nn.hidden', d.hidden, 'Hidden neurons L.', 1, 10000), seed=declare_int(
-        node, 'nn.seed', d.seed, 'Seed of the fixed random first layer V.', 0, 2 ** 31 - 1),
-        gain=declare_float(node, 'nn.gain', d.gain, 'Tuning gain f, F = f I (P2 eq 36).',
-                           1e-9, 1e9),
-        kappa=declare_float(node, 'nn.kappa', d.kappa, 'e-modification kappa (P2 eq 36).',
-                            1e-9, 1e9),
+        node, 'nn.hidden', d.hidden, 'Hidden neurons L.'), seed=declare_int(
+        node, 'nn.seed', d.seed, 'Seed of the fixed random first layer V.'),
+        gain=declare_float(node, 'nn.gain', d.gain, 'Tuning gain f, F = f I (P2 eq 36).'),
+        kappa=declare_float(node, 'nn.kappa', d.kappa, 'e-modification kappa (P2 eq 36).'),
         first_layer=declare_string(node, 'nn.first_layer', d.first_layer,
                                    'Distribution of the entries of V.', ('uniform', 'normal')),
         first_layer_scale=declare_float(node, 'nn.first_layer_scale', d.first_layer_scale,
-                                        'Scale of the entries of V.', 1e-9, 1e9),
+                                        'Scale of the entries of V.'),
         bias=declare_bool(node, 'nn.bias', d.bias, 'Append a constant input (bias row in V).'),
         speed_scale=scale('speed_scale', 'speeds [m/s]'),
         rate_scale=scale('rate_scale', 'yaw rates [rad/s]'),
@@ -189,7 +188,7 @@ def declare_avoidance(node: Node) -> AvoidanceParams | None:
                          "none (no scan is read), bounded (this package's law) or paper (eqs "
                          '66-75).', (*AVOIDANCE_LAWS, 'none'))
     values = {f.name: declare_float(node, f'avoidance.{f.name}', getattr(d, f.name),
-                                    AVOIDANCE_DESCRIPTIONS[f.name], 0.0, 1e6)
+                                    AVOIDANCE_DESCRIPTIONS[f.name])
               for f in fields(AvoidanceParams) if f.name != 'law'}
     return None if law == 'none' else build('avoidance.', AvoidanceParams, law=law, **values)
 

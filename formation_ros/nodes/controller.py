@@ -42,11 +42,10 @@ class ControllerNode(Node):
                                    CONTROL_MODES)
         self.model = declare_model(self)
         self.dt = declare_float(self, 'dt', 0.01, 'Control period [s]: the nn mode integrates its '
-                                'weight tuning over it.', 1e-4, 1.0)
+                                'weight tuning over it.')
         self.nn = declare_nn(self)
         self.odom_timeout = declare_float(self, 'odom_timeout', 0.5,
-                                          'realtime: brake once odometry is older than this [s].',
-                                          1e-3, 1e3)
+                                          'realtime: brake once odometry is older than this [s].')
         self.torque_encoder = JointStateEncoder(self.joints.names)
         self.target_encoder = PoseStampedEncoder(self.frames.world)
         self.torque_pub = intra.create_publisher(self, JointState, 'wheel_torques', STATE_QOS)

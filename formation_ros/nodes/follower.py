@@ -50,9 +50,9 @@ class FollowerNode(ControllerNode):
             self.get_namespace())
         slot = build('', Slot, separation=declare_float(
             self, 'separation', 2.0, "Desired separation L_ijd from the leader's rear axle to "
-            "this robot's front point [m].", 1e-3, 1e4), bearing=declare_float(
+            "this robot's front point [m]."), bearing=declare_float(
             self, 'bearing', DEFAULT_BEARING, 'Desired bearing psi_ijd [rad] (eq 19): pi is '
-            'directly behind, +2.094 (120 deg) rear left, -2.094 rear right.', -3.15, 3.15))
+            'directly behind, +2.094 (120 deg) rear left, -2.094 rear right.'))
         gains = declare_follower_gains(self)
         leader_model = declare_model(self, 'leader_model.', self.model)
         avoidance = declare_avoidance(self)
@@ -61,7 +61,7 @@ class FollowerNode(ControllerNode):
                                              Avoidance(avoidance) if avoidance else None)
         self.leader_timeout = declare_float(
             self, 'leader_timeout', 0.5, "realtime: brake once the leader's data is older than "
-            'this [s].', 1e-3, 1e3)
+            'this [s].')
         # lockstep: stamp -> [odom, leader state, leader torque(, scan)]
         self.pending: dict[int, list] = {}
         self.inputs = 4 if avoidance else 3

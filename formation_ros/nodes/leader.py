@@ -47,7 +47,7 @@ class LeaderNode(ControllerNode):
     def declare_reference(self) -> dict:
         """reference.* parameters: keyword arguments of core.trajectory.reference_trajectory."""
         def number(name: str, default: float, description: str) -> float:
-            return declare_float(self, f'reference.{name}', default, description, -1e6, 1e6)
+            return declare_float(self, f'reference.{name}', default, description)
 
         points = declare_floats(self, 'reference.waypoints', (),
                                 'waypoints: flat list x0, y0, x1, y1, ... [m].')

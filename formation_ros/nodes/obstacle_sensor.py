@@ -36,16 +36,13 @@ def declare_sensor(node: Node, prefix: str = '') -> ScanSensor:
     d = ScanSensor()
     return build(prefix, ScanSensor, fov=declare_float(
         node, f'{prefix}fov', d.fov, 'Field of view [rad], centred on the heading; 2 pi: all '
-        'around.', 1e-6, 2.0 * math.pi), beams=declare_int(
-        node, f'{prefix}beams', d.beams, 'Number of beams.', 1, 100000), range_min=declare_float(
-        node, f'{prefix}range_min', d.range_min, 'Minimum range [m].', 0.0, 1e6),
-        range_max=declare_float(node, f'{prefix}range_max', d.range_max, 'Maximum range [m].',
-                                1e-6, 1e6),
+        'around.'), beams=declare_int(
+        node, f'{prefix}beams', d.beams, 'Number of beams.'), range_min=declare_float(
+        node, f'{prefix}range_min', d.range_min, 'Minimum range [m].'),
+        range_max=declare_float(node, f'{prefix}range_max', d.range_max, 'Maximum range [m].'),
         noise_std=declare_float(node, f'{prefix}noise_std', d.noise_std,
-                                'Standard deviation of Gaussian range noise [m] (seeded).',
-                                0.0, 1e3),
-        seed=declare_int(node, f'{prefix}seed', d.seed, 'Seed of the range noise.', 0,
-                         2 ** 31 - 1))
+                                'Standard deviation of Gaussian range noise [m] (seeded).'),
+        seed=declare_int(node, f'{prefix}seed', d.seed, 'Seed of the range noise.'))
 
 
 class ObstacleSensorNode(Node):
@@ -56,8 +53,7 @@ class ObstacleSensorNode(Node):
         self.lockstep, self.frames, _ = declare_common(self)
         self.sensor = declare_sensor(self)
         self.front_offset = declare_float(self, 'front_offset', 0.45, 'Distance d from base_link '
-                                          'to the front point, where the lidar sits [m].',
-                                          0.0, 10.0)
+                                          'to the front point, where the lidar sits [m].')
         self.robot = robot_name(self)
         self.others = self.declare_seen_robots()
         self.msg = LaserScan()
@@ -83,7 +79,7 @@ class ObstacleSensorNode(Node):
         offsets = declare_floats(self, 'front_offsets', (), 'see_robots: front offset d [m] of '
                                  'each robot of `robots`.')
         radius = declare_float(self, 'body_radius', RobotBody.radius, 'see_robots: body radius '
-                               'around base_link -> front point [m].', 1e-3, 10.0)
+                               'around base_link -> front point [m].')
         if not see:
             return {}
         if len(offsets) != len(robots):

@@ -62,7 +62,7 @@ class ObstacleWorldNode(Node):
         self.front_offsets = dict(zip(self.robots, offsets))
         self.sensor = declare_sensor(self, 'sensor.')
         self.dt_ns = period_ns(declare_float(self, 'dt', 0.01, 'Period of the obstacle '
-                                             'updates [s] (the control period).', 1e-4, 1.0))
+                                             'updates [s] (the control period).'))
         self.encoder = ObstaclesEncoder(self.frames.world)
         self.sent = b''  # lockstep: the message of the last instant published
         self.pub = intra.create_publisher(self, MarkerArray, OBSTACLES_TOPIC, STATE_QOS)

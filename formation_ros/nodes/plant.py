@@ -41,26 +41,25 @@ class PlantNode(Node):
     def __init__(self, **node_options: object) -> None:
         super().__init__('plant', **node_options)
         self.lockstep, self.frames, self.joints = declare_common(self)
-        dt = declare_float(self, 'dt', 0.01, 'Control period = integration period [s].',
-                           1e-4, 1.0)
+        dt = declare_float(self, 'dt', 0.01, 'Control period = integration period [s].')
         self.dt_ns = period_ns(dt)
         model = declare_model(self)
         disturbance = build('disturbance_', Disturbance, amplitude=tuple(declare_floats(
             self, 'disturbance_amplitude', (0.0, 0.0),
             'Amplitudes of the disturbance [a_v sin(2 pi f t), a_w cos(2 pi f t)] [N, N m].',
             (2,))), frequency=declare_float(self, 'disturbance_frequency', 0.5,
-                                            'Disturbance frequency f [Hz].', 0.0, 1e3))
+                                            'Disturbance frequency f [Hz].'))
         self.plant = build('', Plant, model=model, disturbance=disturbance, substeps=declare_int(
-            self, 'physics_substeps', 10, 'RK4 substeps per control period.', 1, 10000))
+            self, 'physics_substeps', 10, 'RK4 substeps per control period.'))
         x, y, yaw = declare_floats(self, 'initial_pose', (0.0, 0.0, 0.0),
                                    'Initial base_link pose [x m, y m, yaw rad].', (3,))
         self.command_timeout = declare_float(
             self, 'command_timeout', 0.5, 'realtime: apply zero torque once the latest '
-            'wheel_torques is older than this [s].', 1e-3, 1e3)
+            'wheel_torques is older than this [s].')
         self.sampling_phase = declare_float(
             self, 'sampling_phase', 0.0, 'realtime: tick at the wall-clock times '
             '(k + sampling_phase) dt, k integer: the plants of one computer sample out of phase '
-            'when given different phases [fraction of dt].', 0.0, 1.0)
+            'when given different phases [fraction of dt].')
         if not all(map(math.isfinite, (x, y, yaw))):
             raise ParameterError(f'initial_pose: must be finite, got {[x, y, yaw]}')
         self.state = PlantState(RobotState(x, y, yaw))

@@ -172,6 +172,35 @@ def default_run_dir(scenario: Scenario) -> Path:
     return Path('runs') / f'{stamp}_{scenario.name}'
 
 
+def check_run_dir(run_dir: Path) -> None:
+    """Refuse a run directory that is a file or not empty.
+
+    A run directory is new or an empty directory: one holding anything (an earlier run's
+    summary, params, logs or bag) is never reused.
+    """
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunSetupError(f'{run_dir}: exists and is not a directory (--run-dir)')
+    try:
+        held = sorted(item.name for item in run_dir.iterdir()) if run_dir.is_dir() else []
+    except OSError as error:
+        raise RunSetupError(f'{run_dir}: cannot read the run directory: '
+                            f'{error.strerror or error}') from None
+    if held:
+        raise RunSetupError(f'{run_dir}: not empty ({", ".join(held[:5])}'
+                            f'{", ..." if len(held) > 5 else ""}); a run directory is never '
+                            'reused: give a new or empty --run-dir')
+
+
+def make_run_dir(run_dir: Path) -> None:
+    """Create the run directory (unless it exists, empty) and its params/ and logs/."""
+    try:
+        (run_dir / 'params').mkdir(parents=True)
+        (run_dir / 'logs').mkdir()
+    except OSError as error:
+        raise RunSetupError(f'{run_dir}: cannot create the run directory: '
+                            f'{error.strerror or error}') from None
+
+
 def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunResult:
     """Run the scenario's node graph to its end. Raises RunFailure or RunInterrupted."""
     if options.layout not in LAYOUTS:
@@ -179,10 +208,10 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     called = time.monotonic()
     run_dir = Path(options.run_dir or default_run_dir(scenario))
     bag = Path(options.bag or run_dir / 'bag') if options.record else None
+    check_run_dir(run_dir)
     if bag is not None and bag.exists():
         raise RunSetupError(f'{bag}: exists already; a bag is never overwritten')
-    (run_dir / 'params').mkdir(parents=True, exist_ok=True)
-    (run_dir / 'logs').mkdir(exist_ok=True)
+    make_run_dir(run_dir)
     nodes = graph_nodes(scenario, run_dir / 'params', bag)
     hosted = [HostedNode(node.fqn, node.executable,
                          node_arguments(node, write_params_file(node, run_dir / 'params')))

@@ -77,11 +77,13 @@ from formation_ros.core.leader import LeaderController, LeaderGains
 from formation_ros.core.model import Disturbance, Plant, PlantState, RobotModel
 from formation_ros.core.nn import NNParams
 from formation_ros.core.obstacles import (check_initial_poses, Circle, DETECTION, Motion, Obstacle,
-                                          Polygon, RobotBody, ScanSensor, Segment, Shape)
+                                          Polygon, RobotBody, ScanSensor, Segment,
+                                          segment_segment_distance, Shape)
 from formation_ros.core.team import Controller, TeamMember, TeamSimulation
 from formation_ros.core.timing import period_ns
 from formation_ros.core.trajectory import (reference_trajectory, REFERENCE_TYPES,
                                            ReferenceTrajectory)
+from formation_ros.ranges import PARAMETERS, Range
 
 T = TypeVar('T')
 Pose = tuple[float, float, float]  # x [m], y [m], yaw [rad]
@@ -112,6 +114,11 @@ _REFERENCE_PARAMS = {
     'waypoints': ('speed', 'points', 'turn_rate'),
 }
 _NAME = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
+# A robot name is a namespace and a part of file names (params/<name>_obstacle_sensor.yaml): this
+# keeps every name derived from it well inside ROS's (245 for a namespace) and the file system's
+# (255) limits.
+NAME_MAX = 64
+MAX_FILE_BYTES = 16 * 2 ** 20  # far more than any scenario; a larger file is not one
 _BARE_EXPONENT = re.compile(r'[-+]?\d+(\.\d*)?[eE][-+]?\d+')
 _CORE_PREFIXES = {'gains.': '', 'nn.': '', 'disturbance_': '',
                   'waypoints': 'points'}  # core name -> key
@@ -138,6 +145,11 @@ class _Range:
     high: float = math.inf
     open_low: bool = False
 
+    def meet(self, bounds: Range) -> '_Range':
+        """The numbers both this range and a node parameter's `bounds` accept."""
+        return _Range(max(self.low, bounds.low), min(self.high, bounds.high),
+                      self.open_low and self.low >= bounds.low)
+
     def check(self, value: float, path: str) -> float:
         """Return value, or fail when it is outside the range."""
         above = value > self.low if self.open_low else value >= self.low
@@ -146,14 +158,36 @@ class _Range:
         return value
 
     def __str__(self) -> str:
+        low, high = (str(x) if isinstance(x, int) else f'{x:g}' for x in (self.low, self.high))
         if math.isinf(self.high):
-            return f'{">" if self.open_low else ">="} {self.low:g}'
-        return f'in {"(" if self.open_low else "["}{self.low:g}, {self.high:g}]'
+            return f'{">" if self.open_low else ">="} {low}'
+        return f'in {"(" if self.open_low else "["}{low}, {high}]'
 
 
 _ANY = _Range()
 _POSITIVE = _Range(0.0, open_low=True)
 _NON_NEGATIVE = _Range(0.0)
+# Positions [m], velocities [m/s], friction and disturbance amplitudes: in this range nothing the
+# robots compute from them overflows (a pose of 1e308 m gives NaN states).
+_WORLD = _Range(-1e6, 1e6)
+_YAW_DEG = _Range(-360.0, 360.0)
+_DURATION = _Range(0.0, 1e6, open_low=True)  # [s] 11.6 days
+
+
+def _node(parameter: str, degrees: bool = False) -> Range:
+    """The range of a node parameter (ranges.PARAMETERS), in degrees for an angle in radians."""
+    bounds = PARAMETERS[parameter]
+    return Range(math.degrees(bounds.low), math.degrees(bounds.high)) if degrees else bounds
+
+
+def _within(parameter: str, bounds: _Range = _ANY, degrees: bool = False) -> _Range:
+    """`bounds` and the range of the node parameter a scenario key sets (none: `bounds`)."""
+    return bounds.meet(_node(parameter, degrees)) if parameter in PARAMETERS else bounds
+
+
+# The node parameters of a section's fields: <prefix><field> (ranges.PARAMETERS)
+_NODE_PREFIXES = {'model': '', 'plant_model': '', 'leader_gains': '', 'follower_gains': '',
+                  'disturbance': 'disturbance_', 'nn': 'nn.', 'avoidance': 'avoidance.'}
 _PARAM_RANGES = {'speed': _POSITIVE, 'yaw_rate': _ANY, 'turn_start': _NON_NEGATIVE,
                  'turn_angle_deg': _ANY, 'angular_acceleration': _POSITIVE,
                  'max_yaw_rate': _POSITIVE, 'turn_rate': _POSITIVE}
@@ -203,11 +237,12 @@ def _number(value: object, path: str, bounds: _Range = _ANY) -> float:
     return bounds.check(float(value), path)
 
 
-def _numbers(value: object, path: str, count: int) -> tuple[float, ...]:
+def _numbers(value: object, path: str, count: int,
+             bounds: _Range = _WORLD) -> tuple[float, ...]:
     items = _list(value, path)
     if len(items) != count:
         _fail(path, f'must be a list of {count} numbers, got {len(items)}')
-    return tuple(_number(item, f'{path}[{index}]') for index, item in enumerate(items))
+    return tuple(_number(item, f'{path}[{index}]', bounds) for index, item in enumerate(items))
 
 
 def _integer(value: object, path: str, bounds: _Range) -> int:
@@ -227,6 +262,8 @@ def _name(value: object, path: str) -> str:
     if not isinstance(value, str) or not _NAME.fullmatch(value):
         _fail(path, f'must be a name [A-Za-z][A-Za-z0-9_]* (a ROS name token), '
                     f'got {_describe(value)}')
+    if len(value) > NAME_MAX:
+        _fail(path, f'must be at most {NAME_MAX} characters, got {len(value)}')
     return value
 
 
@@ -266,8 +303,8 @@ class _Values:
         return _built(lambda: cls(**self.values), path, self.origins)
 
 
-def _typed(default: object, value: object, path: str) -> object:
-    """A field value typed like its default.
+def _typed(default: object, value: object, path: str, bounds: _Range = _ANY) -> object:
+    """A field value typed like its default, a number in `bounds`.
 
     A number (also for a None default), a list of as many numbers as a tuple default, an integer,
     a boolean or a string.
@@ -279,29 +316,34 @@ def _typed(default: object, value: object, path: str) -> object:
             _fail(path, f'must be true or false, got {_describe(value)}')
         return value
     if isinstance(default, int):
-        return _integer(value, path, _ANY)
+        return _integer(value, path, bounds)
     if isinstance(default, str):
         if not isinstance(value, str):
             _fail(path, f'must be a string, got {_describe(value)}')
         return value
-    return _number(value, path)
+    return _number(value, path, bounds)
 
 
-def _overrides(cls: type, value: object, path: str) -> _Values:
-    """A mapping of some of the fields of dataclass `cls`, typed like the fields' defaults."""
+def _overrides(cls: type, value: object, path: str, prefix: str) -> _Values:
+    """A mapping of some of the fields of dataclass `cls`, typed like the fields' defaults.
+
+    Each number in the range of node parameter <prefix><field> when there is one.
+    """
     data = _mapping(value, path)
     defaults = {item.name: item.default for item in fields(cls)}
     _known(data, path, tuple(defaults))
-    values = {key: _typed(defaults[key], item, _join(path, key)) for key, item in data.items()}
+    values = {key: _typed(defaults[key], item, _join(path, key), _within(prefix + key))
+              for key, item in data.items()}
     return _Values(values, dict.fromkeys(values, path))
 
 
-def _plant_overrides(cls: type, value: object, path: str) -> _Values:
+def _plant_overrides(cls: type, value: object, path: str, prefix: str) -> _Values:
     """plant_model: RobotModel fields, where friction may also be `random`."""
     data = _mapping(value, path)
     if data.get('friction') != RANDOM:
-        return _overrides(cls, data, path)
-    rest = _overrides(cls, {key: item for key, item in data.items() if key != 'friction'}, path)
+        return _overrides(cls, data, path, prefix)
+    rest = _overrides(cls, {key: item for key, item in data.items() if key != 'friction'}, path,
+                      prefix)
     return rest.over(_Values({'friction': RANDOM}, {'friction': path}))
 
 
@@ -336,15 +378,15 @@ def _shared(data: Mapping[str, object], path: str) -> _Shared:
     return _Shared({key: _choice(data[key], _join(path, key), options)
                     for key, options in _CHOICES.items() if key in data},
                    {key: (_plant_overrides if key == 'plant_model' else _overrides)(
-                       cls, data.get(key, {}), _join(path, key))
+                       cls, data.get(key, {}), _join(path, key), _NODE_PREFIXES[key])
                     for key, cls in _SECTIONS.items()})
 
 
 def _pose(value: object, path: str) -> Pose:
     data = _mapping(value, path)
     _known(data, path, ('x', 'y', 'yaw_deg'))
-    x, y, yaw_deg = (_number(data.get(key, 0.0), _join(path, key))
-                     for key in ('x', 'y', 'yaw_deg'))
+    x, y, yaw_deg = (_number(data.get(key, 0.0), _join(path, key), bounds)
+                     for key, bounds in (('x', _WORLD), ('y', _WORLD), ('yaw_deg', _YAW_DEG)))
     return (x, y, math.radians(yaw_deg))
 
 
@@ -371,7 +413,8 @@ def _reference_param(key: str, value: object, path: str) -> tuple[str, object]:
         pairs = (_numbers(item, f'{path}[{index}]', 2)
                  for index, item in enumerate(_list(value, path)))
         return 'waypoints', tuple(pairs)
-    number = _number(value, path, _PARAM_RANGES[key])
+    number = _number(value, path, _within(f'reference.{key.removesuffix("_deg")}',
+                                          _PARAM_RANGES[key], key.endswith('_deg')))
     if key.endswith('_deg'):
         return key.removesuffix('_deg'), math.radians(number)
     return key, number
@@ -401,7 +444,7 @@ _SHAPE_KEYS = {'circle': ('center', 'radius'), 'segment': ('a', 'b'), 'polygon':
 def _shape(data: Mapping[str, object], kind: str, path: str) -> Shape:
     if kind == 'circle':
         center = _numbers(data['center'], f'{path}.center', 2)
-        radius = _number(data['radius'], f'{path}.radius')
+        radius = _number(data['radius'], f'{path}.radius', _WORLD)
         return _built(lambda: Circle(center, radius), path)
     if kind == 'segment':
         a, b = (_numbers(data[key], f'{path}.{key}', 2) for key in ('a', 'b'))
@@ -475,8 +518,9 @@ def _leader_fields(data: Mapping[str, object], path: str, shared: _Shared) -> di
 
 def _follower_fields(data: Mapping[str, object], path: str,
                      shared: _Shared) -> dict[str, object]:
-    separation = _number(data['separation'], f'{path}.separation')
-    bearing = _number(data['bearing_deg'], f'{path}.bearing_deg', _Range(-180.0, 180.0))
+    separation = _number(data['separation'], f'{path}.separation', _within('separation'))
+    bearing = _number(data['bearing_deg'], f'{path}.bearing_deg',
+                      _within('bearing', _Range(-180.0, 180.0), degrees=True))
     return {'leader': _name(data['leader'], f'{path}.leader'),
             'slot': _built(lambda: Slot(separation, math.radians(bearing)), path),
             'leader_gains': None, 'follower_gains': shared.build('follower_gains', path),
@@ -693,20 +737,26 @@ def parse_scenario(data: object, source: str = '<scenario>') -> Scenario:
     name = top.get('name', Path(source).stem)
     if not isinstance(name, str) or not name:
         _fail('name', f'must be a non-empty string, got {_describe(name)}')
-    dt = _number(top['dt'], 'dt', _Range(0.0, 0.1, open_low=True))
+    if len(name) > NAME_MAX or '/' in name or not name.isprintable():
+        _fail('name', f'must be at most {NAME_MAX} printable characters but / (it names the run '
+                      f"directory; default: the file's stem), got {_describe(name)}")
+    dt = _number(top['dt'], 'dt', _within('dt', _Range(0.0, 0.1, open_low=True)))
     _built(lambda: period_ns(dt), '')
-    duration = _number(top['duration'], 'duration', _POSITIVE)
+    duration = _number(top['duration'], 'duration', _DURATION)
     if duration < dt:
         _fail('duration', f'must be >= dt = {dt:g}, got {duration:g}')
     transient = _number(top.get('transient', duration / 3.0), 'transient', _NON_NEGATIVE)
     if transient >= duration:
         _fail('transient', f'must be < duration = {duration:g}, got {transient:g}')
     clock = _choice(top.get('clock', 'lockstep'), 'clock', CLOCKS)
-    substeps = _integer(top.get('physics_substeps', 10), 'physics_substeps', _Range(1))
+    substeps = _integer(top.get('physics_substeps', 10), 'physics_substeps',
+                        _within('physics_substeps', _Range(1)))
     robots = _team(top)
     obstacles = parse_obstacles(top.get('obstacles', []))
-    body_radius = _number(top.get('body_radius', RobotBody.radius), 'body_radius', _POSITIVE)
+    body_radius = _number(top.get('body_radius', RobotBody.radius), 'body_radius',
+                          _within('body_radius', _POSITIVE))
     _check_start_clear(robots, obstacles, body_radius)
+    _check_bodies_apart(robots, body_radius)
     sensor = top.get('sensor', {})
     return Scenario(name, dt, duration, clock, substeps, transient, robots, source,
                     deepcopy(top), obstacles, _sensor(sensor), body_radius,
@@ -727,10 +777,13 @@ def _sensor(value: object) -> ScanSensor:
     data = _mapping(value, 'sensor')
     _known(data, 'sensor', _SENSOR_KEYS)
     d = ScanSensor()
-    fov = math.radians(_number(data.get('fov_deg', math.degrees(d.fov)), 'sensor.fov_deg'))
-    numbers = {key: _number(data.get(key, getattr(d, key)), f'sensor.{key}')
+    fov = math.radians(_number(data.get('fov_deg', math.degrees(d.fov)), 'sensor.fov_deg',
+                               _within('sensor.fov', degrees=True)))
+    numbers = {key: _number(data.get(key, getattr(d, key)), f'sensor.{key}',
+                            _within(f'sensor.{key}'))
                for key in ('range_min', 'range_max', 'noise_std')}
-    integers = {key: _integer(data.get(key, getattr(d, key)), f'sensor.{key}', _Range(0))
+    integers = {key: _integer(data.get(key, getattr(d, key)), f'sensor.{key}',
+                              _within(f'sensor.{key}', _Range(0)))
                 for key in ('beams', 'seed')}
     return _built(lambda: ScanSensor(fov=fov, **numbers, **integers), 'sensor')
 
@@ -746,15 +799,76 @@ def _check_start_clear(robots: Sequence[RobotSpec], obstacles: Sequence[Obstacle
             _fail(f'robots[{index}].pose', str(error))
 
 
+def _check_bodies_apart(robots: Sequence[RobotSpec], radius: float) -> None:
+    """No two robots may start with their bodies (obstacles.RobotBody capsules) touching."""
+    cores = [RobotBody(robot.model.front_offset, radius).core(robot.pose) for robot in robots]
+    spans = [(min(a[0], b[0]), max(a[0], b[0])) for a, b in cores]  # x extent of each core
+    order = sorted(range(len(robots)), key=lambda k: spans[k])
+    for position, j in enumerate(order):  # only pairs whose x extents overlap can touch
+        for i in order[position + 1:]:
+            if spans[i][0] - spans[j][1] > 2.0 * radius:
+                break
+            gap = segment_segment_distance(*cores[i], *cores[j]) - 2.0 * radius
+            if gap <= 0.0:
+                first, second = sorted((i, j))
+                _fail(f'robots[{second}].pose', f'{robots[second].name} starts touching '
+                      f'{robots[first].name} (robots[{first}]): body gap {gap:.3f} m, body '
+                      f'radius {radius:g} m')
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml.SafeLoader refusing a key given twice in a mapping (SafeLoader keeps the last)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: dict[object, yaml.Node] = {}
+        for key_node, _ in node.value if isinstance(node, yaml.MappingNode) else ():
+            if key_node.tag == 'tag:yaml.org,2002:merge':
+                continue  # `<<: *anchor` keys are overridden by the mapping's own: YAML's rule
+            key = self.construct_object(key_node, deep=True)
+            try:
+                first = seen.setdefault(key, key_node)
+            except TypeError:
+                continue  # an unhashable key, which SafeLoader refuses
+            if first is not key_node:
+                raise _DuplicateKey(f'line {key_node.start_mark.line + 1}: {key}: key given '
+                                    f'twice (first on line {first.start_mark.line + 1})')
+        return super().construct_mapping(node, deep)
+
+
+class _DuplicateKey(yaml.YAMLError):
+    """A mapping with a key given twice."""
+
+
+def _scenario_text(path: Path) -> str:
+    """The text of a scenario file; ScenarioError unless it is a readable UTF-8 text file."""
+    if path.exists() and not path.is_file():  # a directory, or a FIFO that would block
+        raise ScenarioError(f'{path}: not a regular file, so not a scenario')
+    try:
+        size = path.stat().st_size
+        data = path.read_bytes() if size <= MAX_FILE_BYTES else b''
+    except OSError as error:
+        raise ScenarioError(f'{path}: cannot read the scenario: {error.strerror}') from None
+    if size > MAX_FILE_BYTES:
+        raise ScenarioError(f'{path}: {size} bytes, larger than any scenario (at most '
+                            f'{MAX_FILE_BYTES})')
+    if b'\0' in data:
+        raise ScenarioError(f'{path}: a binary file (NUL byte at offset {data.index(0)}), '
+                            'not a YAML text')
+    try:
+        return data.decode('utf-8')
+    except UnicodeDecodeError as error:
+        raise ScenarioError(f'{path}: not UTF-8 text (byte 0x{data[error.start]:02x} at offset '
+                            f'{error.start}), so not a YAML scenario') from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
     path = Path(path)
+    text = _scenario_text(path)
     try:
-        text = path.read_text(encoding='utf-8')
-    except OSError as error:
-        raise ScenarioError(f'{path}: cannot read the scenario: {error.strerror}') from None
-    try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader
+    except _DuplicateKey as error:
+        raise ScenarioError(f'{path}: {error}') from None
     except yaml.YAMLError as error:
         raise ScenarioError(f'{path}: not valid YAML: {error}') from None
     return parse_scenario(data, str(path))
