@@ -20,7 +20,10 @@ from rclpy.parameter import parameter_value_to_python
 
 from formation_ros.nodes.follower import FollowerNode
 from formation_ros.nodes.leader import LeaderNode
+from formation_ros.nodes.obstacle_sensor import ObstacleSensorNode
+from formation_ros.nodes.obstacles import ObstacleWorldNode
 from formation_ros.nodes.plant import PlantNode
+from formation_ros.ranges import PARAMETERS
 from rostest_support import domain_lease, isolated_graph, NodeProcess
 
 pytestmark = pytest.mark.ros
@@ -209,3 +212,26 @@ def test_every_parameter_is_described_and_read_only(monkeypatch, factory, namesp
                 (bounds,) = descriptor.floating_point_range
                 assert bounds.from_value <= value <= bounds.to_value, name
                 assert math.isfinite(value), name
+
+
+def test_every_number_of_every_node_has_its_range_from_the_one_table(monkeypatch, tmp_path):
+    # the scenario loader checks the same table (test_scenario: the loader refuses every value
+    # a node would refuse)
+    obstacles = tmp_path / 'obstacles.yaml'
+    obstacles.write_text('obstacles: []\n')
+    declared: dict[str, tuple] = {}
+    with isolated_graph(monkeypatch) as graph:
+        for factory, namespace, parameters in (
+                (PlantNode, '/robot1', {}), (LeaderNode, '/robot1', {}),
+                (FollowerNode, '/robot2', {'leader': 'robot1'}),
+                (ObstacleSensorNode, '/robot1', {}),
+                (ObstacleWorldNode, '/formation', {'obstacles_file': str(obstacles)})):
+            node = graph.start(factory, namespace, **parameters)
+            for name in node.list_parameters([], 0).names:
+                descriptor = node.describe_parameter(name)
+                bounds = [(item.from_value, item.to_value) for item in (
+                    *descriptor.floating_point_range, *descriptor.integer_range)]
+                if bounds:
+                    assert bounds == [tuple(PARAMETERS[name])], name
+                    declared[name] = bounds[0]
+    assert set(declared) == set(PARAMETERS)  # and the table lists nothing no node declares

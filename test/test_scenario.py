@@ -1,12 +1,15 @@
 """Scenario files: validation messages, merging, references, the core team and the configs."""
 
 import copy
+import dataclasses
 from dataclasses import replace
 import math
 from pathlib import Path
+import re
 
 import pytest
 
+from formation_ros.core.avoidance import AvoidanceParams
 from formation_ros.core.control import ComputedTorque, PerfectVelocityTracking
 from formation_ros.core.follower import FollowerController, FollowerGains, Slot, target_point
 from formation_ros.core.geometry import rear_from_front, RobotState, wrap_angle
@@ -14,8 +17,10 @@ from formation_ros.core.leader import LeaderController, LeaderGains
 from formation_ros.core.model import Disturbance, RobotModel
 from formation_ros.core.nn import Case1, NNParams, NNTorque
 from formation_ros.core.team import TeamSimulation
+from formation_ros.orchestrator.graph import graph_nodes
 from formation_ros.orchestrator.scenario import (load_scenario, parse_scenario, random_friction,
                                                  RobotSpec, Scenario, ScenarioError)
+from formation_ros.ranges import PARAMETERS, Range
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 DELETE = object()
@@ -583,3 +588,133 @@ def test_bad_avoidance_and_sensor_are_named(changes: tuple, match: str) -> None:
 def test_avoidance_law_none_turns_avoidance_off() -> None:
     scenario = parse((('obstacles',), [ROCK]), (('robots', 1, 'avoidance'), {'law': 'none'}))
     assert scenario.robot('robot2').avoidance is None
+
+
+# ---- one table of ranges (formation_ros.ranges): what a node refuses, the loader refuses
+
+def _numeric_fields(instance: object) -> dict:
+    """The int and float fields of a core dataclass instance, at their defaults."""
+    return {f.name: getattr(instance, f.name) for f in dataclasses.fields(instance)
+            if type(getattr(instance, f.name)) in (int, float)}
+
+
+# Every key that may set a node parameter, given explicitly: leaders of every reference type, a
+# follower with avoidance and a lidar that sees the other robots.
+FULL = {
+    'dt': 0.01, 'duration': 1.0, 'physics_substeps': 10, 'body_radius': 0.25,
+    'defaults': {
+        'model': _numeric_fields(RobotModel()), 'plant_model': _numeric_fields(RobotModel()),
+        'leader_gains': _numeric_fields(LeaderGains()),
+        'follower_gains': _numeric_fields(FollowerGains()),
+        'disturbance': _numeric_fields(Disturbance()),
+        'nn': {**_numeric_fields(NNParams()), 'weight_bound': 10.0},
+        'avoidance': _numeric_fields(AvoidanceParams()),
+    },
+    'sensor': {'fov_deg': 270.0, 'beams': 180, 'range_min': 0.1, 'range_max': 5.0,
+               'noise_std': 0.01, 'seed': 3, 'see_robots': True},
+    'obstacles': [{'type': 'circle', 'center': [100.0, 100.0], 'radius': 0.5}],
+    'robots': [
+        {'name': 'robot1', 'role': 'leader',
+         'reference': {'type': 'accel_turn', 'speed': 1.0, 'turn_start': 2.0,
+                       'turn_angle_deg': 90.0, 'angular_acceleration': 0.1,
+                       'max_yaw_rate': 0.2}},
+        {'name': 'robot2', 'role': 'follower', 'leader': 'robot1', 'separation': 2.0,
+         'bearing_deg': 120.0, 'pose': {'x': -2.0, 'y': 2.0}},
+        {'name': 'robot3', 'role': 'leader', 'pose': {'y': 20.0},
+         'reference': {'type': 'turn', 'speed': 1.0, 'yaw_rate': 0.1}},
+        {'name': 'robot4', 'role': 'leader', 'pose': {'y': 40.0},
+         'reference': {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5,
+                       'points': [[0.0, 40.0], [5.0, 40.0]]}},
+    ],
+}
+
+
+def _leaves(value: object, path: str = '') -> list[str]:
+    """The key paths (`robots[1].separation`) of every number in a scenario mapping."""
+    if isinstance(value, dict):
+        return [leaf for key, item in value.items() for leaf in _leaves(item, _join(path, key))]
+    if isinstance(value, list):
+        return [leaf for index, item in enumerate(value)
+                for leaf in _leaves(item, f'{path}[{index}]')]
+    return [path] if type(value) in (int, float) else []
+
+
+def _join(path: str, key: str) -> str:
+    return f'{path}.{key}' if path else key
+
+
+def _with(data: dict, path: str, value: object) -> dict:
+    """A deep copy of data with the number at key path `path` set to value."""
+    data = copy.deepcopy(data)
+    keys = [int(key) if key.isdigit() else key for key in re.split(r'\.|\[|\]\.?', path) if key]
+    parent = data
+    for key in keys[:-1]:
+        parent = parent[key]
+    parent[keys[-1]] = value
+    return data
+
+
+def _get(data: dict, path: str) -> object:
+    keys = [int(key) if key.isdigit() else key for key in re.split(r'\.|\[|\]\.?', path) if key]
+    for key in keys:
+        data = data[key]
+    return data
+
+
+def _ranged_parameters(data: dict, directory: Path) -> dict[tuple[str, str], float]:
+    """(node, parameter) -> value of every parameter the graph gives that has a node range."""
+    nodes = graph_nodes(parse_scenario(data), directory)
+    return {(node.fqn, name): value for node in nodes for name, value in node.parameters.items()
+            if name in PARAMETERS}
+
+
+def _setters(directory: Path) -> dict[str, list[tuple[tuple[str, str], float]]]:
+    """Key path -> the ranged (node, parameter)s its number sets and d(parameter)/d(number).
+
+    Found by changing each number of FULL a little and seeing which node parameters change.
+    """
+    base = _ranged_parameters(FULL, directory)
+    found: dict[str, list[tuple[tuple[str, str], float]]] = {}
+    for leaf in _leaves(FULL):
+        value = _get(FULL, leaf)
+        for step in ((1, -1) if isinstance(value, int) else (1e-3, -1e-3)):
+            try:
+                changed = _ranged_parameters(_with(FULL, leaf, value + step), directory)
+                break
+            except ScenarioError:
+                continue  # at the edge of its range: step the other way
+        found[leaf] = [(key, (changed[key] - base[key]) / step) for key in base
+                       if changed[key] != base[key]]
+    return found
+
+
+def test_every_ranged_node_parameter_a_scenario_sets_has_its_key(tmp_path: Path) -> None:
+    set_by_keys = {key[1] for setters in _setters(tmp_path).values() for key, _ in setters}
+    given = {name for _, name in _ranged_parameters(FULL, tmp_path)}
+    # the plants' sampling phases spread over the period are the orchestrator's, no key's
+    assert given - set_by_keys == {'sampling_phase'}
+
+
+def _outside(bounds: Range, base: float, slope: float, value: object) -> list[object]:
+    """Key values that give a node parameter just below and just above its range."""
+    values = []
+    for edge, sign in ((bounds.low, -1), (bounds.high, 1)):
+        margin = 1 if isinstance(value, int) else max(1e-3 * abs(edge), 1e-6)
+        number = value + (edge + sign * margin - base) / slope
+        values.append(round(number) if isinstance(value, int) else number)
+    return values
+
+
+def test_the_loader_refuses_every_value_a_node_would_refuse(tmp_path: Path) -> None:
+    base = _ranged_parameters(FULL, tmp_path)
+    checked = set()
+    for leaf, setters in _setters(tmp_path).items():
+        for key, slope in setters:
+            name = key[1]
+            for bad in _outside(PARAMETERS[name], base[key], slope, _get(FULL, leaf)):
+                assert not PARAMETERS[name].low <= base[key] + (
+                    bad - _get(FULL, leaf)) * slope <= PARAMETERS[name].high, (leaf, bad)
+                with pytest.raises(ScenarioError, match=rf'^{re.escape(leaf)}: '):
+                    parse_scenario(_with(FULL, leaf, bad))
+                checked.add(name)
+    assert checked == {name for _, name in base} - {'sampling_phase'}

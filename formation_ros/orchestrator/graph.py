@@ -64,7 +64,7 @@ def reference_parameters(reference: ReferenceSpec, start: tuple[float, float, fl
     """reference.* parameters of the leader node (see nodes.leader)."""
     values: dict = {'type': reference.type, 'start': [float(c) for c in start]}
     for key, value in reference.params.items():
-        if key == 'points':
+        if key == 'waypoints':  # ReferenceSpec's name of the scenario's points
             values['waypoints'] = [float(c) for point in value for c in point]
         else:
             values[key] = float(value)
