@@ -1,13 +1,16 @@
 """End to end: `formation run` starts real nodes that talk over real topics."""
 
+import math
 import os
 from pathlib import Path
 import signal
+from typing import Callable
 
 import pytest
 import yaml
 
 from formation_ros.core.team import TeamSimulation
+from formation_ros.orchestrator import cli
 from formation_ros.orchestrator.graph import (graph_nodes, node_arguments, plant_node,
                                               write_params_file)
 from formation_ros.orchestrator.scenario import load_scenario
@@ -190,3 +193,165 @@ def test_a_missing_scenario_file_exits_2(iso: Isolated) -> None:
 def test_bad_command_line_values_are_refused(iso: Isolated) -> None:
     result = iso.formation('run', str(CONFIG / 'wedge.yaml'), '--duration', 'nan')
     assert result.returncode == 2 and '--duration' in result.stderr
+
+
+# ---- the scenario validator and the nodes agree; bad input exits 2 before anything starts
+
+def wedge_with(change: Callable[[dict], None]) -> str:
+    data = yaml.safe_load((CONFIG / 'wedge.yaml').read_text())
+    change(data)
+    return yaml.safe_dump(data)
+
+
+def _set(path: str, value: object) -> Callable[[dict], None]:
+    """A change of the wedge: the value at a key path like robots.2.separation."""
+    def change(data: dict) -> None:
+        keys = [int(key) if key.isdigit() else key for key in path.split('.')]
+        parent = data
+        for key in keys[:-1]:
+            parent = parent[key] if isinstance(parent, list) else parent.setdefault(key, {})
+        parent[keys[-1]] = value
+    return change
+
+
+# issue 16.7: each was accepted, then a node refused its parameter at start-up (exit 1, late)
+NODE_RANGE_CASES = {
+    'separation 1e6': ('robots.2.separation', 1e6, 'robots[2].separation'),
+    'wheel radius 1e9': ('defaults.model.wheel_radius', 1e9, 'defaults.model.wheel_radius'),
+    '1e5 substeps': ('physics_substeps', 100000, 'physics_substeps'),
+    'speed 1e7': ('robots.0.reference.speed', 1e7, 'robots[0].reference.speed'),
+    'k1 1e7': ('defaults.leader_gains.k1', 1e7, 'defaults.leader_gains.k1'),
+    'sign_band 5': ('defaults.model.sign_band', 5.0, 'defaults.model.sign_band'),
+    'disturbance frequency 1e6': ('defaults.disturbance.frequency', 1e6,
+                                  'defaults.disturbance.frequency'),
+}
+
+
+@pytest.mark.parametrize('case', NODE_RANGE_CASES)
+def test_a_value_a_node_would_refuse_exits_2_before_anything_starts(iso: Isolated,
+                                                                    case: str) -> None:
+    path, value, field = NODE_RANGE_CASES[case]
+    scenario = iso.tmp / 'bad.yaml'
+    scenario.write_text(wedge_with(_set(path, value)))
+    run_dir = iso.tmp / 'run'
+    result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet')
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.startswith(f'formation: scenario error: {field}: must be in ')
+    assert 'Traceback' not in result.stderr
+    assert not run_dir.exists()  # nothing was started, not even the run directory
+
+
+def _fifo(path: Path) -> None:
+    os.mkfifo(path)
+
+
+def _huge_team(path: Path) -> None:
+    path.write_text(wedge_with(_set('robots', [
+        {'name': f'robot{k}', 'role': 'leader', 'reference': {'type': 'line', 'speed': 1.0}}
+        for k in range(1, 301)])))
+
+
+HOSTILE = {  # name: (file content or a function writing the file, fragments of the message)
+    'empty file': ('', ('bad.yaml: must be a mapping, got null',)),
+    'a list at top level': ('- 1\n- 2\n', ('bad.yaml: must be a mapping, got list',)),
+    'dt 1e308': (wedge_with(_set('dt', 1e308)), ('dt: must be in [0.0001, 0.1], got 1e+308',)),
+    'dt .nan': ('dt: .nan\nduration: 1.0\nrobots: []\n', ('dt: must be finite, got nan',)),
+    'duration .inf': (wedge_with(_set('duration', math.inf)), ('duration: must be finite',)),
+    'duration 1e308': (wedge_with(_set('duration', 1e308)), ('duration: must be in (0, 1e+06]',)),
+    'pose 1e308': (wedge_with(_set('robots.1.pose.x', 1e308)), ('robots[1].pose.x: must be in',)),
+    'yaw 1e308': (wedge_with(_set('robots.1.pose.yaw_deg', 1e308)),
+                  ('robots[1].pose.yaw_deg: must be in [-360, 360]',)),
+    'friction 1e308': (wedge_with(_set('defaults.model.friction', [1e308, 0.0, 0.0, 0.0])),
+                       ('defaults.model.friction[0]: must be in',)),
+    'negative substeps': (wedge_with(_set('physics_substeps', -5)),
+                          ('physics_substeps: must be in [1, 10000], got -5',)),
+    'negative seed': (wedge_with(_set('friction_seed', -1)), ('friction_seed: must be >= 0',)),
+    'negative beams': (wedge_with(_set('sensor', {'beams': -1})), ('sensor.beams: must be in',)),
+    'a million neurons': (wedge_with(_set('defaults.nn.hidden', 10 ** 6)),
+                          ('defaults.nn.hidden: must be in [1, 10000]',)),
+    'huge team at one pose': (_huge_team, ('robots[1].pose: robot2 starts touching robot1',)),
+    'unknown key': (wedge_with(_set('colour', 'red')), ('colour: unknown key',)),
+    'wrong type': (wedge_with(_set('dt', 'fast')), ("dt: must be a number, got str 'fast'",)),
+    'nested wrong type': (wedge_with(_set('defaults.model', [1, 2])),
+                          ('defaults.model: must be a mapping, got list',)),
+    'nested wrong type in a robot': (wedge_with(_set('robots.1.pose.x', [0.0])),
+                                     ('robots[1].pose.x: must be a number, got list',)),
+    'robots a mapping': (wedge_with(_set('robots', {'robot1': {}})),
+                         ('robots: must be a list, got dict',)),
+    '300-character robot name': (wedge_with(_set('robots.0.name', 'r' * 300)),
+                                 ('robots[0].name: must be at most 64 characters, got 300',)),
+    'non-ASCII robot name': (wedge_with(_set('robots.0.name', 'röbot')),
+                             ('robots[0].name: must be a name',)),
+    'scenario name with a slash': (wedge_with(_set('name', '../../etc')),
+                                   ('name: must be at most 64 printable characters but /',)),
+    'dt twice': ('dt: 0.01\nduration: 1.0\ndt: 0.02\nrobots: []\n',
+                 ('bad.yaml: line 3: dt: key given twice (first on line 1)',)),
+    'a robot key twice': ('dt: 0.01\nduration: 1.0\nrobots:\n  - name: a\n    role: leader\n'
+                          '    name: b\n',
+                          ('bad.yaml: line 6: name: key given twice (first on line 4)',)),
+    'two robots at one pose': (wedge_with(_set('robots.1.pose', {'x': 0.0, 'y': 0.0})), (
+        'robots[1].pose: robot2 starts touching robot1 (robots[0]): body gap -0.500 m',)),
+    'binary file': (b'\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR',
+                    ('bad.yaml: a binary file (NUL byte at offset 8)',)),
+    'Latin-1 text': ('name: caf\xe9\n'.encode('latin-1'),
+                     ('bad.yaml: not UTF-8 text (byte 0xe9 at offset 9)',)),
+    'nested too deeply': ('dt: ' + '[' * 1000 + ']' * 1000 + '\n',
+                          ('bad.yaml: not a scenario: nested too deeply',)),
+    'not YAML': ('dt: [1, 2\n', ('bad.yaml: not valid YAML',)),
+    'a directory': (Path.mkdir, ('bad.yaml: not a regular file',)),
+    'a FIFO': (_fifo, ('bad.yaml: not a regular file',)),
+    'a missing file': (lambda path: None, ('bad.yaml: cannot read the scenario: No such file',)),
+}
+
+
+@pytest.mark.parametrize('case', HOSTILE)
+def test_hostile_scenario_files_exit_2_naming_the_file_or_field(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture,
+        case: str) -> None:
+    content, fragments = HOSTILE[case]
+    path = tmp_path / 'bad.yaml'
+    if callable(content):
+        content(path)
+    elif isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content)
+
+    def never(*args: object) -> None:
+        raise AssertionError('the run started')
+    monkeypatch.setattr(cli, 'run_scenario', never)
+    code = cli.main(['run', str(path), '--run-dir', str(tmp_path / 'run'), '--quiet'])
+    stderr = capsys.readouterr().err
+    assert code == 2, stderr
+    assert stderr.startswith('formation: scenario error: ') and stderr.count('\n') == 1, stderr
+    for fragment in fragments:
+        assert fragment in stderr, (fragment, stderr)
+    assert not (tmp_path / 'run').exists()
+
+
+def test_a_run_directory_is_new_or_empty_and_never_reused(iso: Isolated) -> None:
+    scenario = str(CONFIG / 'wedge.yaml')
+    run_dir = iso.tmp / 'run'
+    run_dir.mkdir()  # an empty directory is used
+    result = iso.formation('run', scenario, '--duration', '0.1', '--composed', '--quiet',
+                           '--run-dir', str(run_dir))
+    assert result.returncode == 0, result.stderr
+    earlier = {path: path.read_bytes() for path in run_dir.rglob('*') if path.is_file()}
+    assert run_dir / 'summary.json' in earlier
+    file = iso.tmp / 'notes.txt'
+    file.write_text('mine')
+    (iso.tmp / 'params_only' / 'params').mkdir(parents=True)
+    for given, message in (
+            (run_dir, f'{run_dir}: not empty (bag, '),
+            (iso.tmp / 'params_only', 'params_only: not empty (params); a run directory is '
+                                      'never reused: give a new or empty --run-dir'),
+            (file, f'{file}: exists and is not a directory (--run-dir)'),
+            (file / 'run', f'{file / "run"}: cannot create the run directory: Not a directory')):
+        result = iso.formation('run', scenario, '--duration', '0.1', '--composed', '--quiet',
+                               '--run-dir', str(given))
+        assert result.returncode == 2, result.stderr
+        assert result.stderr.startswith('formation: ') and message in result.stderr, (
+            result.stderr)
+        assert result.stderr.count('\n') == 1 and 'Traceback' not in result.stderr
+    assert {path: path.read_bytes() for path in run_dir.rglob('*') if path.is_file()} == earlier
+    assert file.read_text() == 'mine'

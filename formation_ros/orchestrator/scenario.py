@@ -861,6 +861,15 @@ def _scenario_text(path: Path) -> str:
                             f'{error.start}), so not a YAML scenario') from None
 
 
+def _yaml_problem(error: yaml.YAMLError) -> str:
+    """A YAML error on one line: where, and what is wrong."""
+    mark = getattr(error, 'problem_mark', None)
+    if mark is None:
+        return str(error).replace('\n', ' ')
+    what = ', '.join(filter(None, (getattr(error, 'context', None), error.problem)))
+    return f'line {mark.line + 1}, column {mark.column + 1}: {what}'
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
     path = Path(path)
@@ -870,5 +879,7 @@ def load_scenario(path: str | Path) -> Scenario:
     except _DuplicateKey as error:
         raise ScenarioError(f'{path}: {error}') from None
     except yaml.YAMLError as error:
-        raise ScenarioError(f'{path}: not valid YAML: {error}') from None
+        raise ScenarioError(f'{path}: not valid YAML: {_yaml_problem(error)}') from None
+    except RecursionError:
+        raise ScenarioError(f'{path}: not a scenario: nested too deeply') from None
     return parse_scenario(data, str(path))
