@@ -457,3 +457,23 @@ def test_body_clearance_pairs_each_pose_with_the_obstacles_of_its_instant(tmp_pa
                                     'instants': 3}}
     assert f'  {"/":<12}{gap:.3f} m at t = 0.01 s' in stdout
     assert (tmp_path / 'report' / 'trajectories.png').stat().st_size > 20_000  # moving: drawn
+
+
+@pytest.mark.parametrize('content, message', [
+    (b'\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR',
+     'scenario.yaml: a binary file (NUL byte at offset 8), not a YAML text'),
+    ('name: caf\xe9\n'.encode('latin-1'),
+     'scenario.yaml: not UTF-8 text (byte 0xe9 at offset 9), so not a YAML scenario'),
+    (b'dt: 0.01\ndt: 0.02\n', 'scenario.yaml: line 2: dt: key given twice (first on line 1)'),
+    (b'dt: 0.01\nduration: 1.0\nrobots: []\n',
+     'scenario.yaml: robots: must list at least one robot'),
+], ids=['binary', 'not UTF-8', 'a key twice', 'invalid'])
+def test_a_bag_whose_scenario_is_unreadable_exits_2_naming_it(tmp_path: Path, content: bytes,
+                                                              message: str) -> None:
+    bag = write_bag(tmp_path / 'bag', [
+        ('/odom', odometry_message(RobotState(0.0, 0.0, 0.0), 0, Frames('world', 'base_link')))])
+    (bag / 'scenario.yaml').write_bytes(content)
+    code, stdout, stderr = report(str(bag))
+    assert code == 2, (stdout, stderr)
+    assert stderr == f'formation report: {bag}/{message}\n'
+    assert not (tmp_path / 'report').exists()

@@ -180,8 +180,8 @@ def _scenario(path: Path) -> Scenario | None:
         return None
     try:
         return load_scenario(file)
-    except ScenarioError as error:
-        msg = f'{file}: {error}'
+    except ScenarioError as error:  # the file's own problems start with its name
+        msg = str(error) if str(error).startswith(f'{file}: ') else f'{file}: {error}'
         raise ReportError(msg) from None
 
 
