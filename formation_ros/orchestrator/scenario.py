@@ -55,7 +55,11 @@ leader's initial front point and heading; a waypoint path starts at points[0] he
 
 Every error is a ScenarioError whose message starts with the path of the field at fault, e.g.
 `robots[2].leader: unknown robot 'robot9' (known: robot1, robot2)`. Write exponents with a dot
-(`1.0e-3`): YAML 1.1 reads `1e-3` as a string.
+(`1.0e-3`): YAML 1.1 reads `1e-3` as a string. A number that becomes a node parameter must be
+in that parameter's range (formation_ros.ranges, the table the nodes declare from); positions,
+velocities, friction and disturbance amplitudes within ±1e6, yaw_deg within ±360; robot names at
+most NAME_MAX characters; robots' bodies must not touch at t = 0. A file is read as UTF-8 text
+and a key given twice in a mapping is refused.
 """
 
 from copy import deepcopy
