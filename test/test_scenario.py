@@ -1,13 +1,16 @@
 """Scenario files: validation messages, merging, references, the core team and the configs."""
 
 import copy
+import dataclasses
 from dataclasses import replace
 import math
 from pathlib import Path
+import re
 
 import pytest
 import yaml
 
+from formation_ros.core.avoidance import AvoidanceParams
 from formation_ros.core.contact import RobotClearance
 from formation_ros.core.control import ComputedTorque, PerfectVelocityTracking
 from formation_ros.core.follower import FollowerController, FollowerGains, Slot, target_point
@@ -18,10 +21,11 @@ from formation_ros.core.model import Disturbance, RobotModel
 from formation_ros.core.nn import Case1, NNParams, NNTorque
 from formation_ros.core.team import TeamSimulation
 from formation_ros.core.timing import seconds
-from formation_ros.orchestrator.graph import reference_parameters
+from formation_ros.orchestrator.graph import graph_nodes, reference_parameters
 from formation_ros.orchestrator.scenario import (load_scenario, parse_scenario, random_friction,
                                                  RobotSpec, SAFE_CHAIN_DEPTH, Scenario,
                                                  ScenarioError)
+from formation_ros.ranges import PARAMETERS, Range
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 DELETE = object()
@@ -31,9 +35,9 @@ MINIMAL = {
     'robots': [
         {'name': 'robot1', 'role': 'leader', 'reference': {'type': 'line', 'speed': 1.0}},
         {'name': 'robot2', 'role': 'follower', 'leader': 'robot1', 'separation': 2.0,
-         'bearing_deg': 120.0},
+         'bearing_deg': 120.0, 'pose': {'x': -2.0, 'y': 2.0}},
         {'name': 'robot3', 'role': 'follower', 'leader': 'robot2', 'separation': 2.0,
-         'bearing_deg': -120.0},
+         'bearing_deg': -120.0, 'pose': {'x': -4.0, 'y': 0.0}},
     ],
 }
 
@@ -66,13 +70,13 @@ BAD = [
     (('dt',), '0.01', r"^dt: must be a number, got str '0.01'"),
     (('dt',), True, r'^dt: must be a number, got bool'),
     (('dt',), math.nan, r'^dt: must be finite, got nan'),
-    (('dt',), 0.0, r'^dt: must be in \(0, 0.1\], got 0'),
-    (('dt',), 0.5, r'^dt: must be in \(0, 0.1\], got 0.5'),
-    (('dt',), 1e-7, r'^dt: must be >= 1e-6 s'),
+    (('dt',), 0.0, r'^dt: must be in \[0.0001, 0.1\], got 0'),
+    (('dt',), 0.5, r'^dt: must be in \[0.0001, 0.1\], got 0.5'),
+    (('dt',), 1e-7, r'^dt: must be in \[0.0001, 0.1\], got 1e-07'),
     (('duration',), -math.inf, r'^duration: must be finite'),
     (('duration',), 0.005, r'^duration: must be >= dt = 0.01, got 0.005'),
     (('clock',), 'fast', r"^clock: must be one of lockstep, realtime, got str 'fast'"),
-    (('physics_substeps',), 0, r'^physics_substeps: must be >= 1, got 0'),
+    (('physics_substeps',), 0, r'^physics_substeps: must be in \[1, 10000\], got 0'),
     (('physics_substeps',), 2.5, r'^physics_substeps: must be an integer, got float 2.5'),
     (('transient',), 1.0, r'^transient: must be < duration = 1, got 1'),
     (('transient',), -0.1, r'^transient: must be >= 0'),
@@ -84,11 +88,12 @@ BAD = [
     (('defaults',), {'speed': 1.0}, r'^defaults.speed: unknown key \(allowed: mode, plant, '),
     (('defaults',), {'mode': 'magic'},
      r"^defaults.mode: must be one of computed_torque, kinematic, nn, case1, got str 'magic'"),
-    (('defaults',), {'model': {'mass': -1.0}}, r'^defaults.model.mass: must be > 0, got -1.0'),
+    (('defaults',), {'model': {'mass': -1.0}},
+     r'^defaults.model.mass: must be in \[0.001, 10000\], got -1$'),
     (('defaults',), {'model': {'weight': 1.0}},
      r'^defaults.model.weight: unknown key \(allowed: mass, inertia, wheel_radius, '),
     (('defaults',), {'leader_gains': {'k1': 0.0}},
-     r'^defaults.leader_gains.k1: must be > 0, got 0.0'),
+     r'^defaults.leader_gains.k1: must be in \[1e-09, 1e\+06\], got 0$'),
     (('defaults',), {'follower_gains': {'kv': '1'}},
      r'^defaults.follower_gains.kv: must be a number, got str'),
     (('defaults',), {'disturbance': {'amplitude': [1.0]}},
@@ -108,7 +113,8 @@ BAD = [
     (('robots', 1, 'leader'), DELETE, r'^robots\[1\].leader: required key is missing'),
     (('robots', 1, 'separation'), DELETE, r'^robots\[1\].separation: required key is missing'),
     (('robots', 1, 'bearing_deg'), DELETE, r'^robots\[1\].bearing_deg: required key is missing'),
-    (('robots', 1, 'separation'), -1.0, r'^robots\[1\].separation: must be > 0, got -1.0'),
+    (('robots', 1, 'separation'), -1.0,
+     r'^robots\[1\].separation: must be in \[0.001, 10000\], got -1$'),
     (('robots', 1, 'bearing_deg'), 200.0, r'^robots\[1\].bearing_deg: must be in \[-180, 180\]'),
     (('robots', 1, 'bearing_deg'), math.inf, r'^robots\[1\].bearing_deg: must be finite'),
     (('robots', 2, 'leader'), 'robot9',
@@ -127,20 +133,21 @@ BAD = [
      r'^robots\[1\].model.friction\[3\]: must be a number'),
     (('robots', 1, 'model'), {'friction': [0.5, 0.25, 0.75, -1.0]},
      r'^robots\[1\].model.friction: coefficients must be finite and >= 0'),
-    (('robots', 0, 'model'), {'mass': -1.0}, r'^robots\[0\].model.mass: must be > 0, got -1.0'),
+    (('robots', 0, 'model'), {'mass': -1.0},
+     r'^robots\[0\].model.mass: must be in \[0.001, 10000\], got -1$'),
     (('robots', 0, 'model'), {'inertia': 1.0}, r'^robots\[0\].model.inertia: must exceed'),
     (('robots', 0, 'model'), {'sign_band': '1e-3'},
      r"^robots\[0\].model.sign_band: must be a number, got str '1e-3' \(YAML 1.1"),
     (('robots', 0, 'plant_model'), {'mass': 20.0},
      r'^robots\[0\].plant_model.inertia: must exceed mass \* front_offset'),
     (('robots', 0, 'plant_model'), {'mass': 0.0},
-     r'^robots\[0\].plant_model.mass: must be > 0, got 0.0'),
+     r'^robots\[0\].plant_model.mass: must be in \[0.001, 10000\], got 0$'),
     (('robots', 0, 'disturbance'), {'frequency': -1.0},
-     r'^robots\[0\].disturbance.frequency: must be >= 0, got -1.0'),
+     r'^robots\[0\].disturbance.frequency: must be in \[0, 1000\], got -1$'),
     (('robots', 0, 'disturbance'), {'phase': 1.0},
      r'^robots\[0\].disturbance.phase: unknown key \(allowed: amplitude, frequency\)'),
     (('robots', 0, 'leader_gains'), {'k4': -1.0},
-     r'^robots\[0\].leader_gains.k4: must be > 0, got -1.0'),
+     r'^robots\[0\].leader_gains.k4: must be in \[1e-09, 1e\+06\], got -1$'),
     (('robots', 1, 'follower_gains'), {'k5': 1.0},
      r'^robots\[1\].follower_gains.k5: unknown key \(allowed: k1, k2, k3, k4, kv\)'),
     (('robots', 0, 'mode'), 'neural', r'^robots\[0\].mode: must be one of computed_torque, kin'),
@@ -155,14 +162,16 @@ BAD = [
     (('robots', 1, 'plant_model'), {'friction': 'randm'},
      r"^robots\[1\].plant_model.friction: must be a list, got str 'randm'"),
     (('robots', 1, 'plant_model'), {'friction': 'random', 'mass': -1.0},
-     r'^robots\[1\].plant_model.mass: must be > 0'),
+     r'^robots\[1\].plant_model.mass: must be in \[0.001, 10000\]'),
     (('defaults',), {'nn': []}, r'^defaults.nn: must be a mapping, got list'),
     (('defaults',), {'nn': {'neurons': 5}},
      r'^defaults.nn.neurons: unknown key \(allowed: hidden, seed, gain, kappa, first_layer, '),
-    (('defaults',), {'nn': {'hidden': 0}}, r'^defaults.nn.hidden: must be an integer in \[1, '),
+    (('defaults',), {'nn': {'hidden': 0}}, r'^defaults.nn.hidden: must be in \[1, 10000\], got 0'),
     (('robots', 0, 'nn'), {'hidden': 2.5}, r'^robots\[0\].nn.hidden: must be an integer, got '),
-    (('robots', 1, 'nn'), {'seed': -3}, r'^robots\[1\].nn.seed: must be an integer >= 0'),
-    (('robots', 1, 'nn'), {'kappa': 0.0}, r'^robots\[1\].nn.kappa: must be a finite number > 0'),
+    (('robots', 1, 'nn'), {'seed': -3},
+     r'^robots\[1\].nn.seed: must be in \[0, 2147483647\], got -3'),
+    (('robots', 1, 'nn'), {'kappa': 0.0},
+     r'^robots\[1\].nn.kappa: must be in \[1e-09, 1e\+09\], got 0'),
     (('robots', 1, 'nn'), {'gain': 'big'}, r'^robots\[1\].nn.gain: must be a number, got str'),
     (('robots', 1, 'nn'), {'bias': 'yes'}, r'^robots\[1\].nn.bias: must be true or false, got s'),
     (('robots', 1, 'nn'), {'first_layer': 3},
@@ -170,7 +179,7 @@ BAD = [
     (('robots', 1, 'nn'), {'first_layer': 'cauchy'},
      r"^robots\[1\].nn.first_layer: must be one of uniform, normal, got 'cauchy'"),
     (('robots', 2, 'nn'), {'weight_bound': -1.0},
-     r'^robots\[2\].nn.weight_bound: must be a finite number > 0'),
+     r'^robots\[2\].nn.weight_bound: must be in \[0, 1e\+09\], got -1'),
     # references
     (REFERENCE, {'speed': 1.0}, r'^robots\[0\].reference.type: required key is missing'),
     (REFERENCE, {'type': 'spiral'},
@@ -178,17 +187,18 @@ BAD = [
     (REFERENCE, {'type': 'line', 'speed': 1.0, 'yaw_rate': 0.1},
      r'^robots\[0\].reference.yaw_rate: unknown key \(allowed: type, speed, start\)'),
     (REFERENCE, {'type': 'line'}, r'^robots\[0\].reference.speed: required key is missing'),
-    (REFERENCE, {'type': 'line', 'speed': 0.0}, r'^robots\[0\].reference.speed: must be > 0'),
+    (REFERENCE, {'type': 'line', 'speed': 0.0},
+     r'^robots\[0\].reference.speed: must be in \(0, 1e\+06\], got 0'),
     (REFERENCE, {'type': 'line', 'speed': 1.0, 'start': {'x': 'a'}},
      r'^robots\[0\].reference.start.x: must be a number'),
     (REFERENCE, {'type': 'turn', 'speed': 1.0},
      r'^robots\[0\].reference.yaw_rate: required key is missing'),
     (REFERENCE, {'type': 'accel_turn', 'speed': 1.0, 'turn_start': 2.0, 'turn_angle_deg': 90.0,
                  'angular_acceleration': 0.0, 'max_yaw_rate': 0.2},
-     r'^robots\[0\].reference.angular_acceleration: must be > 0'),
+     r'^robots\[0\].reference.angular_acceleration: must be in \(0, 1e\+06\]'),
     (REFERENCE, {'type': 'accel_turn', 'speed': 1.0, 'turn_start': -2.0, 'turn_angle_deg': 90.0,
                  'angular_acceleration': 0.1, 'max_yaw_rate': 0.2},
-     r'^robots\[0\].reference.turn_start: must be >= 0'),
+     r'^robots\[0\].reference.turn_start: must be in \[0, 1e\+06\]'),
     (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5, 'points': [[0, 0], [1, 0]],
                  'start': {}},
      r'^robots\[0\].reference.start: unknown key \(allowed: type, speed, points, turn_rate, '
@@ -206,7 +216,7 @@ BAD = [
                  'points': [[0, 0], [1, 0], [1, 1]]},
      r'^robots\[0\].reference.points\[0\]..\[1\]: the leg is 1 m but'),
     (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.0, 'points': [[0, 0], [1, 0]]},
-     r'^robots\[0\].reference.turn_rate: must be > 0'),
+     r'^robots\[0\].reference.turn_rate: must be in \(0, 1e\+06\]'),
     # references that stop
     (REFERENCE, {'type': 'line', 'speed': [[0, 0], [2, 1], [1, 0]]},
      r'^robots\[0\].reference.speed\[2\]: times must increase, got 1.0 after 2.0'),
@@ -330,7 +340,7 @@ def test_with_overrides() -> None:
 
 
 @pytest.mark.parametrize(('overrides', 'match'), [
-    ({'duration': 0.0}, r'^duration: must be > 0'),
+    ({'duration': 0.0}, r'^duration: must be in \(0, 1e\+06\], got 0'),
     ({'duration': 0.001}, r'^duration: must be >= dt'),
     ({'duration': 0.2}, r'^transient: must be < duration = 0.2, got 0.5'),
     ({'clock': 'fast'}, r'^clock: must be one of lockstep, realtime'),
@@ -443,7 +453,7 @@ def test_random_friction_merges_like_any_key() -> None:
     # a robot's draw depends on its index only: a robot added at the end changes no other
     longer = scenario_data((('defaults',), {'plant_model': {'friction': 'random'}}))
     longer['robots'].append({'name': 'robot4', 'role': 'follower', 'leader': 'robot1',
-                             'separation': 3.0, 'bearing_deg': 180.0})
+                             'separation': 3.0, 'bearing_deg': 180.0, 'pose': {'x': -3.0}})
     shorter = parse((('defaults',), {'plant_model': {'friction': 'random'}}))
     assert [robot.plant_model for robot in parse_scenario(longer).robots[:3]] == [
         robot.plant_model for robot in shorter.robots]
@@ -716,3 +726,133 @@ def test_a_turn_over_before_the_transient_still_shows_in_the_held_errors() -> No
     assert robot3.separation.peak < 1e-3  # after the transient: as if nothing happened
     assert robot3.in_slot < 2.0 and robot3.held_separation.peak > 0.02  # then the turn
     assert 'robot3' in metrics.table() and metrics.within_tolerance
+
+
+# ---- one table of ranges (formation_ros.ranges): what a node refuses, the loader refuses
+
+def _numeric_fields(instance: object) -> dict:
+    """The int and float fields of a core dataclass instance, at their defaults."""
+    return {f.name: getattr(instance, f.name) for f in dataclasses.fields(instance)
+            if type(getattr(instance, f.name)) in (int, float)}
+
+
+# Every key that may set a node parameter, given explicitly: leaders of every reference type, a
+# follower with avoidance and a lidar that sees the other robots.
+FULL = {
+    'dt': 0.01, 'duration': 1.0, 'physics_substeps': 10, 'body_radius': 0.25,
+    'defaults': {
+        'model': _numeric_fields(RobotModel()), 'plant_model': _numeric_fields(RobotModel()),
+        'leader_gains': _numeric_fields(LeaderGains()),
+        'follower_gains': _numeric_fields(FollowerGains()),
+        'disturbance': _numeric_fields(Disturbance()),
+        'nn': {**_numeric_fields(NNParams()), 'weight_bound': 10.0},
+        'avoidance': _numeric_fields(AvoidanceParams()),
+    },
+    'sensor': {'fov_deg': 270.0, 'beams': 180, 'range_min': 0.1, 'range_max': 5.0,
+               'noise_std': 0.01, 'seed': 3, 'see_robots': True},
+    'obstacles': [{'type': 'circle', 'center': [100.0, 100.0], 'radius': 0.5}],
+    'robots': [
+        {'name': 'robot1', 'role': 'leader',
+         'reference': {'type': 'accel_turn', 'speed': 1.0, 'turn_start': 2.0,
+                       'turn_angle_deg': 90.0, 'angular_acceleration': 0.1,
+                       'max_yaw_rate': 0.2}},
+        {'name': 'robot2', 'role': 'follower', 'leader': 'robot1', 'separation': 2.0,
+         'bearing_deg': 120.0, 'pose': {'x': -2.0, 'y': 2.0}},
+        {'name': 'robot3', 'role': 'leader', 'pose': {'y': 20.0},
+         'reference': {'type': 'turn', 'speed': 1.0, 'yaw_rate': 0.1}},
+        {'name': 'robot4', 'role': 'leader', 'pose': {'y': 40.0},
+         'reference': {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5,
+                       'points': [[0.0, 40.0], [5.0, 40.0]]}},
+    ],
+}
+
+
+def _leaves(value: object, path: str = '') -> list[str]:
+    """The key paths (`robots[1].separation`) of every number in a scenario mapping."""
+    if isinstance(value, dict):
+        return [leaf for key, item in value.items() for leaf in _leaves(item, _join(path, key))]
+    if isinstance(value, list):
+        return [leaf for index, item in enumerate(value)
+                for leaf in _leaves(item, f'{path}[{index}]')]
+    return [path] if type(value) in (int, float) else []
+
+
+def _join(path: str, key: str) -> str:
+    return f'{path}.{key}' if path else key
+
+
+def _with(data: dict, path: str, value: object) -> dict:
+    """A deep copy of data with the number at key path `path` set to value."""
+    data = copy.deepcopy(data)
+    keys = [int(key) if key.isdigit() else key for key in re.split(r'\.|\[|\]\.?', path) if key]
+    parent = data
+    for key in keys[:-1]:
+        parent = parent[key]
+    parent[keys[-1]] = value
+    return data
+
+
+def _get(data: dict, path: str) -> object:
+    keys = [int(key) if key.isdigit() else key for key in re.split(r'\.|\[|\]\.?', path) if key]
+    for key in keys:
+        data = data[key]
+    return data
+
+
+def _ranged_parameters(data: dict, directory: Path) -> dict[tuple[str, str], float]:
+    """(node, parameter) -> value of every parameter the graph gives that has a node range."""
+    nodes = graph_nodes(parse_scenario(data), directory)
+    return {(node.fqn, name): value for node in nodes for name, value in node.parameters.items()
+            if name in PARAMETERS}
+
+
+def _setters(directory: Path) -> dict[str, list[tuple[tuple[str, str], float]]]:
+    """Key path -> the ranged (node, parameter)s its number sets and d(parameter)/d(number).
+
+    Found by changing each number of FULL a little and seeing which node parameters change.
+    """
+    base = _ranged_parameters(FULL, directory)
+    found: dict[str, list[tuple[tuple[str, str], float]]] = {}
+    for leaf in _leaves(FULL):
+        value = _get(FULL, leaf)
+        for step in ((1, -1) if isinstance(value, int) else (1e-3, -1e-3)):
+            try:
+                changed = _ranged_parameters(_with(FULL, leaf, value + step), directory)
+                break
+            except ScenarioError:
+                continue  # at the edge of its range: step the other way
+        found[leaf] = [(key, (changed[key] - base[key]) / step) for key in base
+                       if changed[key] != base[key]]
+    return found
+
+
+def test_every_ranged_node_parameter_a_scenario_sets_has_its_key(tmp_path: Path) -> None:
+    set_by_keys = {key[1] for setters in _setters(tmp_path).values() for key, _ in setters}
+    given = {name for _, name in _ranged_parameters(FULL, tmp_path)}
+    # the plants' sampling phases spread over the period are the orchestrator's, no key's
+    assert given - set_by_keys == {'sampling_phase'}
+
+
+def _outside(bounds: Range, base: float, slope: float, value: object) -> list[object]:
+    """Key values that give a node parameter just below and just above its range."""
+    values = []
+    for edge, sign in ((bounds.low, -1), (bounds.high, 1)):
+        margin = 1 if isinstance(value, int) else max(1e-3 * abs(edge), 1e-6)
+        number = value + (edge + sign * margin - base) / slope
+        values.append(round(number) if isinstance(value, int) else number)
+    return values
+
+
+def test_the_loader_refuses_every_value_a_node_would_refuse(tmp_path: Path) -> None:
+    base = _ranged_parameters(FULL, tmp_path)
+    checked = set()
+    for leaf, setters in _setters(tmp_path).items():
+        for key, slope in setters:
+            name = key[1]
+            for bad in _outside(PARAMETERS[name], base[key], slope, _get(FULL, leaf)):
+                assert not PARAMETERS[name].low <= base[key] + (
+                    bad - _get(FULL, leaf)) * slope <= PARAMETERS[name].high, (leaf, bad)
+                with pytest.raises(ScenarioError, match=rf'^{re.escape(leaf)}: '):
+                    parse_scenario(_with(FULL, leaf, bad))
+                checked.add(name)
+    assert checked == {name for _, name in base} - {'sampling_phase'}
