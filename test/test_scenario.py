@@ -238,7 +238,7 @@ BAD = [
      r'^robots\[0\].reference.stop_deceleration: unknown key \(allowed: type, speed, start\)'),
     (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5, 'points': [[0, 0], [1, 0]],
                  'stop_deceleration': 0.0},
-     r'^robots\[0\].reference.stop_deceleration: must be > 0'),
+     r'^robots\[0\].reference.stop_deceleration: must be in \(0, 1e\+06\]'),
     (REFERENCE, {'type': 'waypoints', 'speed': 1.0, 'turn_rate': 0.5, 'points': [[0, 0], [1, 0]],
                  'stop_deceleration': 0.1},
      r'^robots\[0\].reference.stop_deceleration: stopping from 1 m/s at 0.1 m/s\^2 needs 5 m'),
