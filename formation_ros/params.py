@@ -13,7 +13,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from formation_ros.core.avoidance import AVOIDANCE_LAWS, AvoidanceParams
-from formation_ros.core.follower import FollowerGains
+from formation_ros.core.formation import FollowerGains
 from formation_ros.core.leader import LeaderGains
 from formation_ros.core.model import RobotModel
 from formation_ros.core.nn import NNParams

@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from formation_ros.orchestrator import bench
-from formation_ros.orchestrator.bench import generated_team, median_measured, with_steal
-from formation_ros.orchestrator.cli import BENCH_LAYOUTS
+from formation_ros.orchestrator.bench import (
+    BENCH_LAYOUTS, generated_team, median_measured, with_steal)
 from formation_ros.orchestrator.scenario import load_scenario
 from run_support import CONFIG, Isolated, isolated_environment
 

@@ -11,13 +11,15 @@ from formation_ros.core.avoidance import (
     Avoidance, AvoidanceParams, bounded_velocity_command, bounded_velocity_command_rate,
     feed_forward, feed_forward_rate, lyapunov_jo, nearest_return, obstacle_angle,
     obstacle_extent, paper_loop_gain, paper_push, paper_set_point, paper_set_point_rate,
-    paper_velocity_command, paper_velocity_command_rate, potential, range_rate, set_point_error,
+    paper_velocity_command, paper_velocity_command_rate, potential, range_rate,
     set_point_error_rate, SetPoint)
-from formation_ros.core.control import ComputedTorque, Demand
-from formation_ros.core.follower import (
-    FollowerController, FollowerGains, formation_error, formation_error_rate, separation_bearing,
-    Slot, target_point, velocity_command, velocity_command_rate)
+from formation_ros.core.control import ComputedTorque
+from formation_ros.core.follower import FollowerController
+from formation_ros.core.formation import (
+    FollowerGains, formation_error, formation_error_rate, separation_bearing, Slot, target_point,
+    velocity_command, velocity_command_rate)
 from formation_ros.core.geometry import rear_from_front, RobotState, wrap_angle
+from formation_ros.core.law import Demand
 from formation_ros.core.metrics import slot_errors
 from formation_ros.core.model import RobotModel, TorqueCommand
 from formation_ros.core.obstacles import (
@@ -189,7 +191,7 @@ def pair(rng, random_path, slot=WEDGE_LEFT):
 
 def measured(leader, own, sp):
     separation, bearing = separation_bearing(leader, own.front_point(D))
-    return set_point_error(separation, bearing, sp, wrap_angle(leader.yaw - own.yaw))
+    return formation_error(separation, bearing, sp, wrap_angle(leader.yaw - own.yaw))
 
 
 @pytest.mark.parametrize('seed', range(6))
@@ -292,7 +294,7 @@ def exact_eq_75(t, s, params, circle, slot):
         q, q_dot, _ = paper_push(rng_s, s_dot, params)
         sp = SetPoint(slot.separation - params.k_l * q, slot.bearing + params.k_psi * q,
                       -params.k_l * q_dot, params.k_psi * q_dot)
-        e = set_point_error(separation, bearing, sp, wrap_angle(leader.yaw - own.yaw))
+        e = formation_error(separation, bearing, sp, wrap_angle(leader.yaw - own.yaw))
         return np.asarray(paper_velocity_command(e, sp, leader.v, leader.w, GAINS, D)), e
 
     base, e = command(0.0)
@@ -586,7 +588,7 @@ def test_follower_output_carries_the_moved_slot_and_the_obstacle(law):
     assert out.target[:2] == pytest.approx((out.desired_separation * math.cos(angle),
                                             out.desired_separation * math.sin(angle)))
     separation, bearing = separation_bearing(LEADER, LEFT_FOLLOWER.front_point(D))
-    assert out.error == pytest.approx(set_point_error(
+    assert out.error == pytest.approx(formation_error(
         separation, bearing, SetPoint(out.desired_separation, out.desired_bearing), 0.0))
 
 

@@ -6,11 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from formation_ros.core.control import ComputedTorque, Demand, PerfectVelocityTracking
-from formation_ros.core.follower import (
-    FollowerController, FollowerGains, formation_error, formation_error_rate, lyapunov,
-    separation_bearing, Slot, target_point, velocity_command, velocity_command_rate)
+from formation_ros.core.control import ComputedTorque, PerfectVelocityTracking
+from formation_ros.core.follower import FollowerController
+from formation_ros.core.formation import (
+    FollowerGains, formation_error, formation_error_rate, lyapunov, separation_bearing, Slot,
+    target_point, velocity_command, velocity_command_rate)
 from formation_ros.core.geometry import rear_from_front, RobotState, to_body_frame, wrap_angle
+from formation_ros.core.law import Demand
 from formation_ros.core.model import RobotModel, TorqueCommand, VelocityCommand
 
 GAINS = FollowerGains()

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from formation_ros.core.control import (
-    ComputedTorque, Demand, PerfectVelocityTracking, torque_law)
+from formation_ros.core.control import ComputedTorque, PerfectVelocityTracking, torque_law
 from formation_ros.core.geometry import rear_from_front, RobotState, wrap_angle
+from formation_ros.core.law import Demand
 from formation_ros.core.leader import (
     LeaderController, LeaderGains, tracking_error, tracking_error_rate, velocity_command,
     velocity_command_rate)

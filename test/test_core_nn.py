@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_ros.core.control import CONTROL_MODES, Demand, torque_law
+from formation_ros.core.control import CONTROL_MODES, torque_law
 from formation_ros.core.geometry import wrap_angle
+from formation_ros.core.law import Demand
 from formation_ros.core.model import RobotModel, TorqueCommand, ZERO_TORQUE
 from formation_ros.core.nn import (
     Case1, first_layer, FOLLOWER_LAYOUT, LEADER_LAYOUT, NNParams, NNTorque, sigmoid, tuning_step)

@@ -6,8 +6,8 @@ import math
 import pytest
 
 from formation_ros.core.control import torque_law
-from formation_ros.core.follower import (
-    FollowerController, FollowerGains, FollowerOutput, Slot, target_point)
+from formation_ros.core.follower import FollowerController, FollowerOutput
+from formation_ros.core.formation import FollowerGains, Slot, target_point
 from formation_ros.core.geometry import rear_from_front, RobotState, wrap_angle
 from formation_ros.core.leader import LeaderController, LeaderGains, LeaderOutput
 from formation_ros.core.model import Plant, PlantState, RobotModel, TorqueCommand

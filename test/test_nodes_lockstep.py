@@ -18,7 +18,8 @@ from formation_ros.conversions import (command_message, Frames, joint_state_mess
                                        target_message, time_from_ns, torque_from_message,
                                        WheelJoints)
 from formation_ros.core.control import torque_law
-from formation_ros.core.follower import FollowerController, FollowerGains, Slot
+from formation_ros.core.follower import FollowerController
+from formation_ros.core.formation import FollowerGains, Slot
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import Disturbance, Plant, PlantState, RobotModel, TorqueCommand
 from formation_ros.core.timing import seconds

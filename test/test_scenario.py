@@ -9,7 +9,8 @@ import pytest
 import yaml
 
 from formation_ros.core.control import ComputedTorque, PerfectVelocityTracking
-from formation_ros.core.follower import FollowerController, FollowerGains, Slot, target_point
+from formation_ros.core.follower import FollowerController
+from formation_ros.core.formation import FollowerGains, Slot, target_point
 from formation_ros.core.geometry import rear_from_front, RobotState, wrap_angle
 from formation_ros.core.leader import LeaderController, LeaderGains
 from formation_ros.core.model import Disturbance, RobotModel

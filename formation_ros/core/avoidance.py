@@ -75,8 +75,8 @@ import math
 
 import numpy as np
 
-from formation_ros.core.follower import (
-    FollowerGains, Slot, velocity_command, velocity_command_rate)
+from formation_ros.core.formation import (
+    FollowerGains, formation_error, Slot, velocity_command, velocity_command_rate)
 from formation_ros.core.geometry import RobotState, wrap_angle
 from formation_ros.core.obstacles import Scan
 
@@ -267,14 +267,6 @@ def paper_push(s: float, s_dot: float, params: AvoidanceParams) -> tuple[float, 
 
 
 # ---- error and velocity laws with a moving set point
-
-def set_point_error(separation: float, bearing: float, sp: SetPoint,
-                    e3: float) -> tuple[float, float, float]:
-    """e_jo of eq 62 (and e_j3 = θ̄_j = θ_i - θ_j)."""
-    return (sp.separation * math.cos(sp.bearing + e3) - separation * math.cos(bearing + e3),
-            sp.separation * math.sin(sp.bearing + e3) - separation * math.sin(bearing + e3),
-            e3)
-
 
 def feed_forward(sp: SetPoint, e3: float) -> tuple[float, float]:
     """(ē̇_jo1, ē̇_jo2) of eqs 64-65 (= eqs 73-74 with the paper's set point)."""
@@ -532,7 +524,7 @@ class Avoidance:
                 d_j: float) -> tuple[tuple[float, float, float], tuple[float, float, float],
                                      tuple[float, float, float, float]]:
         """(e_jo, ė_jo, (v_c, ω_c, v̇_c, ω̇_c)) of this law at a shifted set point."""
-        e = set_point_error(separation, bearing, sp, wrap_angle(leader.yaw - own.yaw))
+        e = formation_error(separation, bearing, sp, wrap_angle(leader.yaw - own.yaw))  # eq 62
         e_dot = set_point_error_rate(e, sp, leader.v, leader.w, own.v, own.w, d_j)
         return e, e_dot, avoidance_velocity(self.params.law, e, e_dot, sp, leader.v, leader.w,
                                             *leader_accel, gains, d_j)

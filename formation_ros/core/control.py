@@ -12,9 +12,9 @@ feedback or friction compensation.
 
 from dataclasses import dataclass
 import math
-from typing import Protocol
 
-from formation_ros.core.model import Command, RobotModel, TorqueCommand, VelocityCommand
+from formation_ros.core.law import Demand, TorqueLaw
+from formation_ros.core.model import RobotModel, TorqueCommand, VelocityCommand
 from formation_ros.core.nn import Case1, NNParams, NNTorque
 
 CONTROL_MODES = ('computed_torque', 'kinematic', 'nn', 'case1')
@@ -63,29 +63,6 @@ class FollowerRest:
         return (self.leader_moved and still
                 and max(abs(v_i_dot), abs(w_i_dot)) <= self.band.acceleration
                 and math.hypot(e1, e2) <= self.band.position)
-
-
-@dataclass(frozen=True)
-class Demand:
-    """What a kinematic controller hands its torque law at one sampling instant."""
-
-    v_c: float  # [m/s] commanded velocity v_c
-    w_c: float  # [rad/s]
-    v_c_dot: float  # [m/s²] its derivative v̇_c
-    w_c_dot: float  # [rad/s²]
-    v: float  # [m/s] measured velocity
-    w: float  # [rad/s]
-    features: tuple[float, ...] = ()  # NN input (P2 eq 32 / 48), for laws that need_features
-
-
-class TorqueLaw(Protocol):
-    """Maps a Demand to the command of one sampling instant (it may keep state)."""
-
-    needs_features: bool  # whether the controller must fill Demand.features
-    rejected: int  # instants whose demand it refused as not finite (zero torque then)
-
-    def command(self, demand: Demand) -> Command:
-        """The command to hold until the next sampling instant."""
 
 
 @dataclass(frozen=True)

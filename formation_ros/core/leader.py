@@ -8,8 +8,9 @@ Erratum: eq 50 is the rear-axle error dynamics; for the front point of eq 15 ė_
 from dataclasses import dataclass
 import math
 
-from formation_ros.core.control import Demand, RestBand, TorqueLaw
+from formation_ros.core.control import RestBand
 from formation_ros.core.geometry import RobotState, to_body_frame, wrap_angle
+from formation_ros.core.law import Demand, TorqueLaw
 from formation_ros.core.model import Command, RobotModel
 from formation_ros.core.trajectory import ReferenceSample, ReferenceTrajectory
 
@@ -77,10 +78,12 @@ class LeaderOutput:
     reference: ReferenceSample
 
 
-@dataclass(frozen=True)
+@dataclass(eq=False)
 class LeaderController:
     """Eqs 49-52 around a torque law (computed torque, or perfect velocity tracking).
 
+    Not frozen: `law` may keep state between instants (the nn law's weights), so a controller
+    is one leader's, compared by identity.
     Once the cart is at rest and e_1 within `rest.position` it holds still (control.RestBand).
     """
 

@@ -1,13 +1,13 @@
 """Formation metrics: separation and bearing errors (eqs 21-24) and leader tracking error (eq 49).
 
-The follower errors come from the function the controllers use (follower.separation_bearing),
+The follower errors come from the function the controllers use (formation.separation_bearing),
 applied to the states the robots reported; the leader's from the cart pose it reported.
 """
 
 from dataclasses import dataclass, field
 import math
 
-from formation_ros.core.follower import separation_bearing, Slot
+from formation_ros.core.formation import separation_bearing, Slot
 from formation_ros.core.geometry import RobotState, wrap_angle
 
 

@@ -44,14 +44,11 @@ velocity feedback and no friction compensation.
 
 from dataclasses import dataclass, field
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from formation_ros.core.law import Demand
 from formation_ros.core.model import RobotModel, TorqueCommand, ZERO_TORQUE
-
-if TYPE_CHECKING:  # control.py imports this module to build the laws
-    from formation_ros.core.control import Demand
 
 FIRST_LAYER_DISTRIBUTIONS = ('uniform', 'normal')
 
@@ -272,7 +269,7 @@ class NNTorque:
             return sigmoid(x @ self._v[:-1] + self._v[-1])
         return sigmoid(x @ self._v)
 
-    def command(self, demand: 'Demand') -> TorqueCommand:
+    def command(self, demand: Demand) -> TorqueCommand:
         e_c = np.array((demand.v_c - demand.v, demand.w_c - demand.w))  # P2 eq 24
         raw = np.asarray(demand.features, dtype=float)
         if not (np.isfinite(e_c).all() and np.isfinite(raw).all()):
@@ -302,7 +299,7 @@ class Case1:
     rejected: int = field(default=0, init=False, compare=False)  # instants with v̇_c not finite
     needs_features = False
 
-    def command(self, demand: 'Demand') -> TorqueCommand:
+    def command(self, demand: Demand) -> TorqueCommand:
         if not (math.isfinite(demand.v_c_dot) and math.isfinite(demand.w_c_dot)):
             self.rejected += 1
             return ZERO_TORQUE

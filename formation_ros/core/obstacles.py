@@ -143,6 +143,7 @@ class Segment:
         object.__setattr__(self, 'b', _finite_point(self.b, 'b'))
         if self.a == self.b:
             raise ValueError(f'b: segment has zero length (a = b = {self.a})')
+        object.__setattr__(self, '_bounds', _enclosing((self.a, self.b)))
 
     def translated(self, dx: float, dy: float) -> 'Segment':
         return Segment((self.a[0] + dx, self.a[1] + dy), (self.b[0] + dx, self.b[1] + dy))
@@ -194,6 +195,7 @@ class Polygon:
         object.__setattr__(self, '_edges', tuple((points[i], points[(i + 1) % n])
                                                  for i in range(n)))
         object.__setattr__(self, '_starts', np.array(points))
+        object.__setattr__(self, '_bounds', _enclosing(points))
 
     @property
     def edges(self) -> tuple[tuple[Point, Point], ...]:
@@ -213,6 +215,7 @@ class Polygon:
         object.__setattr__(moved, '_edges', tuple((points[i], points[(i + 1) % n])
                                                   for i in range(n)))
         object.__setattr__(moved, '_starts', np.array(points))
+        object.__setattr__(moved, '_bounds', _enclosing(points))
         return moved
 
     def _odd_crossings(self, p: Point) -> bool:
@@ -269,14 +272,14 @@ def bounding_circle(shape: Shape) -> tuple[Point, float]:
     """(centre, radius) of a circle that contains the shape."""
     if isinstance(shape, Circle):
         return shape.center, shape.radius
-    cached = shape.__dict__.get('_bounds')
-    if cached is None:
-        points = (shape.a, shape.b) if isinstance(shape, Segment) else shape.vertices
-        cx = sum(p[0] for p in points) / len(points)
-        cy = sum(p[1] for p in points) / len(points)
-        cached = ((cx, cy), max(math.hypot(p[0] - cx, p[1] - cy) for p in points))
-        shape.__dict__['_bounds'] = cached  # a cache on a frozen shape, not a field
-    return cached
+    return shape._bounds  # computed with the shape
+
+
+def _enclosing(points: Sequence[Point]) -> tuple[Point, float]:
+    """(centroid of the points, the largest distance from it to one of them)."""
+    cx = sum(p[0] for p in points) / len(points)
+    cy = sum(p[1] for p in points) / len(points)
+    return ((cx, cy), max(math.hypot(p[0] - cx, p[1] - cy) for p in points))
 
 
 def _bound_distance(shape: Shape, point: Point) -> float:

@@ -15,7 +15,8 @@ from sensor_msgs.msg import JointState, LaserScan
 
 from formation_ros.conversions import CommandError, scan_from_message, torque_from_message
 from formation_ros.core.avoidance import Avoidance
-from formation_ros.core.follower import FollowerController, Slot
+from formation_ros.core.follower import FollowerController
+from formation_ros.core.formation import Slot
 from formation_ros.core.timing import seconds
 from formation_ros.nodes import intra
 from formation_ros.nodes.common import finish_setup, now_ns, run_node, scan_qos, STATE_QOS

@@ -11,14 +11,12 @@ from typing import NoReturn, Sequence
 
 from formation_ros.nodes.bag_recovery import METADATA_FILE, recover_bag, RecoveryError
 from formation_ros.nodes.common import skip_collection_at_exit
+from formation_ros.orchestrator.bench import bench_command, BENCH_LAYOUTS
 from formation_ros.orchestrator.driver import RunFailure, Timeouts
 from formation_ros.orchestrator.run import (LAYOUTS, run_scenario, RunInterrupted, RunOptions,
                                             RunSetupError)
 from formation_ros.orchestrator.scenario import load_scenario, ScenarioError
 from formation_ros.report.cli import add_report_parser, report_after_run, report_command
-
-# `formation bench` layouts: the pure-core floor, then the run layouts, fewest processes first.
-BENCH_LAYOUTS = ('core', *reversed(LAYOUTS))
 
 
 def positive_float(text: str) -> float:
@@ -163,7 +161,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             return report_command(args)
         if args.verb == 'bag':
             return bag_command(args)
-        from formation_ros.orchestrator.bench import bench_command
         return bench_command(args)
     except ScenarioError as error:
         print(f'formation: scenario error: {error}', file=sys.stderr)

@@ -79,7 +79,8 @@ import yaml
 
 from formation_ros.core.avoidance import Avoidance, AvoidanceParams
 from formation_ros.core.control import CONTROL_MODES, torque_law
-from formation_ros.core.follower import FollowerController, FollowerGains, Slot
+from formation_ros.core.follower import FollowerController
+from formation_ros.core.formation import FollowerGains, Slot
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.leader import LeaderController, LeaderGains
 from formation_ros.core.model import Disturbance, Plant, PlantState, RobotModel

@@ -1,6 +1,6 @@
 """Formation metrics of a bag: separation and bearing from odom and formation/target (eqs 21-24).
 
-Both are seen from the leader's odometry through follower.separation_bearing, the function the
+Both are seen from the leader's odometry through formation.separation_bearing, the function the
 controllers use: the measured ones of the follower's front point, the desired ones L_ijd(t),
 ψ_ijd(t) of the target point q_jr it steered that point to (eq 17; they vary during avoidance,
 eq 66). The statistics go into a core FormationMetrics, so the table is the orchestrator's.
@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from formation_ros.core.follower import separation_bearing
+from formation_ros.core.formation import separation_bearing
 from formation_ros.core.geometry import wrap_angle
 from formation_ros.core.metrics import ErrorStats, FollowerMetrics, FormationMetrics
 from formation_ros.core.metrics import leader_tracking_error
