@@ -30,7 +30,6 @@ the distance between that capsule and the nearest obstacle (<= 0 means contact).
 """
 
 from dataclasses import dataclass, field
-from functools import cached_property
 import math
 from typing import Iterable, Mapping, Sequence
 import zlib
@@ -674,6 +673,9 @@ class ScanSensor:
             raise ValueError(f'noise_std: must be >= 0, got {self.noise_std}')
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f'seed: must be an integer >= 0, got {self.seed!r}')
+        angles = self.angle_min + self.angle_increment * np.arange(self.beams)
+        angles.flags.writeable = False
+        object.__setattr__(self, 'angles', angles)  # beam angles [rad] from the heading, read-only
 
     @property
     def full_circle(self) -> bool:
@@ -690,13 +692,6 @@ class ScanSensor:
         if self.full_circle:
             return 2.0 * math.pi / self.beams
         return 0.0 if self.beams == 1 else self.fov / (self.beams - 1)
-
-    @cached_property
-    def angles(self) -> np.ndarray:
-        """Beam angles [rad] relative to the heading (computed once, read-only)."""
-        angles = self.angle_min + self.angle_increment * np.arange(self.beams)
-        angles.flags.writeable = False
-        return angles
 
     def sense(self, shapes: Sequence[Shape], state: RobotState, front_offset: float,
               robot: str = '', stamp_ns: int = 0) -> tuple[Scan, np.ndarray]:

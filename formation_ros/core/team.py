@@ -29,9 +29,9 @@ Controller = LeaderController | FollowerController
 Output = LeaderOutput | FollowerOutput
 
 
-@dataclass(frozen=True)
+@dataclass(eq=False)
 class TeamMember:
-    """One robot of a simulated team."""
+    """One robot of a simulated team (not frozen: its controller keeps state between instants)."""
 
     name: str
     controller: Controller

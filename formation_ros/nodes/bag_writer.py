@@ -7,7 +7,9 @@ its sampling instant at each chunk close. `BagWriter` writes the same bytes (tes
 compares them with rosbags' own) with one struct pack per record and its index entry, and
 without copying the chunk: closing a chunk 9.5 -> 0.9 ms, a message 12 -> 6 us
 (docs/benchmarks.md). It builds on rosbags' McapWriter internals (PendingChunk, its chunk and
-index lists): requirements.txt pins rosbags, and test_bag_writer fails if they change.
+index lists), as rosbags has no public hook for how records are written: requirements.txt pins
+rosbags, test_private_apis fails if the version or those internals change, test_bag_writer if
+the bytes do.
 
 A chunk is also closed once it spans a second of log time, and the file flushed then: a recorder
 that is killed loses its open chunk only, and `formation bag recover` (nodes/bag_recovery)
