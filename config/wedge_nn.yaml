@@ -10,7 +10,7 @@
 # its B̄ (wheel_radius, half_track) and max_wheel_torque, never its mass, inertia or friction.
 # wedge_case1.yaml runs the same plants under case 1.
 #
-# dt = 5 ms: ERRATA (NN) finds the NN needs dt <= 5 ms at 5 m/s. Here, worst follower error over
+# dt = 5 ms: the NN needs dt <= 5 ms at 5 m/s (docs/theory.md). Here, worst follower error over
 # 2 s <= t < 8 s (the turn): 7.1 cm at dt = 10 ms, 2.5 cm at 5 ms, 2.4 cm at 2 ms and 1 ms. The
 # weight tuning law is integrated exactly over dt (exponential Euler, core/nn.py), so
 # κ F ‖e_c‖ dt > 2 cannot blow the weights up at any dt. physics_substeps = 5: 1 ms RK4 steps.

@@ -1,7 +1,7 @@
 # Unknown dynamics among obstacles (issue 5 with Paper 1 Figs. 9-14 (static)): the obstacles, lidar and
 # avoidance of wedge_obstacles.yaml, every robot in mode nn (Paper 2: only B-bar known), each plant's
 # friction mu1..mu4 drawn in [0, 1] from friction_seed as in wedge_nn.yaml. 1 m/s at dt = 10 ms
-# (the NN needs dt <= 5 ms only at 5 m/s, ERRATA). The followers start in their slots, at rest:
+# (NN: dt <= 5 ms only at 5 m/s, docs/theory.md). The followers start in their slots, at rest:
 # from offsets the Table I gains ask far more torque than the 30 N m limit in the learning
 # transient (docs/theory.md). Measured: no contact (min body clearance 0.31 / 0.37 m), every
 # follower back within 5 mm of its slot by 25.5 s.

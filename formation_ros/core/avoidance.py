@@ -22,7 +22,7 @@ Conventions
 - sgn(0) = 0 (a follower straight ahead of its leader gets no bearing shift from eq 66).
 - s_d is a parameter (AvoidanceParams.s_d, default 1.5 m), measured from the front point.
 
-`paper` - faithful, with only the misprints fixed (ERRATA.md):
+`paper` - faithful, with only the misprints fixed (docs/theory.md, errata):
 - set point eq 66 (q = ½φ², always "inward": L shrinks, |ψ| grows, whatever θ_s is; L_ijd(t) may
   go negative, as printed);
 - ṡ by the backward difference of eq 71 DIVIDED by Δt (0 at the first return of an encounter);
@@ -35,8 +35,8 @@ Conventions
   N·m of torque step at entry and exit.
 Guards (departures needed to keep numbers finite): s is floored at s_floor in eqs 66/72; |ṡ̂| is
 clamped to max_range_rate (a nearest return jumping between obstacles, or range noise: 1 cm of
-noise is ±1.4 m/s of ṡ̂ at 10 ms). Fragility (ERRATA): ṡ̂ contains the follower's own velocity
-(eq 70), so eq 75 feeds v_j, ω_j back into v_jco with `paper_loop_gain` ≈ ∓5.8 φ/s² for an
+noise is ±1.4 m/s of ṡ̂ at 10 ms). Fragility (docs/theory.md): ṡ̂ contains the follower's own
+velocity (eq 70), so eq 75 feeds v_j, ω_j back into v_jco with `paper_loop_gain` ≈ ∓5.8 φ/s² for an
 obstacle abeam in the wedge; beyond 1 the zero-order-hold loop oscillates period by period at
 the torque limit.
 
@@ -291,7 +291,7 @@ def feed_forward_rate(sp: SetPoint, e3: float, e3_dot: float) -> tuple[float, fl
 
 def set_point_error_rate(e: tuple[float, float, float], sp: SetPoint, v_i: float, w_i: float,
                          v_j: float, w_j: float, d_j: float) -> tuple[float, float, float]:
-    """ė_jo of eq 63 (ψ_ijd(t) inside sin/cos, ERRATA), plus ė_j3 = ω_i - ω_j."""
+    """ė_jo of eq 63 (ψ_ijd(t) inside sin/cos: erratum), plus ė_j3 = ω_i - ω_j."""
     e1, e2, e3 = e
     f1, f2 = feed_forward(sp, e3)
     alpha = sp.bearing + e3
@@ -453,7 +453,7 @@ class Avoidance:
         s_dot = 0.0
         if self._previous is not None:
             t_prev, s_prev = self._previous
-            s_dot = (s - s_prev) / (t - t_prev)  # eq 71, divided by Δt (ERRATA)
+            s_dot = (s - s_prev) / (t - t_prev)  # eq 71, divided by Δt (erratum)
             s_dot = min(max(s_dot, -p.max_range_rate), p.max_range_rate)
         self._previous = (t, s)
         extra = {'range': s, 'beam': beam, 'obstacle_angle': obstacle_angle(own.yaw, beam),

@@ -1,8 +1,8 @@
 """Formation leader: tracks a virtual reference cart with its front point (Paper 1 §III-D).
 
 Tracking error eq 49, error dynamics eq 50, velocity law eq 51 (Kanayama), computed torque eq 52.
-Erratum: eq 50 is the rear-axle error dynamics; for the front point of eq 15 ė_2 gains -d ω
-(ERRATA.md). v̇_ic is computed analytically from eq 50 (corrected) and the cart's accelerations.
+Erratum (docs/theory.md): eq 50 is the rear-axle error dynamics; for the front point of eq 15
+ė_2 gains -d ω. v̇_ic is computed analytically from eq 50 (corrected) and the cart's accelerations.
 """
 
 from dataclasses import dataclass

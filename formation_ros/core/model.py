@@ -6,7 +6,8 @@ M, Vm and B (eq 6) with S(q) of eq 8 (S^T M S, S^T (M dS/dt + Vm S), S^T B) give
     M̄ = diag(m, I - m d²),   V̄m ≡ 0,   B̄ = (1/r) [[1, 1], [R, -R]]  on  [τ_right, τ_left],
 
 so the reduced dynamics (eq 10) are  M̄ v̇ + F̄(v) + τ̄_d = B̄ τ  with no Coriolis term. The
-paper's I is the inertia about the front point; I - m d² is the one about the axle (ERRATA: model).
+paper's I is the inertia about the front point; I - m d² is the one about the axle (erratum:
+docs/theory.md).
 
 Friction (Paper 1 §V): F̄ = [μ1 sgn(v) + μ2 v, μ3 sgn(ω) + μ4 ω]. sgn() is smoothed as
 tanh(x / sign_band) so that neither the simulated plant nor a controller's friction compensation

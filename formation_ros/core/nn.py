@@ -31,7 +31,7 @@ Design choices (deterministic, tested in test/test_core_nn.py):
       Ŵ_k+1 = a Ŵ_k + f dt φ(x) σ e_cᵀ,   x = κ f ‖e_c‖ dt,   a = e^-x,   φ(x) = (1 - e^-x) / x,
 
   with φ from expm1 and φ → 1 - x/2 as ‖e_c‖ → 0 (then the step is forward Euler's, f dt σ e_cᵀ).
-  Forward Euler, Ŵ_k+1 = (1 - x) Ŵ_k + f dt σ e_cᵀ, is unstable once x > 2 (ERRATA: NN); the
+  Forward Euler, Ŵ_k+1 = (1 - x) Ŵ_k + f dt σ e_cᵀ, is unstable once x > 2 (docs/theory.md); the
   exponential step is a convex combination of Ŵ_k and W*, so for any dt and error
   ‖Ŵ_k‖ <= max(‖Ŵ_0‖, max ‖σ‖ / κ) < sqrt(L) / κ (σ in (0, 1)): the monitored bound.
 - Order within an instant: the torque uses Ŵ_k (the weights learned up to t_k), then Ŵ is advanced
