@@ -22,8 +22,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from formation_ros.conversions import effort_array_message, fill_weights, ns_from_time
-from formation_ros.core.control import CONTROL_MODES, torque_law, TorqueLaw
+from formation_ros.core.control import CONTROL_MODES, torque_law
 from formation_ros.core.geometry import RobotState
+from formation_ros.core.law import TorqueLaw
 from formation_ros.core.model import (Command, RobotModel, TorqueCommand, VelocityCommand,
                                       ZERO_TORQUE)
 from formation_ros.core.nn import NNTorque
