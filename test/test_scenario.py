@@ -13,7 +13,8 @@ import yaml
 from formation_ros.core.avoidance import AvoidanceParams
 from formation_ros.core.contact import RobotClearance
 from formation_ros.core.control import ComputedTorque, PerfectVelocityTracking
-from formation_ros.core.follower import FollowerController, FollowerGains, Slot, target_point
+from formation_ros.core.follower import FollowerController
+from formation_ros.core.formation import FollowerGains, Slot, target_point
 from formation_ros.core.geometry import rear_from_front, RobotState, wrap_angle
 from formation_ros.core.leader import LeaderController, LeaderGains
 from formation_ros.core.metrics import FormationMetrics, slot_errors, Tolerance

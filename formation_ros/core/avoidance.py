@@ -22,7 +22,7 @@ Conventions
 - sgn(0) = 0 (a follower straight ahead of its leader gets no bearing shift from eq 66).
 - s_d is a parameter (AvoidanceParams.s_d, default 1.5 m), measured from the front point.
 
-`paper` - faithful, with only the misprints fixed (ERRATA.md):
+`paper` - faithful, with only the misprints fixed (docs/theory.md, errata):
 - set point eq 66 (q = ½φ², always "inward": L shrinks, |ψ| grows, whatever θ_s is; L_ijd(t) may
   go negative, as printed);
 - ṡ by the backward difference of eq 71 DIVIDED by Δt (0 at the first return of an encounter);
@@ -35,8 +35,8 @@ Conventions
   N·m of torque step at entry and exit.
 Guards (departures needed to keep numbers finite): s is floored at s_floor in eqs 66/72; |ṡ̂| is
 clamped to max_range_rate (a nearest return jumping between obstacles, or range noise: 1 cm of
-noise is ±1.4 m/s of ṡ̂ at 10 ms). Fragility (ERRATA): ṡ̂ contains the follower's own velocity
-(eq 70), so eq 75 feeds v_j, ω_j back into v_jco with `paper_loop_gain` ≈ ∓5.8 φ/s² for an
+noise is ±1.4 m/s of ṡ̂ at 10 ms). Fragility (docs/theory.md): ṡ̂ contains the follower's own
+velocity (eq 70), so eq 75 feeds v_j, ω_j back into v_jco with `paper_loop_gain` ≈ ∓5.8 φ/s² for an
 obstacle abeam in the wedge; beyond 1 the zero-order-hold loop oscillates period by period at
 the torque limit.
 
@@ -75,8 +75,8 @@ import math
 
 import numpy as np
 
-from formation_ros.core.follower import (
-    FollowerGains, Slot, velocity_command, velocity_command_rate)
+from formation_ros.core.formation import (
+    FollowerGains, formation_error, Slot, velocity_command, velocity_command_rate)
 from formation_ros.core.geometry import RobotState, wrap_angle
 from formation_ros.core.obstacles import Scan
 
@@ -268,14 +268,6 @@ def paper_push(s: float, s_dot: float, params: AvoidanceParams) -> tuple[float, 
 
 # ---- error and velocity laws with a moving set point
 
-def set_point_error(separation: float, bearing: float, sp: SetPoint,
-                    e3: float) -> tuple[float, float, float]:
-    """e_jo of eq 62 (and e_j3 = θ̄_j = θ_i - θ_j)."""
-    return (sp.separation * math.cos(sp.bearing + e3) - separation * math.cos(bearing + e3),
-            sp.separation * math.sin(sp.bearing + e3) - separation * math.sin(bearing + e3),
-            e3)
-
-
 def feed_forward(sp: SetPoint, e3: float) -> tuple[float, float]:
     """(ē̇_jo1, ē̇_jo2) of eqs 64-65 (= eqs 73-74 with the paper's set point)."""
     alpha = sp.bearing + e3
@@ -299,7 +291,7 @@ def feed_forward_rate(sp: SetPoint, e3: float, e3_dot: float) -> tuple[float, fl
 
 def set_point_error_rate(e: tuple[float, float, float], sp: SetPoint, v_i: float, w_i: float,
                          v_j: float, w_j: float, d_j: float) -> tuple[float, float, float]:
-    """ė_jo of eq 63 (ψ_ijd(t) inside sin/cos, ERRATA), plus ė_j3 = ω_i - ω_j."""
+    """ė_jo of eq 63 (ψ_ijd(t) inside sin/cos: erratum), plus ė_j3 = ω_i - ω_j."""
     e1, e2, e3 = e
     f1, f2 = feed_forward(sp, e3)
     alpha = sp.bearing + e3
@@ -461,7 +453,7 @@ class Avoidance:
         s_dot = 0.0
         if self._previous is not None:
             t_prev, s_prev = self._previous
-            s_dot = (s - s_prev) / (t - t_prev)  # eq 71, divided by Δt (ERRATA)
+            s_dot = (s - s_prev) / (t - t_prev)  # eq 71, divided by Δt (erratum)
             s_dot = min(max(s_dot, -p.max_range_rate), p.max_range_rate)
         self._previous = (t, s)
         extra = {'range': s, 'beam': beam, 'obstacle_angle': obstacle_angle(own.yaw, beam),
@@ -532,7 +524,7 @@ class Avoidance:
                 d_j: float) -> tuple[tuple[float, float, float], tuple[float, float, float],
                                      tuple[float, float, float, float]]:
         """(e_jo, ė_jo, (v_c, ω_c, v̇_c, ω̇_c)) of this law at a shifted set point."""
-        e = set_point_error(separation, bearing, sp, wrap_angle(leader.yaw - own.yaw))
+        e = formation_error(separation, bearing, sp, wrap_angle(leader.yaw - own.yaw))  # eq 62
         e_dot = set_point_error_rate(e, sp, leader.v, leader.w, own.v, own.w, d_j)
         return e, e_dot, avoidance_velocity(self.params.law, e, e_dot, sp, leader.v, leader.w,
                                             *leader_accel, gains, d_j)

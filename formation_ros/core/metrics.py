@@ -1,6 +1,6 @@
 """Formation metrics: separation and bearing errors (eqs 21-24) and leader tracking error (eq 49).
 
-The follower errors come from the function the controllers use (follower.separation_bearing),
+The follower errors come from the function the controllers use (formation.separation_bearing),
 applied to the states the robots reported; the leader's from the cart pose it reported.
 
 The verdict of a run: a follower is *in its slot* from the first instant both its errors are
@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import math
 
 from formation_ros.core.contact import RobotClearance
-from formation_ros.core.follower import separation_bearing, Slot
+from formation_ros.core.formation import separation_bearing, Slot
 from formation_ros.core.geometry import RobotState, wrap_angle
 
 DEFAULT_SEPARATION_TOLERANCE = 0.5  # [m]

@@ -31,7 +31,6 @@ the distance between that capsule and the nearest obstacle (<= 0 means contact).
 """
 
 from dataclasses import dataclass, field
-from functools import cached_property
 import math
 from typing import Iterable, Mapping, Sequence
 import zlib
@@ -133,6 +132,7 @@ class Segment:
         object.__setattr__(self, 'b', _finite_point(self.b, 'b'))
         if self.a == self.b:
             raise ValueError(f'b: segment has zero length (a = b = {self.a})')
+        object.__setattr__(self, '_bounds', _enclosing((self.a, self.b)))
 
     def translated(self, dx: float, dy: float) -> 'Segment':
         return Segment((self.a[0] + dx, self.a[1] + dy), (self.b[0] + dx, self.b[1] + dy))
@@ -180,6 +180,7 @@ class Polygon:
         object.__setattr__(self, 'vertices', tuple(points))
         object.__setattr__(self, '_edges', tuple((points[i], points[(i + 1) % n])
                                                  for i in range(n)))
+        object.__setattr__(self, '_bounds', _enclosing(points))
 
     @property
     def edges(self) -> tuple[tuple[Point, Point], ...]:
@@ -198,6 +199,7 @@ class Polygon:
         object.__setattr__(moved, 'vertices', points)
         object.__setattr__(moved, '_edges', tuple((points[i], points[(i + 1) % n])
                                                   for i in range(n)))
+        object.__setattr__(moved, '_bounds', _enclosing(points))
         return moved
 
     def _odd_crossings(self, p: Point) -> bool:
@@ -249,14 +251,14 @@ def bounding_circle(shape: Shape) -> tuple[Point, float]:
     """(centre, radius) of a circle that contains the shape."""
     if isinstance(shape, Circle):
         return shape.center, shape.radius
-    cached = shape.__dict__.get('_bounds')
-    if cached is None:
-        points = (shape.a, shape.b) if isinstance(shape, Segment) else shape.vertices
-        cx = sum(p[0] for p in points) / len(points)
-        cy = sum(p[1] for p in points) / len(points)
-        cached = ((cx, cy), max(math.hypot(p[0] - cx, p[1] - cy) for p in points))
-        shape.__dict__['_bounds'] = cached  # a cache on a frozen shape, not a field
-    return cached
+    return shape._bounds  # computed with the shape
+
+
+def _enclosing(points: Sequence[Point]) -> tuple[Point, float]:
+    """(centroid of the points, the largest distance from it to one of them)."""
+    cx = sum(p[0] for p in points) / len(points)
+    cy = sum(p[1] for p in points) / len(points)
+    return ((cx, cy), max(math.hypot(p[0] - cx, p[1] - cy) for p in points))
 
 
 def _bound_distance(shape: Shape, point: Point) -> float:
@@ -720,6 +722,12 @@ class ScanSensor:
             raise ValueError(f'noise_std: must be >= 0, got {self.noise_std}')
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f'seed: must be an integer >= 0, got {self.seed!r}')
+        angles = self.angle_min + self.angle_increment * np.arange(self.beams)
+        angles.flags.writeable = False
+        object.__setattr__(self, 'angles', angles)  # beam angles [rad] from the heading, read-only
+        object.__setattr__(self, '_clear', as_laser_scan(  # the scan with nothing within reach
+            self.angle_min, self.angle_increment, np.full(self.beams, np.inf), self.range_min,
+            self.range_max))
 
     @property
     def full_circle(self) -> bool:
@@ -736,19 +744,6 @@ class ScanSensor:
         if self.full_circle:
             return 2.0 * math.pi / self.beams
         return 0.0 if self.beams == 1 else self.fov / (self.beams - 1)
-
-    @cached_property
-    def angles(self) -> np.ndarray:
-        """Beam angles [rad] relative to the heading (computed once, read-only)."""
-        angles = self.angle_min + self.angle_increment * np.arange(self.beams)
-        angles.flags.writeable = False
-        return angles
-
-    @cached_property
-    def _clear(self) -> Scan:
-        """The scan when nothing is within reach: every beam +inf."""
-        return as_laser_scan(self.angle_min, self.angle_increment, np.full(self.beams, np.inf),
-                             self.range_min, self.range_max)
 
     def sense(self, shapes: Sequence[Shape], state: RobotState, front_offset: float,
               robot: str = '', stamp_ns: int = 0) -> tuple[Scan, np.ndarray]:
