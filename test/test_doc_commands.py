@@ -33,6 +33,7 @@ CONFIG_RUN = block_after(RUNNING, '`test/test_examples.py` runs every file')
 REPORT_USAGE = block_after(RUNNING, '## Recording and the report')
 MIXED_TEAM = block_after(RUNNING, '## Mixed teams')
 BENCH_USAGE = block_after(RUNNING, '## Benchmark')
+BAG_RECOVER = block_after(RUNNING, '**A recorder that was killed.**')
 EQUATION = block_after(THEORY, '## The model (eq 6 → eq 10)')
 
 RUN_HERE = {  # block -> the test of this file that runs it
@@ -46,6 +47,8 @@ RUN_HERE = {  # block -> the test of this file that runs it
     BENCH_USAGE: 'test_every_option_of_a_usage_block_is_accepted',
 }
 ELSEWHERE = {
+    BAG_RECOVER: 'test_recorder.py runs `formation bag recover BAG_DIR` on the bag of a killed '
+                 'formation run (test_a_killed_orchestrator_leaves_a_bag_with_its_scenario_...)',
     COLCON: 'test_colcon.py runs the colcon recipe line by line',
     EXPECT_LINES: 'test_examples.py: the `# expect:` lines a config carries (no command)',
 }

@@ -30,6 +30,8 @@
         leader: robot1        # followers only, required: another robot, no cycles
         separation: 2.0       # L_ijd [m] > 0
         bearing_deg: 120.0    # ψ_ijd [deg] in [-180, 180]
+        pose: {x: -1.45, y: 1.732}   # in its slot (front point 2 m from robot1 at 120°); robots
+                                     # whose bodies touch at t = 0 are refused
 
 A robot may set any key of `defaults` (gains of its own role only).
 
