@@ -12,6 +12,7 @@ FILE with --out (docs/faults.md is made this way).
 
 import argparse
 from dataclasses import dataclass
+import json
 import os
 from pathlib import Path
 import signal
@@ -29,6 +30,8 @@ _BIN = Path(sys.executable).parent
 _POLL = 0.02  # [s] between looks at the run's processes and files
 _EXIT_TIMEOUT = 60.0  # [s] the longest a run may take to end after its fault
 _RUNNING_BAG_BYTES = 200_000  # a run counts as under way once its bag holds this much
+# [s] simulated: long enough that a lockstep fault lands mid-run; a realtime run goes to its end
+_DURATIONS = {'lockstep': 120.0, 'realtime': 8.0}
 
 
 @dataclass(frozen=True)
@@ -179,10 +182,10 @@ def inject(fault: Fault, domain: int, run: subprocess.Popen, bag: Path) -> float
 def run_with_fault(fault: Fault, domain: int, scratch: Path) -> Outcome:
     """One run of the wedge with `fault`, measured."""
     run_dir = scratch / fault.name.replace(' ', '_').replace(',', '')
-    scenario = scratch / 'wedge.yaml'
+    scenario = scratch / f'wedge_{fault.clock}.yaml'
     if not scenario.exists():
         data = yaml.safe_load(config_file('wedge.yaml').read_text())
-        scenario.write_text(yaml.safe_dump({**data, 'duration': 120.0}))
+        scenario.write_text(yaml.safe_dump({**data, 'duration': _DURATIONS[fault.clock]}))
     env = {**os.environ, 'ROS_DOMAIN_ID': str(domain), 'PYTHONUNBUFFERED': '1'}
     shm_before = shm_files()
     with open(scratch / 'stderr.txt', 'w+') as errors:
@@ -207,6 +210,7 @@ def run_with_fault(fault: Fault, domain: int, scratch: Path) -> Outcome:
             run.wait()
         errors.seek(0)
         said = next((line.strip() for line in errors if line.startswith('formation')), '')
+    said = (said + _dropped(run_dir / 'summary.json')).strip()
     leaked = shm_files() - shm_before
     left_behind = ', '.join(filter(None, [f'{len(left)} processes' if left else '',
                                           f'{len(leaked)} shm files' if leaked else '']))
@@ -214,6 +218,16 @@ def run_with_fault(fault: Fault, domain: int, scratch: Path) -> Outcome:
                    said.replace('|', '/')[:160] or '-', exited - sent,
                    all_gone - sent if gone else float('nan'), bag_contents(run_dir / 'bag'),
                    left_behind or 'nothing')
+
+
+def _dropped(summary: Path) -> str:
+    """What a completed realtime run's summary says of the stale samples its robots dropped."""
+    try:
+        dropped = json.loads(summary.read_text()).get('stale_samples_dropped') or {}
+    except (OSError, ValueError):
+        return ''
+    counts = ', '.join(f'{robot} {count}' for robot, count in dropped.items() if count)
+    return f' completed; stale samples dropped: {counts or "none"}' if dropped else ''
 
 
 def table(outcomes: Sequence[Outcome]) -> str:
@@ -251,7 +265,8 @@ def document(table_text: str) -> str:
 
 
 _DOC_INTRO = (
-    'Each row is one run of config/wedge.yaml (duration 120 s, so every fault lands mid-run) '
+    'Each row is one run of config/wedge.yaml (lockstep for 120 s, so every fault lands mid-run; '
+    'realtime for 8 s) '
     'with `formation run`, as a user starts it, in its own process group and ROS domain. '
     '"to exit" is the time from the fault to the exit of `formation run`, "all gone" to the '
     'last process of the run gone; "data kept" is the bag read back with rosbags (after '
