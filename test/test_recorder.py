@@ -6,7 +6,6 @@ from pathlib import Path
 import re
 import signal
 import subprocess
-import time
 
 import pytest
 from rosbags.rosbag2 import Reader
@@ -18,13 +17,12 @@ from formation_ros.nodes import definitions
 from formation_ros.nodes.common import OBSTACLES_TOPIC
 from formation_ros.nodes.recorder import recorded_topics, RecorderNode
 from formation_ros.orchestrator import graph
-from formation_ros.orchestrator.processes import (_mapped_files, remove_stale_shared_memory,
-                                                  SHM_DIR)
 from formation_ros.orchestrator.scenario import load_scenario
 from formation_ros.params import ParameterError
 from rostest_support import isolated_graph
 from run_support import (BIN, CONFIG, finish, Isolated, isolated_environment,
-                         processes_in_domain, shm_segments, stop, summary, wait_for)
+                         processes_in_domain, shm_leftovers, shm_segments, stop, summary,
+                         wait_for)
 
 pytestmark = pytest.mark.ros
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -149,27 +147,6 @@ def test_a_failing_node_leaves_a_readable_bag(iso: Isolated) -> None:
     assert recorded_counts(run_dir / 'bag')['/robot1/odom'] > 10
 
 
-def remove_what_the_killed_left(iso: Isolated, before: set[str], since: float) -> None:
-    """Remove the shared memory of the processes a test killed.
-
-    The orchestrator's clean-up removes its domain's; a participant's port 70xx segment belongs
-    to no domain: removed when it is new and still unmapped a second later (a participant maps
-    its segments as it makes them).
-    """
-    remove_stale_shared_memory(iso.domain, since)
-
-    def unmapped() -> set[str]:
-        mapped = _mapped_files()
-        return {name.removesuffix('_el') for name in shm_segments() - before
-                if name.startswith('fastrtps_')
-                and str(SHM_DIR / name.removesuffix('_el')) not in mapped}
-    candidates = unmapped()
-    time.sleep(1.0)
-    for base in candidates & unmapped():
-        for leftover in (SHM_DIR / base, SHM_DIR / f'{base}_el', SHM_DIR / f'sem.{base}_mutex'):
-            leftover.unlink(missing_ok=True)
-
-
 def assert_reported(iso: Isolated, bag: Path) -> None:
     """`formation report` and rosbags' reader read the bag."""
     assert recorded_counts(bag)['/robot1/odom'] > 10
@@ -178,14 +155,14 @@ def assert_reported(iso: Isolated, bag: Path) -> None:
 
 
 def test_a_killed_recorder_fails_the_run_and_the_run_recovers_its_bag(iso: Isolated) -> None:
-    run_dir, before, started = iso.tmp / 'run', shm_segments(), time.time()
+    run_dir, before = iso.tmp / 'run', shm_segments()
     process = start_long_run(iso, run_dir)
     try:
         os.kill(iso.node_pid('/formation', 'recorder'), signal.SIGKILL)
         result = finish(process, 60.0)
     finally:
         stop(process)
-        remove_what_the_killed_left(iso, before, started)
+    assert not shm_leftovers(shm_segments() - before)  # the run removed what the recorder left
     assert result.returncode == 1, result.stderr
     assert '/formation/recorder exited with code -9' in result.stderr
     recovered = re.search(r'the recorder did not close its bag; .* recovered \d+ messages on \d+ '
@@ -199,24 +176,26 @@ def test_a_killed_recorder_fails_the_run_and_the_run_recovers_its_bag(iso: Isola
 
 
 @pytest.mark.parametrize('layout', [[], ['--composed']], ids=['node', 'composed'])
-def test_a_killed_orchestrator_leaves_a_bag_with_its_scenario_that_recovers(
+def test_a_killed_orchestrator_leaves_a_readable_bag_with_its_scenario_and_no_shared_memory(
         iso: Isolated, layout: list[str]) -> None:
-    run_dir, before, started = iso.tmp / 'run', shm_segments(), time.time()
+    run_dir, before = iso.tmp / 'run', shm_segments()
     process = start_long_run(iso, run_dir, *layout)
     try:
         process.kill()
         process.communicate(timeout=30.0)
-        wait_for(lambda: not processes_in_domain(iso.domain), 30.0, 'the nodes to stop')
+        # its nodes stop with it; its reaper then cleans up after them all, and ends too
+        wait_for(lambda: not processes_in_domain(iso.domain), 60.0,
+                 'the nodes and the reaper to end')
     finally:
         stop(process)
-        remove_what_the_killed_left(iso, before, started)
+    assert not shm_leftovers(shm_segments() - before)
     bag = run_dir / 'bag'
     assert (bag / 'scenario.yaml').is_file()
-    result = iso.formation('bag', 'recover', str(bag), timeout=60.0)
-    assert result.returncode == 0, result.stderr
-    # The node layout's recorder closes the bag itself when its parent dies.
-    assert ('nothing to recover' if not layout else 'recovered') in result.stdout, result.stdout
+    # The node layout's recorder closes the bag itself when its parent dies; composed, the
+    # recorder died with the orchestrator and the reaper recovered its bag.
     assert_reported(iso, bag)
+    result = iso.formation('bag', 'recover', str(bag), timeout=60.0)
+    assert result.returncode == 0 and 'nothing to recover' in result.stdout, result.stdout
 
 
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])

@@ -347,6 +347,20 @@ class SharedMemoryLedger:
             self.segments.update(segment for name in held if name.endswith('_el')
                                  and (segment := _segment(name)) is not None)
 
+    def note_touched_since(self, since: float) -> None:
+        """Note every segment written since `since` (epoch seconds).
+
+        Once a killed run's processes are all gone, whatever of those no live process uses is
+        theirs.
+        """
+        for path in SHM_DIR.glob('*fastrtps_*'):
+            try:
+                touched = path.stat().st_mtime >= since
+            except OSError:
+                continue
+            if touched and (segment := _segment(path.name)) is not None:
+                self.segments.add(segment)
+
 
 def remove_stale_shared_memory(domain_id: int, since: float,
                                ledger: SharedMemoryLedger | None = None) -> list[str]:
@@ -381,3 +395,32 @@ def _signal_group(child: Child, signum: int) -> None:
         os.killpg(child.process.pid, signum)
     except ProcessLookupError:
         pass
+
+
+class Reaper:
+    """The run's reaper process (orchestrator.reaper): it cleans up if this process is killed."""
+
+    def __init__(self, domain_id: int, since: float, bag: Path | None) -> None:
+        read, self._write = os.pipe()
+        command = [sys.executable, '-m', 'formation_ros.orchestrator.reaper', str(read),
+                   str(os.getpid()), str(domain_id), repr(since)] + ([str(bag)] if bag else [])
+        try:
+            self.process = subprocess.Popen(command, stdin=subprocess.DEVNULL, pass_fds=(read,),
+                                            start_new_session=True)
+        finally:
+            os.close(read)
+
+    def done(self, timeout: float = 5.0) -> None:
+        """This process has cleaned up: the reaper ends without doing anything."""
+        if self._write is None:
+            return
+        try:
+            os.write(self._write, b'.')
+        finally:
+            os.close(self._write)
+            self._write = None
+        try:
+            self.process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()

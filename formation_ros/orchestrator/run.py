@@ -36,7 +36,7 @@ from formation_ros.orchestrator.graph import (clock_readers, graph_nodes, node_a
 from formation_ros.orchestrator.graph import write_params_file
 from formation_ros.orchestrator.host import host_command, HostedNode, write_host_file
 from formation_ros.orchestrator.processes import (Child, cpu_seconds, executable_command,
-                                                  isolated_environment, process_limit,
+                                                  isolated_environment, process_limit, Reaper,
                                                   remove_stale_shared_memory, resident_bytes,
                                                   SharedMemoryLedger, start_child, stop_children)
 from formation_ros.orchestrator.scenario import Scenario
@@ -245,6 +245,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     process = intra.enable(context)
     executor = make_executor(context)
+    reaper = Reaper(int(env['ROS_DOMAIN_ID']), started, bag)  # cleans up if this is killed
     try:
         driver = Driver([node.fqn for node in nodes],
                         [robot.name for robot in scenario.robots],
@@ -285,6 +286,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         remove_stale_shared_memory(int(env['ROS_DOMAIN_ID']), started, ledger)
         _keep_scenario(bag, scenario)
         _recover_unclosed_bag(bag, own_nodes[0].sim_time if own_nodes else 0.0)
+        reaper.done()
     if stopped:
         print(f'warning: {", ".join(stopped)} needed SIGKILL to stop', file=sys.stderr)
     final = collector.history[-1][1] if collector.history else dict(driver.latest)
