@@ -177,7 +177,6 @@ def output_to(log: Path) -> Iterator[None]:
     The nodes of the composed layout, and the base station's of the robot layout, log from
     rcutils straight to file descriptor 2: the descriptor itself is redirected.
     """
-    log.parent.mkdir(parents=True, exist_ok=True)
     sys.stderr.flush()
     saved = os.dup(2)
     try:
@@ -191,10 +190,18 @@ def output_to(log: Path) -> Iterator[None]:
 
 
 def run_logged(scenario: Scenario, layout: str, run_dir: Path) -> RunResult:
-    """run_scenario with this process' log lines in <run_dir>/logs/orchestrator.log."""
-    with output_to(run_dir / 'logs' / 'orchestrator.log'):
-        return run_scenario(scenario, RunOptions(layout=layout, run_dir=run_dir,
-                                                 progress=False, timeouts=TIMEOUTS))
+    """run_scenario with this process' log lines in <run_dir>/logs/orchestrator.log.
+
+    They are written beside the run directory meanwhile: a run starts in a new one.
+    """
+    log = run_dir.with_name(f'{run_dir.name}.orchestrator.log')
+    try:
+        with output_to(log):
+            return run_scenario(scenario, RunOptions(layout=layout, run_dir=run_dir,
+                                                     progress=False, timeouts=TIMEOUTS))
+    finally:
+        if (run_dir / 'logs').is_dir():
+            log.replace(run_dir / 'logs' / 'orchestrator.log')
 
 
 def time_graph(scenario: Scenario, layout: str, run_dir: Path) -> Sample:
