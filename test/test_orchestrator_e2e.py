@@ -3,6 +3,7 @@
 import math
 import os
 from pathlib import Path
+import re
 import signal
 from typing import Callable
 
@@ -240,21 +241,23 @@ def test_a_follower_out_of_its_tolerance_exits_3_naming_it_and_when(iso: Isolate
 
 
 def test_robots_whose_bodies_touch_exit_3_naming_the_pair(iso: Isolated) -> None:
-    # robot2's slot is 0.5 m behind robot1's front point: the 0.25 m capsules overlap by 0.45 m
+    # robot2 starts apart, but its front point's slot is 0.3 m behind robot1's rear axle: once
+    # there, the 0.25 m capsules overlap by 0.2 m (bodies touching at t = 0 are refused, exit 2)
     scenario = iso.tmp / 'touching.yaml'
-    scenario.write_text(yaml.safe_dump({'dt': 0.01, 'duration': 1.0, 'robots': [
+    scenario.write_text(yaml.safe_dump({'dt': 0.01, 'duration': 4.0, 'robots': [
         {'name': 'robot1', 'role': 'leader', 'reference': {'type': 'line', 'speed': 0.5}},
-        {'name': 'robot2', 'role': 'follower', 'leader': 'robot1', 'separation': 0.5,
-         'bearing_deg': 180.0, 'pose': {'x': -0.5, 'y': 0.0}}]}))
+        {'name': 'robot2', 'role': 'follower', 'leader': 'robot1', 'separation': 0.3,
+         'bearing_deg': 180.0, 'pose': {'x': -1.5, 'y': 0.0}}]}))
     run_dir = iso.tmp / 'run'
     result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet',
                            '--composed', '--no-record')
     assert result.returncode == 3, result.stderr
-    assert 'bodies of robot1 and robot2 touch at t = 0.00 s' in result.stderr
+    touch = re.search(r'bodies of robot1 and robot2 touch at t = ([\d.]+) s', result.stderr)
+    assert touch and float(touch[1]) > 0.0, result.stderr
     assert 'CONTACT' in result.stdout
     clearance = summary(run_dir)['metrics']['robot_clearance']
     assert clearance['contact'] and clearance['pair'] == ['robot1', 'robot2']
-    assert clearance['min_m'] == pytest.approx(-0.45, abs=0.02)
+    assert clearance['min_m'] == pytest.approx(-0.2, abs=0.05)
 
 
 # ---- the scenario validator and the nodes agree; bad input exits 2 before anything starts

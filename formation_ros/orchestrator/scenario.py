@@ -868,10 +868,14 @@ def warn_deep_chains(scenario: Scenario) -> None:
 
 
 def _check_bodies_apart(robots: Sequence[RobotSpec], radius: float) -> None:
-    """No two robots may start with their bodies (obstacles.RobotBody capsules) touching."""
+    """No two simulated robots may start with their bodies (obstacles.RobotBody) touching.
+
+    An external plant's pose is where its own odometry says, not the scenario's.
+    """
     cores = [RobotBody(robot.model.front_offset, radius).core(robot.pose) for robot in robots]
     spans = [(min(a[0], b[0]), max(a[0], b[0])) for a, b in cores]  # x extent of each core
-    order = sorted(range(len(robots)), key=lambda k: spans[k])
+    order = sorted((k for k, robot in enumerate(robots) if robot.plant == 'sim'),
+                   key=lambda k: spans[k])
     for position, j in enumerate(order):  # only pairs whose x extents overlap can touch
         for i in order[position + 1:]:
             if spans[i][0] - spans[j][1] > 2.0 * radius:
