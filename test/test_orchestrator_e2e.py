@@ -398,7 +398,7 @@ def test_a_run_directory_is_new_or_empty_and_never_reused(iso: Isolated) -> None
     scenario = str(CONFIG / 'wedge.yaml')
     run_dir = iso.tmp / 'run'
     run_dir.mkdir()  # an empty directory is used
-    result = iso.formation('run', scenario, '--duration', '0.1', '--composed', '--quiet',
+    result = iso.formation('run', scenario, '--duration', '2', '--composed', '--quiet',
                            '--run-dir', str(run_dir))
     assert result.returncode == 0, result.stderr
     earlier = {path: path.read_bytes() for path in run_dir.rglob('*') if path.is_file()}

@@ -264,7 +264,7 @@ def test_comparison_overlays_a_kinematic_run(recorded: Recorded) -> None:
 
 
 def test_the_page_escapes_what_it_shows(recorded: Recorded, tmp_path: Path) -> None:
-    hostile = '<script>alert("x")</script> & <b>'
+    hostile = '<script>alert("x")<\\script> & <b onclick="y">'  # a name has no '/'
     run = tmp_path / 'run'
     shutil.copytree(recorded.wedge / 'bag', run / 'bag')
     scenario = run / 'bag' / 'scenario.yaml'
