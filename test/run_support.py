@@ -19,6 +19,9 @@ from typing import Callable, Iterator, Sequence, TypeVar
 
 import yaml
 
+from formation_ros.orchestrator.faults import node_process
+from formation_ros.orchestrator.faults import run_processes as processes_in_domain
+
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / 'config'
 BIN = Path(sys.executable).parent
@@ -66,23 +69,6 @@ def ros_environment(domain: int) -> dict[str, str]:
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
     return env
-
-
-def processes_in_domain(domain: int) -> list[int]:
-    """Return the PIDs of live processes whose environment has ROS_DOMAIN_ID=domain."""
-    marker = f'ROS_DOMAIN_ID={domain}'.encode()
-    found = []
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit() or int(entry.name) == os.getpid():
-            continue
-        try:
-            if marker in (entry / 'environ').read_bytes().split(b'\0'):
-                state = (entry / 'stat').read_text().split(') ')[-1][:1]
-                if state != 'Z':
-                    found.append(int(entry.name))
-        except OSError:
-            continue
-    return found
 
 
 def kill_domain(domain: int) -> list[int]:
@@ -180,15 +166,7 @@ class Isolated:
 
     def node_pid(self, namespace: str, executable: str) -> int | None:
         """The PID of a node process of this domain, found by its command line."""
-        for pid in processes_in_domain(self.domain):
-            try:
-                args = Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')
-            except OSError:
-                continue
-            if f'__ns:={namespace}'.encode() in args and any(
-                    arg.endswith(executable.encode()) for arg in args):
-                return pid
-        return None
+        return node_process(self.domain, f'{namespace}/{executable}')
 
     def scenario(self, name: str, **changes: object) -> Path:
         """A copy of config/NAME with top-level keys changed, written under tmp."""
