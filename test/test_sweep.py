@@ -156,3 +156,41 @@ def test_sigint_stops_the_sweep_its_workers_and_their_runs(tmp_path: Path) -> No
     wait_for(lambda: not any(_alive(pid) for pid in workers), 10, 'the workers to exit')
     table = rows(out)
     assert {row['status'] for row in table} == {'interrupted'}, table
+
+
+@pytest.mark.parametrize('layout', ['core', 'composed'])
+def test_a_sigkilled_sweep_leaves_no_worker_and_no_run_running(tmp_path: Path,
+                                                               layout: str) -> None:
+    out = tmp_path / 'out'
+    process = subprocess.Popen(
+        [str(BIN / 'formation'), 'sweep', WEDGE, '--set', 'defaults.follower_gains.k4=20,30,40,50',
+         '--jobs', '2', '--layout', layout, '--duration', '60', '--out', str(out)],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        start_new_session=True)
+    try:
+        workers = wait_for(lambda: len(_children(process.pid)) >= 2 and _children(process.pid),
+                           60, 'two sweep workers')
+        wait_for(lambda: (out / 'runs' / '0001' / 'logs').is_dir(), 60, 'the second run')
+        process.kill()
+        process.wait(10)
+        wait_for(lambda: not any(_alive(pid) for pid in workers), 30,
+                 'the workers to stop their runs and exit')
+        wait_for(lambda: not _running_in(out), 30, "the runs' processes to exit")
+    finally:
+        try:
+            os.killpg(process.pid, signal.SIGKILL)  # whatever is left of the group
+        except ProcessLookupError:
+            pass
+
+
+def _running_in(directory: Path) -> list[str]:
+    """The command lines of the processes that name `directory`."""
+    found = []
+    for cmdline in Path('/proc').glob('[0-9]*/cmdline'):
+        try:
+            text = cmdline.read_bytes().replace(b'\0', b' ').decode(errors='replace')
+        except OSError:
+            continue
+        if str(directory) in text:
+            found.append(text)
+    return found

@@ -140,6 +140,8 @@ def _obstacle_clearance(result: RunResult) -> float:
 
 
 _stopping = threading.Event()  # in a worker process: the sweep is being stopped
+_idle = threading.Event()  # in a worker process: no run under way
+_idle.set()
 
 
 def run_job(job: Job) -> dict:
@@ -147,6 +149,14 @@ def run_job(job: Job) -> dict:
     row = {'run': job.index, **job.values, 'seed': job.seed}
     if _stopping.is_set():
         return {**row, 'status': 'interrupted', 'wall_s': 0.0}
+    _idle.clear()
+    try:
+        return _run(job, row)
+    finally:
+        _idle.set()
+
+
+def _run(job: Job, row: dict) -> dict:
     scenario = parse_scenario(job.data, job.source)
     # A bag is needed for the obstacle clearances; it is removed after unless asked for.
     record = job.record or bool(scenario.obstacles)
@@ -175,21 +185,28 @@ def _remove_bag(bag: Path | None) -> None:
 
 
 def _init_worker(stop: 'multiprocessing.synchronize.Event', domains: 'multiprocessing.Queue',
-                 quiet: bool) -> None:
-    """A worker process: the sweep's process coordinates the stop; this one takes a domain.
+                 quiet: bool, sweep: int) -> None:
+    """A worker process: the sweep's process `sweep` coordinates the stop; this one takes a domain.
 
     SIGINT is ignored outside a run (a terminal's Ctrl-C reaches every process of the group; a
     run's own handler stops it), SIGTERM then only marks the stop; when the sweep sets `stop`,
     the worker sends itself SIGTERM, which stops the run under way as `formation run` stops.
+    When the sweep's process dies without setting it (SIGKILL), the worker stops its run the
+    same way and exits once the run has stopped: nothing is left running.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, lambda _signum, _frame: _stopping.set())
     _worker_domain[0] = domains.get()
 
     def watch() -> None:
-        stop.wait()
+        while not stop.wait(_POLL):
+            if os.getppid() != sweep:  # the sweep's process is gone
+                break
         _stopping.set()
         os.kill(os.getpid(), signal.SIGTERM)
+        if os.getppid() != sweep:
+            _idle.wait()
+            os._exit(1)  # nobody reads this worker's queue any more
     threading.Thread(target=watch, daemon=True).start()
     if quiet:
         sys.stderr = open(os.devnull, 'w')  # the runs' own warnings go to their logs
@@ -254,7 +271,7 @@ def run_local(jobs: list[Job], workers: int, base_domain: int | None,
     for k in range(workers):
         domains.put(None if base_domain is None else base_domain + k)
     with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
-                             initargs=(halt, domains, True)) as pool:
+                             initargs=(halt, domains, True, os.getpid())) as pool:
         pending: set[Future] = {pool.submit(_run_in_worker, job) for job in jobs}
         try:
             while pending:
