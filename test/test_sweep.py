@@ -171,10 +171,16 @@ def test_a_sigkilled_sweep_leaves_no_worker_and_no_run_running(tmp_path: Path,
         workers = wait_for(lambda: len(_children(process.pid)) >= 2 and _children(process.pid),
                            60, 'two sweep workers')
         wait_for(lambda: (out / 'runs' / '0001' / 'logs').is_dir(), 60, 'the second run')
+        if layout == 'core':
+            wait_for(lambda: (out / 'sweep.csv').is_file(), 60, 'the first rows')
         process.kill()
         process.wait(10)
         wait_for(lambda: not any(_alive(pid) for pid in workers), 30,
                  'the workers to stop their runs and exit')
+        if layout == 'core':  # the rows written before the kill are whole
+            done = rows(out)
+            assert done and {row['status'] for row in done} == {'ok'}, done
+            assert len(json.loads((out / 'sweep.json').read_text())['rows']) == len(done)
         wait_for(lambda: not _running_in(out), 30, "the runs' processes to exit")
     finally:
         try:

@@ -62,6 +62,7 @@ from formation_ros.scenario.model import (load_scenario, parse_scenario, Scenari
 
 CSV_FILE, JSON_FILE, FIGURE_FILE = 'sweep.csv', 'sweep.json', 'sweep.png'
 _POLL = 0.2  # [s] between checks for a stop while runs are under way
+_ROWS_PERIOD = 1.0  # [s] the rows files are rewritten at most this often while runs end
 _CONNECT_TIMEOUT = 5.0  # [s] for the Dask scheduler to accept a connection
 _PROGRESS_PERIOD = 0.5  # [s] on a terminal (every run's end otherwise)
 
@@ -330,23 +331,34 @@ def run_dask(jobs: list[Job], address: str, on_row: Callable[[dict], None],
             raise
 
 
-def write_outputs(out: Path, base: Scenario, settings: Sequence[Setting],
-                  seeds: tuple[int, list[str]], layout: str, rows: list[dict], wall: float,
-                  jobs: int, metric: str) -> None:
-    """sweep.csv, sweep.json and the figure, rows in run order; seeds: (N, the seed keys)."""
+def write_rows(out: Path, base: Scenario, settings: Sequence[Setting],
+               seeds: tuple[int, list[str]], layout: str, rows: list[dict], wall: float,
+               jobs: int, metric: str) -> None:
+    """sweep.csv and sweep.json, rows in run order, each file replaced whole (never half)."""
     seeds, seed_keys = seeds
     rows = sorted(rows, key=lambda row: row['run'])
     columns = _columns(rows, settings)
-    with open(out / CSV_FILE, 'w', newline='') as file:
+    partial = out / f'{CSV_FILE}.partial'
+    with open(partial, 'w', newline='') as file:
         writer = csv.DictWriter(file, columns, extrasaction='ignore')
         writer.writeheader()
         for row in rows:
             writer.writerow({key: _cell(row.get(key)) for key in columns})
-    (out / JSON_FILE).write_text(json.dumps({
+    partial.replace(out / CSV_FILE)
+    partial = out / f'{JSON_FILE}.partial'
+    partial.write_text(json.dumps({
         'scenario': base.name, 'source': base.source, 'layout': layout,
         'keys': {setting.key: list(setting.values) for setting in settings}, 'seeds': seeds,
         'seed_keys': seed_keys, 'metric': metric,
         'wall_s': wall, 'jobs': jobs, 'rows': [_json_row(row) for row in rows]}, indent=2))
+    partial.replace(out / JSON_FILE)
+
+
+def write_outputs(out: Path, base: Scenario, settings: Sequence[Setting],
+                  seeds: tuple[int, list[str]], layout: str, rows: list[dict], wall: float,
+                  jobs: int, metric: str) -> None:
+    """sweep.csv, sweep.json and the figure; seeds: (N, the seed keys)."""
+    write_rows(out, base, settings, seeds, layout, rows, wall, jobs, metric)
     ok = [row for row in rows if row.get('status') == 'ok']
     if ok:
         from formation_ros.orchestrator.sweep_figure import sweep_figure
@@ -421,11 +433,17 @@ def sweep(base: Scenario, settings: Sequence[Setting], seeds: int = 1, jobs: int
     (out / 'runs').mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
     meter = Progress(len(plan))
+    written = [time.monotonic()]  # when the rows were last written
 
     def on_row(row: dict) -> None:
         rows.append(row)
         if progress:
             meter.update(row)
+        now = time.monotonic()
+        if now - written[0] >= _ROWS_PERIOD:  # a killed sweep keeps the rows done by then
+            write_rows(out, base, settings, (seeds, seed_keys), layout, rows, now - started,
+                       jobs, metric)
+            written[0] = time.monotonic()
 
     stop = StopFlag()
     started = time.monotonic()
