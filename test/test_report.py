@@ -56,7 +56,8 @@ isolated = contextlib.contextmanager(isolated_environment)  # for module-scoped 
 
 
 class Recorded:
-    """Lockstep runs recorded once for the module: the wedge (with --report), a kinematic twin."""
+    """Lockstep runs recorded once for the module: the wedge (with --report), a kinematic twin
+    (the core layout's bag)."""
 
     def __init__(self, iso: Isolated) -> None:
         self.iso = iso
@@ -66,7 +67,7 @@ class Recorded:
                                        '--run-dir', str(self.wedge), '--quiet', '--report',
                                        timeout=120.0)
         self.kinematic_run = iso.formation('run', str(CONFIG / 'wedge_kinematic.yaml'),
-                                           '--duration', '2', '--clock', 'lockstep',
+                                           '--duration', '2', '--layout', 'core',
                                            '--run-dir', str(self.kinematic), '--quiet',
                                            timeout=120.0)
         for run in (self.wedge_run, self.kinematic_run):
@@ -543,7 +544,8 @@ def test_run_refuses_report_without_a_bag(capsys: pytest.CaptureFixture) -> None
 # ---- obstacles: body clearance, obstacle drawing and the avoidance bends
 
 class ObstacleRun:
-    """wedge_obstacles.yaml recorded once for the module (composed, lockstep), and its report."""
+    """wedge_obstacles.yaml recorded once for the module (the core layout's bag: the graph's
+    but /diagnostics, test_core_run), and its report."""
 
     def __init__(self, iso: Isolated) -> None:
         self.iso = iso
@@ -553,7 +555,7 @@ class ObstacleRun:
         scenario = load_scenario(CONFIG / 'wedge_obstacles.yaml')
         run, self.records = iso.formation_while(
             lambda: core_records(CONFIG / 'wedge_obstacles.yaml'), 'run',
-            str(CONFIG / 'wedge_obstacles.yaml'), '--composed', '--quiet', '--run-dir',
+            str(CONFIG / 'wedge_obstacles.yaml'), '--layout', 'core', '--quiet', '--run-dir',
             str(self.run_dir), timeout=150.0)  # the core's records of the run, meanwhile
         assert run.returncode == 0, run.stderr
         self.steps = json.loads((self.run_dir / 'summary.json').read_text())['steps']
