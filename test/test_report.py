@@ -56,8 +56,7 @@ isolated = contextlib.contextmanager(isolated_environment)  # for module-scoped 
 
 
 class Recorded:
-    """Lockstep runs recorded once for the module: the wedge (with --report), a kinematic twin
-    (the core layout's bag)."""
+    """Lockstep runs recorded once for the module: the wedge (--report), its kinematic twin."""
 
     def __init__(self, iso: Isolated) -> None:
         self.iso = iso
@@ -544,8 +543,10 @@ def test_run_refuses_report_without_a_bag(capsys: pytest.CaptureFixture) -> None
 # ---- obstacles: body clearance, obstacle drawing and the avoidance bends
 
 class ObstacleRun:
-    """wedge_obstacles.yaml recorded once for the module (the core layout's bag: the graph's
-    but /diagnostics, test_core_run), and its report."""
+    """wedge_obstacles.yaml recorded once for the module (by the core layout), and its report.
+
+    The core layout's bag is the graph's but /diagnostics (test_core_run), which no test reads.
+    """
 
     def __init__(self, iso: Isolated) -> None:
         self.iso = iso
