@@ -57,6 +57,9 @@ STALE = Topic('formation/stale', 'sensor_msgs/msg/TimeReference')
 PATH = Topic('path', 'nav_msgs/msg/Path')
 # Global topics.
 CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock')  # lockstep only
+# lockstep: the most instants /clock may lead the oldest instant not yet answered by every
+# controller (`formation run --lockstep-window`); well within STATE's depth
+MAX_WINDOW = 8
 # The start-up barrier: each node announces its name once its inputs are matched.
 READY = Topic('/formation/ready', 'std_msgs/msg/String', LATCHED)
 # realtime: the time at which the orchestrator released the barrier.

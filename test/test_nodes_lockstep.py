@@ -165,6 +165,30 @@ def test_a_plant_missing_its_command_asks_for_it_again_when_the_instant_is_re_se
     rig.expect(3, T0 + DT, TorqueCommand(1.5, -0.5))
 
 
+def test_a_plant_keeps_the_instants_published_ahead_and_steps_through_them_in_order(graph):
+    """A window of instants in flight: /clock runs up to three instants ahead of the command."""
+    rig = PlantRig(graph)
+    rig.tick(T0)
+    rig.expect(1, T0, TorqueCommand(0.0, 0.0))
+    for k in (1, 2, 3):
+        rig.tick(T0 + k * DT)
+    rig.tick(T0)  # instants re-sent by the orchestrator: the current one re-publishes, ...
+    rig.graph.spin_until(lambda: len(rig.odom) >= 2, TIMEOUT, 'the state of T0 once more')
+    rig.tick(T0 + 2 * DT)  # ... one waiting for its turn changes nothing
+    rig.expect_nothing_new(2)
+    for k, (left, right) in enumerate([(1.5, -0.5), (2.0, 1.0), (-1.0, 0.25)]):
+        rig.send(left, right, T0 + k * DT)
+        rig.core_step(TorqueCommand(left, right), T0 + k * DT)
+        rig.expect(3 + k, T0 + (k + 1) * DT, TorqueCommand(left, right))
+    rig.tick(T0 + DT)  # an instant passed: ignored
+    rig.expect_nothing_new(5)
+    rig.send(0.5, 0.5, T0 + 3 * DT)  # the command of T0 + 3 dt waits for its instant
+    rig.expect_nothing_new(5)
+    rig.tick(T0 + 4 * DT)
+    rig.core_step(TorqueCommand(0.5, 0.5), T0 + 3 * DT)
+    rig.expect(6, T0 + 4 * DT, TorqueCommand(0.5, 0.5))
+
+
 # --- follower ------------------------------------------------------------------------------------
 class FollowerRig:
     FRAMES = Frames('world', 'robot2/base_link')

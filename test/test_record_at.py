@@ -45,10 +45,12 @@ def canonical(bag: Path) -> tuple[dict, dict]:
 
 @pytest.mark.ros
 def test_the_merged_bag_of_the_hosts_is_the_single_recorders(iso: Isolated) -> None:
+    """Recorded at the hosts, 3 instants in flight at once: the composed run's bag."""
     scenario = iso.scenario('wedge_velocity.yaml', duration=0.5)
     bags = {}
-    for name, layout in (('hosts', ['--layout', 'robot', '--record-at', 'hosts']),
-                         ('single', ['--composed'])):
+    for name, layout in (('hosts', ['--layout', 'robot', '--record-at', 'hosts',
+                                    '--lockstep-window', '3']),
+                         ('single', ['--composed', '--lockstep-window', '1'])):
         run_dir = iso.tmp / name
         result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet',
                                *layout)
@@ -122,6 +124,11 @@ def test_where_a_run_records_is_refused_when_it_cannot_be(
                   '--run-dir', str(tmp_path / 'run')])
     assert exited.value.code == 2 and "--record-at: invalid choice: 'robots'" in (
         capsys.readouterr().err)
+    for window in ('0', '9', 'two'):
+        with pytest.raises(SystemExit) as exited:
+            cli.main(['run', str(CONFIG / 'wedge.yaml'), '--lockstep-window', window,
+                      '--run-dir', str(tmp_path / 'run')])
+        assert exited.value.code == 2 and '--lockstep-window: ' in capsys.readouterr().err
     scenario = load_scenario(CONFIG / 'wedge.yaml')
     for options, reason in ((RunOptions(layout='composed'), 'the composed layout has one'),
                             (RunOptions(layout='robot', hosts_elsewhere=True), 'elsewhere')):

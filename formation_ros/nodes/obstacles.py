@@ -74,7 +74,7 @@ class ObstacleWorldNode(Node):
         self.odoms: dict[int, dict[str, RobotState]] = {}  # stamp -> robot -> state
         self.detected_through: int | None = None  # last instant whose detections are recorded
         self.published: int | None = None  # last instant published (lockstep)
-        self.pending_clock: int | None = None
+        self.pending_clocks: list[int] = []  # lockstep: instants waiting for detections
         self.start_ns: int | None = None  # realtime: the first tick
         self.diag = NodeDiagnostics(self, self.lockstep)
         # realtime only: in lockstep the odometry of t_k comes before or after t_k is published
@@ -105,8 +105,8 @@ class ObstacleWorldNode(Node):
             del self.odoms[stamp]
             self.detect(seconds(stamp), stamp, states)
             self.detected_through = stamp
-            if self.pending_clock is not None and self.ready_for(self.pending_clock):
-                self.publish(self.pending_clock)
+            while self.pending_clocks and self.ready_for(self.pending_clocks[0]):
+                self.publish(self.pending_clocks.pop(0))
 
     def detect(self, t: float, stamp: int, states: dict[str, RobotState]) -> None:
         """Record which obstacles the robots' lidars return from at t (if one waits for it)."""
@@ -124,10 +124,13 @@ class ObstacleWorldNode(Node):
         set_sim_time(self, stamp)
         if stamp == self.published:
             self.pub.publish(self.sent)  # the orchestrator re-sent this instant
-        elif self.published is None or self.ready_for(stamp):
+        elif self.published is not None and (stamp < self.published
+                                             or stamp in self.pending_clocks):
+            return  # a re-sent instant published already, or one waiting
+        elif self.published is None or (not self.pending_clocks and self.ready_for(stamp)):
             self.publish(stamp)
         else:
-            self.pending_clock = stamp  # waiting for the odometry of the instant before
+            self.pending_clocks.append(stamp)  # waiting for the odometry of the instant before
 
     def ready_for(self, stamp: int) -> bool:
         """lockstep: the detections up to the instant before `stamp` are in.
@@ -141,7 +144,7 @@ class ObstacleWorldNode(Node):
     def publish(self, stamp: int) -> None:
         self.sent = self.encoder.encode(self.field.shapes(seconds(stamp)), stamp)
         self.pub.publish(self.sent)
-        self.published, self.pending_clock = stamp, None
+        self.published = stamp
         self.diag.instant(stamp)
 
     def on_tick(self) -> None:

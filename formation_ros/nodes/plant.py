@@ -49,7 +49,7 @@ from formation_ros.nodes.sensing import declare_odom_origin, declare_odometry
 from formation_ros.params import (build, declare_cmd_vel, declare_float, declare_floats,
                                   declare_int, declare_limits, declare_model, declare_string,
                                   ParameterError)
-from formation_ros.topics import CLOCK, CMD_VEL, JOINT_STATES, ODOM, WHEEL_TORQUES
+from formation_ros.topics import CLOCK, CMD_VEL, JOINT_STATES, MAX_WINDOW, ODOM, WHEEL_TORQUES
 from formation_ros.wire import (decode_clock, decode_joint_state, JointStateEncoder,
                                 OdometryEncoder, WireError)
 
@@ -105,7 +105,7 @@ class PlantNode(Node):
         if self.lockstep:
             self.stamp_ns: int | None = None  # stamp of the state last published
             self.next_state: PlantState | None = None  # state of stamp_ns + dt, once integrated
-            self.pending_clock: int | None = None
+            self.pending_clocks: list[int] = []  # instants published ahead of this plant's
             intra.create_subscription(self, ClockMsg, CLOCK.name, self.on_clock, qos_of(CLOCK))
         else:
             self.command: Command = self.stop
@@ -226,7 +226,7 @@ class PlantNode(Node):
             return  # a re-sent command, or one for an instant this plant is not at
         self.next_state = self.stepped(command, stamp, self.dt_ns)
         self.applied = command
-        if self.pending_clock is not None:
+        if self.pending_clocks:
             self.advance()
 
     def on_clock(self, data: bytes) -> None:
@@ -237,25 +237,28 @@ class PlantNode(Node):
             self.publish(stamp)
         elif stamp == self.stamp_ns:
             self.publish(stamp)  # idempotent re-send
-        elif stamp == self.stamp_ns + self.dt_ns:
-            if self.next_state is not None:
-                self.pending_clock = stamp
-                self.advance()
-            elif stamp == self.pending_clock:
+        elif self.stamp_ns - MAX_WINDOW * self.dt_ns <= stamp < self.stamp_ns or (
+                stamp in self.pending_clocks[1:]):
+            return  # a re-sent instant this plant has passed, or one it will come to
+        elif self.pending_clocks and stamp == self.pending_clocks[0]:
+            if self.next_state is None:
                 # re-sent while the command of stamp_ns is still missing (lost before every
                 # publisher had matched this plant): the state of stamp_ns again makes the
                 # controller re-send that instant's outputs
                 self.publish(self.stamp_ns)
-            else:
-                self.pending_clock = stamp
+        elif stamp == (self.pending_clocks[-1] if self.pending_clocks
+                       else self.stamp_ns) + self.dt_ns:
+            self.pending_clocks.append(stamp)
+            if self.next_state is not None and len(self.pending_clocks) == 1:
+                self.advance()
         else:
             self.get_logger().error(f'/clock jumped to {seconds(stamp):.6f} s while the plant is '
                                     f'at {seconds(self.stamp_ns):.6f} s (dt mismatch?)')
 
     def advance(self) -> None:
-        """Move to the integrated state and publish it for the pending clock instant."""
+        """Move to the integrated state and publish it for the first pending clock instant."""
         self.state, self.next_state = self.next_state, None
-        self.stamp_ns, self.pending_clock = self.pending_clock, None
+        self.stamp_ns = self.pending_clocks.pop(0)
         self.publish(self.stamp_ns)
         self.diag.instant(self.stamp_ns, at_limit(self.applied, self.plant.model))
 

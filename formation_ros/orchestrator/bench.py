@@ -23,7 +23,7 @@ share and timing scale with it).
 
 import argparse
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 import json
 import math
 from pathlib import Path
@@ -173,19 +173,27 @@ def core_step(scenario: Scenario) -> float:
     return core.wall / core.steps
 
 
+@dataclass(frozen=True)
+class GraphChoices:
+    """What `formation bench` was asked for its graph runs, beyond the layout."""
+
+    record_at: str | None = None  # the robot and node layouts' (composed: the base always)
+    window: int | None = None  # lockstep: instants in flight (default: the layout's)
+
+
 def run_logged(scenario: Scenario, layout: str, run_dir: Path,
-               record_at: str | None = None) -> RunResult:
+               choices: GraphChoices = GraphChoices()) -> RunResult:
     """A bench run of the graph, its log lines in <run_dir>/logs/orchestrator.log."""
-    return layouts.run_logged(scenario, RunOptions(layout=layout, run_dir=run_dir,
-                                                   progress=False, timeouts=TIMEOUTS,
-                                                   record_at=record_at))
+    return layouts.run_logged(scenario, RunOptions(
+        layout=layout, run_dir=run_dir, progress=False, timeouts=TIMEOUTS,
+        record_at=None if layout == 'composed' else choices.record_at, window=choices.window))
 
 
 def time_graph(scenario: Scenario, layout: str, run_dir: Path,
-               record_at: str | None = None) -> Sample:
+               choices: GraphChoices = GraphChoices()) -> Sample:
     """One lockstep run of the node graph (start-up excluded from the wall time)."""
     reference = core_step(scenario)
-    result, steal = with_steal(lambda: run_logged(scenario, layout, run_dir, record_at))
+    result, steal = with_steal(lambda: run_logged(scenario, layout, run_dir, choices))
     return Sample(result.wall_time, result.cpu_time, result.steps, result.step_walls,
                   result.rss_bytes, steal, reference, result.startup_time, result.shutdown_time)
 
@@ -313,7 +321,7 @@ def table(rows: list[Figures]) -> str:
 
 
 def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path,
-                  record_at: str | None = None) -> list[dict]:
+                  choices: GraphChoices = GraphChoices()) -> list[dict]:
     """One realtime run per layout: its timing figures, CPU share and RSS."""
     rows = []
     for layout in layouts:
@@ -322,7 +330,7 @@ def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path,
         try:
             result, steal = with_steal(lambda: run_logged(
                 scenario.with_overrides(clock='realtime'), layout, run_dir,
-                None if layout == 'composed' else record_at or 'base'))
+                replace(choices, record_at=choices.record_at or 'base')))
         except RunFailure as error:
             rows.append({'layout': layout, 'robots': len(scenario.robots),
                          'failure': first_line(error)})
@@ -352,15 +360,14 @@ def realtime_table(rows: list[dict]) -> str:
 
 
 def lockstep_rows(teams: list[Scenario], layouts: list[str], repeats: int,
-                  scratch: Path, record_at: str | None = None) -> list[Figures]:
+                  scratch: Path, choices: GraphChoices = GraphChoices()) -> list[Figures]:
     """The figures of every team and layout (medians over the repeats)."""
     rows = []
     for scenario in teams:
         for layout in layouts:
             try:
                 samples = [time_core(scenario) if layout == 'core' else time_graph(
-                    scenario, layout, scratch / f'{scenario.name}_{layout}{repeat}',
-                    None if layout == 'composed' else record_at)
+                    scenario, layout, scratch / f'{scenario.name}_{layout}{repeat}', choices)
                     for repeat in range(repeats)]
             except RunFailure as error:
                 rows.append(Figures(layout, len(scenario.robots), scenario.steps,
@@ -405,17 +412,18 @@ def bench_command(args: argparse.Namespace) -> int:
     base = load_scenario(path).with_overrides(duration=args.duration, clock='lockstep')
     teams = [generated_team(base, n) for n in args.robots] if args.robots else [base]
     layouts = [layout for layout in BENCH_LAYOUTS if layout in args.layouts]
+    choices = GraphChoices(args.record_at, args.lockstep_window)
     with run_directories(args.out) as scratch:
         if args.realtime:
             rows = [row for scenario in teams for row in realtime_rows(
                 scenario, [layout for layout in layouts if layout != 'core'], Path(scratch),
-                args.record_at)]
+                choices)]
             print(f'{base.name}, realtime, dt = {base.dt:g} s, {args.duration:g} s per run, '
                   'recording on')
             print(realtime_table(rows))
         else:
             rows = [asdict(row) for row in lockstep_rows(teams, layouts, args.repeats,
-                                                         Path(scratch), args.record_at)]
+                                                         Path(scratch), choices)]
             print(f'{base.name}, lockstep, dt = {base.dt:g} s, {args.duration:g} s simulated, '
                   f'recording on, median of {args.repeats}')
             print(table([Figures(**row) for row in rows]))

@@ -14,9 +14,10 @@ from formation_ros.bag.recovery import METADATA_FILE, recover_bag, RecoveryError
 from formation_ros.entry import skip_collection_at_exit
 from formation_ros.orchestrator.failures import exit_code, Failure
 from formation_ros.orchestrator.options import (BENCH_LAYOUTS, DEFAULT_PORT, MAX_DOMAIN_ID,
-                                                RECORD_AT, RUN_LAYOUTS, Timeouts)
+                                                RECORD_AT, RUN_LAYOUTS, Timeouts, WINDOWS)
 from formation_ros.orchestrator.sweep_grid import add_sweep_parser
 from formation_ros.report.cli import add_report_parser, report_command
+from formation_ros.topics import MAX_WINDOW
 
 
 def positive_float(text: str) -> float:
@@ -47,6 +48,10 @@ def integer_in(low: int, high: int | None = None) -> Callable[[str], int]:
 team_size = integer_in(1)  # a number of robots
 domain_id = integer_in(0, MAX_DOMAIN_ID)  # a ROS domain id
 port = integer_in(0, 65535)  # a TCP port; 0: any free one
+window = integer_in(1, MAX_WINDOW)  # lockstep: instants in flight
+WINDOW_HELP = (f'lockstep: instants /clock may lead the slowest robot by (1..{MAX_WINDOW}; 1: '
+               't_k+1 only once every controller answered t_k; default '
+               + ', '.join(f'{n} {layout}' for layout, n in WINDOWS.items()) + ')')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -92,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help='lockstep: fail when an instant is unanswered this long [s]')
     run.add_argument('--startup-timeout', type=positive_float, default=Timeouts.startup,
                      help='fail when the nodes are not all ready after this long [s]')
+    run.add_argument('--lockstep-window', type=window, metavar='W', help=WINDOW_HELP)
     run.add_argument('--ignore-process-limit', action='store_true',
                      help='start the run even when its processes are more than this machine '
                           'can start (32 per core, ~100 MB each; otherwise exit 2)')
@@ -120,6 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
                             'of each layout instead; give --duration 60 for a full run')
     bench.add_argument('--record-at', choices=RECORD_AT,
                        help="where the robot and node layouts record (default: run's default)")
+    bench.add_argument('--lockstep-window', type=window, metavar='W', help=WINDOW_HELP)
     bench.add_argument('--json', type=Path, help='also write the figures as JSON here')
     bench.add_argument('--out', type=Path, help="keep each run's directory (its summary, "
                        "bag and every node's log) here (default: a temporary directory)")

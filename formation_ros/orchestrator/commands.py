@@ -35,6 +35,7 @@ def run_command(args: argparse.Namespace) -> int:
                          timeouts=timeouts, progress=not args.quiet,
                          ignore_process_limit=args.ignore_process_limit, netns=args.netns,
                          hosts_elsewhere=args.hosts_elsewhere, record_at=args.record_at,
+                         window=args.lockstep_window,
                          live=None if args.foxglove is None else LiveOptions(
                              args.foxglove, args.foxglove_host))
     result = run_layout(scenario, options)

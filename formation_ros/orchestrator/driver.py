@@ -53,7 +53,7 @@ class Driver(Node):
 
     def __init__(self, expected_nodes: list[str], controllers: list[str], leaders: list[str],
                  clock_readers: int, dt_ns: int, steps: int, lockstep: bool, reports: Reports,
-                 timeouts: Timeouts = Timeouts(), recorder: bool = False,
+                 timeouts: Timeouts = Timeouts(), recorder: bool = False, window: int = 1,
                  **node_options: object) -> None:
         super().__init__('orchestrator', namespace='/formation', **node_options)
         self.expected = set(expected_nodes)
@@ -67,8 +67,10 @@ class Driver(Node):
         self.ready: set[str] = set()
         self.created = time.monotonic()
         self.started: float | None = None
-        self.index = 0  # lockstep: the instant being answered
-        self.answers: dict[str, RobotState] = {}
+        self.index = 0  # lockstep: the oldest instant not answered by every controller
+        self.window = window  # lockstep: instants in flight at once (see advance)
+        self.published = -1  # lockstep: the latest instant published on /clock
+        self.answers: dict[int, dict[str, RobotState]] = {}  # instant -> robot -> its state
         self.answered_at: list[float] = []  # lockstep: monotonic time each instant completed
         self.latest: dict[str, RobotState] = {}  # realtime
         self.last_progress = time.monotonic()
@@ -130,30 +132,38 @@ class Driver(Node):
                 self.latest[robot] = state
                 self.reports.on_states(stamp, self.latest, [robot])
             return
-        if self.started is None or stamp != self.index * self.dt_ns:
+        instant, offset = divmod(stamp, self.dt_ns)
+        if self.started is None or offset or not self.index <= instant <= self.published:
             return
-        self.answers[robot] = state
-        if len(self.answers) == len(self.controllers):
-            self.reports.on_states(stamp, self.answers, self.controllers)
-            self.answers = {}
+        self.answers.setdefault(instant, {})[robot] = state
+        completed = []
+        while len(self.answers.get(self.index, ())) == len(self.controllers):
+            completed.append((self.index, self.answers.pop(self.index)))
             self.index += 1
             self.last_progress = time.monotonic()
             self.answered_at.append(self.last_progress)
             self.resent = False
-            if self.index < self.steps:
-                self.advance()
+        if completed:
+            self.advance()  # first: the robots step on while the instants answered report
+        for instant, answers in completed:
+            self.reports.on_states(instant * self.dt_ns, answers, self.controllers)
 
     def advance(self) -> None:
-        """Publish the next instant, unless the recorder is too far behind (then wait for it).
+        """Publish the next instants, unless the recorder is too far behind (then wait for it).
 
-        The recorder must have every topic of the first instant before the second is published:
-        a message sent before its publisher had matched the recorder is lost, and only the
-        instant just answered can be re-sent (see poll).
+        Up to `window` instants are in flight: t_k+w is published once every controller has
+        answered t_k (window 1: t_k+1 once all of t_k is in). The first instant is answered
+        alone: a message sent before its publisher had matched a reader is lost, and only the
+        oldest instant unanswered is re-sent (see poll); the recorder, too, must have every
+        topic of the first instant before the second is published.
         """
         lag = max(self.index - RECORDER_WINDOW, 0)
         self.waiting_for_recorder = self.recorder and self.recorded < lag * self.dt_ns
-        if not self.waiting_for_recorder:
-            self.publish_clock()
+        if self.waiting_for_recorder:
+            return
+        last = min(self.index + self.window - 1 if self.index else 0, self.steps - 1)
+        while self.published < last:
+            self.publish_clock(self.published + 1)
 
     def on_recorded(self, data: bytes) -> None:
         self.recorded = decode_clock(data)
@@ -177,10 +187,10 @@ class Driver(Node):
         if self.started is not None:
             self.reports.on_target(robot, *decode_pose_stamped(data))
 
-    def publish_clock(self, index: int | None = None) -> None:
-        """Publish instant `index` (default the current one)."""
-        self.clock_pub.publish(encode_clock((self.index if index is None else index)
-                                            * self.dt_ns))
+    def publish_clock(self, index: int) -> None:
+        """Publish instant `index`."""
+        self.clock_pub.publish(encode_clock(index * self.dt_ns))
+        self.published = max(self.published, index)
 
     def poll(self) -> None:
         """Start once the barrier is complete; enforce the timeouts. Raises RunFailure."""
@@ -190,7 +200,7 @@ class Driver(Node):
                 self.started = now
                 self.last_progress = now
                 if self.lockstep:
-                    self.publish_clock()
+                    self.publish_clock(0)
                 else:
                     self.start_ns = time.time_ns()
                     self.start_pub.publish(encode_clock(self.start_ns))
@@ -207,7 +217,8 @@ class Driver(Node):
             if self.waiting_for_recorder or self.index >= self.steps:
                 raise RunFailure(f'lockstep: the recorder wrote nothing after t = '
                                  f'{self.recorded * 1e-9:.3f} s for {self.timeouts.step:g} s')
-            silent = [robot for robot in self.controllers if robot not in self.answers]
+            silent = [robot for robot in self.controllers
+                      if robot not in self.answers.get(self.index, ())]
             raise RunFailure(f'lockstep: no formation/state from {", ".join(silent)} for '
                              f't = {self.sim_time:.3f} s within {self.timeouts.step:g} s')
         first_unrecorded = self.recorder and self.recorded < 0 < self.index
@@ -222,7 +233,7 @@ class Driver(Node):
             self.resent = True
             self.get_logger().warning(f'instant {self.sim_time:.3f} s unanswered after '
                                       f'{waited:.1f} s: re-sending it')
-            self.publish_clock()
+            self.publish_clock(self.index)
 
     def clock_reach(self) -> str:
         """lockstep: how many of the /clock subscribers the clock reaches."""
