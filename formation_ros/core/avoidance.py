@@ -135,25 +135,16 @@ def nearest_return(scan: Scan) -> tuple[float, float] | None:
     """(s [m], β [rad]) of the nearest valid return, None when no beam has one.
 
     NaN, +inf and finite ranges outside [range_min, range_max] are ignored; -inf ("too close",
-    REP 117) reads as range_min. Ties go to the lowest beam index.
+    REP 117) reads as range_min. Ties go to the lowest beam index (Scan.returns, found once per
+    scan).
     """
-    usable, valid = _usable_ranges(scan)
-    if not np.any(valid):
+    usable, _, k = scan.returns
+    if k < 0:
         return None
-    k = int(np.argmin(np.where(valid, usable, np.inf)))
     return (float(usable[k]), float(wrap_angle(scan.angle_min + k * scan.angle_increment)))
 
 
 EXTENT_JUMP = 0.5  # [m] neighbouring beams whose ranges differ more see different obstacles
-
-
-def _usable_ranges(scan: Scan) -> tuple[np.ndarray, np.ndarray]:
-    ranges = np.asarray(scan.ranges, dtype=float)
-    usable = np.where(ranges == -np.inf, scan.range_min, ranges)
-    with np.errstate(invalid='ignore'):
-        valid = (np.isfinite(usable) & (usable >= scan.range_min)
-                 & (usable <= scan.range_max))
-    return usable, valid
 
 
 def obstacle_extent(scan: Scan) -> tuple[float, float]:
@@ -163,11 +154,11 @@ def obstacle_extent(scan: Scan) -> tuple[float, float]:
     range differs from their neighbour's by at most EXTENT_JUMP (a full-circle scan wraps). β_high
     may exceed π (the extent is unwrapped from β_low). (nan, nan) with no return.
     """
-    usable, valid = _usable_ranges(scan)
-    n = len(usable)
-    if not np.any(valid):
+    usable_array, valid_array, k = scan.returns
+    if k < 0:
         return (math.nan, math.nan)
-    k = int(np.argmin(np.where(valid, usable, np.inf)))
+    usable, valid = usable_array.tolist(), valid_array.tolist()
+    n = len(usable)
     wraps = abs(n * scan.angle_increment - 2.0 * math.pi) < 1e-9
     low = high = k
     for step in (-1, 1):
@@ -496,7 +487,7 @@ class Avoidance:
                 self._side = self._side_of(scan, own, leader, slot)
                 p_max = p.push_limit(slot)
                 target = self._side * p_max * math.tanh(0.5 * potential(s, p) ** 2 / p_max)
-        if target == 0.0 and self._u == 0.0 and not np.any(self._filter):
+        if target == 0.0 and self._u == 0.0 and not self._filter.any():
             self._side = 0.0
             return SetPoint(slot.separation, slot.bearing, **extra)
         if dt is not None:
@@ -512,7 +503,7 @@ class Avoidance:
                 matrix = self._matrices.setdefault(key, _filter_matrix(p.filter_rate, key))
             held = np.array([self._u, 0.0, 0.0])
             self._filter = matrix @ (self._filter - held) + held
-        if target == 0.0 and self._u == 0.0 and np.all(np.abs(self._filter) < _SNAP):
+        if target == 0.0 and self._u == 0.0 and (np.abs(self._filter) < _SNAP).all():
             self._filter = np.zeros(3)
             self._side = 0.0
             return SetPoint(slot.separation, slot.bearing, **extra)

@@ -17,8 +17,11 @@ beam angles are relative to the robot heading (CCW positive, REP 103), ranges fo
 A beam that grazes a circle or hits a segment or polygon corner exactly counts as a hit (the tests
 pin tangents). The origin inside a filled shape, or on its boundary, is a hit at distance 0 for
 every beam, so with range_min = 0 the scan reads all zeros and with range_min > 0 all -inf. A
-segment seen exactly edge-on hits at its nearer end. A scan casts all its beams on every shape
-within reach at once (arrays with one column per disc, segment and polygon edge).
+segment seen exactly edge-on hits at its nearer end. A cast handles every beam of every robot
+of a team at once (`ScanSensor.sense_team`; a single scan is the case of one robot): one array
+with a row per robot and beam and a column per disc, segment and polygon edge within reach of any
+of them, each robot's columns outside its reach masked as misses. Each element is the formula of
+one beam and one column, so a robot's ranges are the same whatever else is cast with it.
 
 `Scan` is what sensor_msgs/LaserScan carries; `ScanSensor` is the simulated lidar (field of view,
 beams, range limits, seeded Gaussian range noise) that makes one from a robot's pose.
@@ -31,6 +34,7 @@ the distance between that capsule and the nearest obstacle (<= 0 means contact).
 """
 
 from dataclasses import dataclass, field
+from functools import cached_property
 import math
 from typing import Iterable, Mapping, Sequence
 import zlib
@@ -269,11 +273,12 @@ def _bound_distance(shape: Shape, point: Point) -> float:
 
 def _ray_circles(dx: np.ndarray, dy: np.ndarray, ox: np.ndarray, oy: np.ndarray,
                  c: np.ndarray) -> np.ndarray:
-    """Distance (N, C) along beams (dx, dy) (N, 1) to discs the origin is outside of; inf: miss.
+    """Distance along beams (dx, dy) to discs the origin is outside of; inf: a miss.
 
     Disc j seen from the origin at (ox, oy)_j = o - centre_j, with c_j = |o - centre_j|² - r_j²
     > 0: the nearer root of |o + t D - centre| = r, t = -b - sqrt(b² - c) with b = D·(o - centre)
-    (both roots share its sign: ahead only if b <= 0).
+    (both roots share its sign: ahead only if b <= 0). The arrays broadcast (beams along the
+    last but one axis, one disc per column).
     """
     b = dx * ox + dy * oy
     disc = b * b - c
@@ -281,12 +286,13 @@ def _ray_circles(dx: np.ndarray, dy: np.ndarray, ox: np.ndarray, oy: np.ndarray,
     return np.where((disc >= 0.0) & (b <= 0.0), t, np.inf)
 
 
-def _ray_segments(dx: np.ndarray, dy: np.ndarray, origin: Point, starts: np.ndarray,
-                  ends: np.ndarray) -> np.ndarray:
-    """Distance (N, M) along beams (dx, dy) (N, 1) to the segments starts -> ends; inf: miss."""
-    e = ends - starts
-    w = starts - origin
-    ex, ey, wx, wy = e[:, 0], e[:, 1], w[:, 0], w[:, 1]  # (M,)
+def _ray_segments(dx: np.ndarray, dy: np.ndarray, wx: np.ndarray, wy: np.ndarray,
+                  ex: np.ndarray, ey: np.ndarray) -> np.ndarray:
+    """Distance along beams (dx, dy) to segments start -> start + e; inf: a miss.
+
+    w = start - origin; the arrays broadcast (beams along the last but one axis, one segment
+    per column).
+    """
     den = dx * ey - dy * ex  # D × e
     w_d = wx * dy - wy * dx  # w × D
     with np.errstate(divide='ignore', invalid='ignore'):
@@ -305,55 +311,104 @@ def _ray_segments(dx: np.ndarray, dy: np.ndarray, origin: Point, starts: np.ndar
     return distances
 
 
-def _ray_columns(origin: Point, heading: float, angles: np.ndarray, shapes: Sequence[Shape]
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """(distances (N, K), shape index (K,)): every beam cast on all the shapes at once.
+@dataclass(frozen=True)
+class _Columns:
+    """The columns of a team cast: one per disc, per segment and per polygon edge, shape order."""
 
-    One column per disc, per segment and per polygon edge (inf: a miss), and one column of zeros
-    per shape the origin is in or on (every beam hits it at 0), in shape order.
-    """
-    circles, circle_owners = [], []  # (ox, oy, c) of each disc
-    starts, ends, edge_owners = [], [], []
-    inside = []
-    for k, shape in enumerate(shapes):
+    owner: np.ndarray  # (K,) the shape index of each column
+    spans: dict[int, tuple[int, int]]  # shape index -> its columns [start, stop)
+    circles: list[int]  # columns of discs
+    segments: list[int]  # columns of segments and polygon edges
+    centres: np.ndarray  # (C, 2) of the discs
+    radii: np.ndarray  # (C,)
+    starts: np.ndarray  # (M, 2) of the segments and edges
+    edges: np.ndarray  # (M, 2): end - start
+
+
+def _columns(shapes: Sequence[Shape], used: Sequence[int]) -> _Columns:
+    owner, spans, circles, segments = [], {}, [], []
+    centres, radii, starts, ends = [], [], [], []
+    for k in used:
+        shape = shapes[k]
+        first = len(owner)
         if isinstance(shape, Circle):
-            ox, oy = origin[0] - shape.center[0], origin[1] - shape.center[1]
-            c = ox * ox + oy * oy - shape.radius * shape.radius
-            if c <= 0.0:
-                inside.append(k)
-            else:
-                circles.append((ox, oy, c))
-                circle_owners.append(k)
-        elif isinstance(shape, Segment):
-            starts.append(shape.a)
-            ends.append(shape.b)
-            edge_owners.append(k)
-        elif shape.contains(origin):
-            inside.append(k)
+            circles.append(first)
+            centres.append(shape.center)
+            radii.append(shape.radius)
+            owner.append(k)
         else:
-            starts.extend(shape.vertices)
-            ends.extend(shape.vertices[1:] + shape.vertices[:1])
-            edge_owners.extend([k] * len(shape.vertices))
-    world = heading + angles
-    dx, dy = np.cos(world)[:, None], np.sin(world)[:, None]  # (N, 1)
-    blocks, owners = [], []
-    if circles:
-        ox, oy, c = np.array(circles).T
-        blocks.append(_ray_circles(dx, dy, ox, oy, c))
-        owners.append(circle_owners)
-    if starts:
-        blocks.append(_ray_segments(dx, dy, origin, np.array(starts), np.array(ends)))
-        owners.append(edge_owners)
-    if inside:
-        blocks.append(np.zeros((len(angles), len(inside))))
-        owners.append(inside)
-    if len(blocks) == 1:
-        distances, owner = blocks[0], np.array(owners[0])
-    else:  # columns in shape order
-        owner = np.concatenate(owners)
-        order = np.argsort(owner, kind='stable')
-        distances, owner = np.concatenate(blocks, axis=1)[:, order], owner[order]
-    return distances, owner
+            edges = ((shape.a, shape.b),) if isinstance(shape, Segment) else shape.edges
+            for a, b in edges:
+                segments.append(len(owner))
+                starts.append(a)
+                ends.append(b)
+                owner.append(k)
+        spans[k] = (first, len(owner))
+    starts_array = np.array(starts, dtype=float).reshape(-1, 2)
+    return _Columns(np.array(owner), spans, circles, segments,
+                    np.array(centres, dtype=float).reshape(-1, 2), np.array(radii, dtype=float),
+                    starts_array, np.array(ends, dtype=float).reshape(-1, 2) - starts_array)
+
+
+def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.ndarray,
+               shapes: Sequence[Shape], reach: float,
+               unseen: Sequence[int | None] | None = None
+               ) -> tuple[list[int], np.ndarray, np.ndarray]:
+    """(rows, distance, shape index) of every beam's nearest hit of every robot at once.
+
+    Robot r casts from origins[r] at headings[r] + angles on the shapes whose bounding circle
+    comes within `reach` of its origin, except shapes[unseen[r]] (its own body); `rows` lists the
+    robots with at least one (the others have no hit), distance and index are (len(rows), N):
+    inf, or the nearest hit and its shape (of equally near hits, the first shape's; with no hit
+    the robot's first shape). All rows are cast in one array with a column per disc, segment and
+    polygon edge of any row's shapes: a column reads inf for a row it is not cast for and 0 for
+    a row whose origin is in or on its shape (every beam hits it at 0).
+    """
+    skip = unseen if unseen is not None else [None] * len(origins)
+    near = [[k for k, shape in enumerate(shapes)
+             if k != skip[r] and _bound_distance(shape, origin) <= reach]
+            for r, origin in enumerate(origins)]
+    rows = [r for r, ks in enumerate(near) if ks]
+    if not rows:
+        return rows, np.empty((0, len(angles))), np.empty((0, len(angles)), dtype=int)
+    used = sorted({k for r in rows for k in near[r]})
+    columns = _columns(shapes, used)
+    origin = np.array([origins[r] for r in rows], dtype=float)  # (R, 2)
+    world = np.array([headings[r] for r in rows], dtype=float)[:, None] + angles  # (R, N)
+    dx, dy = np.cos(world)[:, :, None], np.sin(world)[:, :, None]  # (R, N, 1)
+    distances = np.empty((len(rows), len(angles), len(columns.owner)))
+    if columns.circles:
+        ox = origin[:, :1] - columns.centres[:, 0]  # (R, C): o - centre
+        oy = origin[:, 1:] - columns.centres[:, 1]
+        c = (ox * ox + oy * oy - columns.radii * columns.radii)[:, None, :]
+        hits = _ray_circles(dx, dy, ox[:, None, :], oy[:, None, :], c)
+        distances[:, :, columns.circles] = np.where(c <= 0.0, 0.0, hits)  # origin inside: 0
+    if columns.segments:
+        wx = (columns.starts[:, 0] - origin[:, :1])[:, None, :]  # (R, 1, M): start - origin
+        wy = (columns.starts[:, 1] - origin[:, 1:])[:, None, :]
+        distances[:, :, columns.segments] = _ray_segments(dx, dy, wx, wy, columns.edges[:, 0],
+                                                          columns.edges[:, 1])
+    place = {k: j for j, k in enumerate(used)}
+    cast = np.zeros((len(rows), len(used)), dtype=bool)
+    inside = np.zeros((len(rows), len(used)), dtype=bool)
+    for i, r in enumerate(rows):
+        for k in near[r]:
+            cast[i, place[k]] = True
+            inside[i, place[k]] = (isinstance(shapes[k], Polygon)
+                                   and shapes[k].contains(origins[r]))
+    of_column = np.array([place[k] for k in columns.owner.tolist()])
+    if inside.any():
+        distances = np.where(inside[:, of_column][:, None, :], 0.0, distances)
+    distances = np.where(cast[:, of_column][:, None, :], distances, np.inf)
+    nearest = np.argmin(distances, axis=2)
+    found = np.take_along_axis(distances, nearest[:, :, None], axis=2)[:, :, 0]
+    for i, r in enumerate(rows):
+        start, stop = columns.spans[near[r][0]]
+        if len(near[r]) == 1 and stop - start > 1:  # one polygon: its nearest edge's distance
+            found[i] = distances[i, :, start:stop].min(axis=1)
+    first = np.array([near[r][0] for r in rows])[:, None]
+    index = np.where(found == np.inf, first, columns.owner[nearest])
+    return rows, found, index
 
 
 # ---- motion
@@ -450,22 +505,6 @@ def shapes_at(obstacles: Iterable['Obstacle | Shape'], t: float = 0.0,
 
 # ---- ray casting and clearance
 
-def _nearest_hits(origin: Point, heading: float, angles: np.ndarray, shapes: Sequence[Shape],
-                  reach: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """(distance, shape index) of every beam's nearest hit (inf: none); None: nothing in reach.
-
-    Only the shapes whose bounding circle comes within `reach` of the origin are cast.
-    """
-    near = [k for k, shape in enumerate(shapes) if _bound_distance(shape, origin) <= reach]
-    if not near:
-        return None
-    distances, owner = _ray_columns(origin, heading, angles, [shapes[k] for k in near])
-    if len(near) == 1:
-        return distances.min(axis=1), np.full(len(angles), near[0])
-    nearest = np.argmin(distances, axis=1)  # of equally near hits, the first shape's
-    return distances[np.arange(len(angles)), nearest], np.array(near)[owner[nearest]]
-
-
 def ray_cast_hits(origin: Point, heading: float, angles: Sequence[float] | np.ndarray,
                   obstacles: Sequence['Obstacle | Shape'], t: float = 0.0,
                   range_min: float = 0.0, range_max: float = math.inf,
@@ -480,11 +519,12 @@ def ray_cast_hits(origin: Point, heading: float, angles: Sequence[float] | np.nd
         raise ValueError(f'range_max: need 0 <= range_min < range_max, got '
                          f'[{range_min}, {range_max}]')
     angles = np.asarray(angles, dtype=float)
-    hits = _nearest_hits(origin, heading, angles, shapes_at(obstacles, t, detected_at),
-                         range_max if cull is None else cull)
-    if hits is None:
+    rows, found, hit = _team_hits([origin], [heading], angles,
+                                  shapes_at(obstacles, t, detected_at),
+                                  range_max if cull is None else cull)
+    if not rows:
         return np.full(len(angles), np.inf), np.full(len(angles), -1)
-    distances, index = hits
+    distances, index = found[0], hit[0]
     index = np.where(distances <= range_max, index, -1)
     ranges = np.where(distances <= range_max, distances, np.inf)
     ranges = np.where(ranges < range_min, -np.inf, ranges)
@@ -541,22 +581,28 @@ def body_clearance(state: RobotState, body: RobotBody, obstacles: Sequence['Obst
     return best - body.radius
 
 
-def robot_shapes(states: Mapping[str, RobotState], bodies: Mapping[str, RobotBody],
-                 exclude: str) -> list[Circle]:
-    """Other robots as obstacles for a lidar: each body's capsule covered by one circle.
+def robot_circles(states: Mapping[str, RobotState], bodies: Mapping[str, RobotBody]
+                  ) -> dict[str, Circle]:
+    """Every robot with a finite state as an obstacle for a lidar, by name in sorted order.
 
     The circle is centred on the middle of base_link -> front point, with radius body radius
     + d/2, so it contains the whole capsule (a slightly larger, conservative outline).
     """
-    shapes = []
+    circles = {}
     for name, state in sorted(states.items()):
-        if name == exclude or not state.is_finite():
+        if not state.is_finite():
             continue
         body = bodies[name]
         (ax, ay), (bx, by) = body.core(state)
-        shapes.append(Circle((0.5 * (ax + bx), 0.5 * (ay + by)),
-                             body.radius + 0.5 * body.front_offset))
-    return shapes
+        circles[name] = Circle((0.5 * (ax + bx), 0.5 * (ay + by)),
+                               body.radius + 0.5 * body.front_offset)
+    return circles
+
+
+def robot_shapes(states: Mapping[str, RobotState], bodies: Mapping[str, RobotBody],
+                 exclude: str) -> list[Circle]:
+    """The other robots than `exclude` as obstacles for a lidar (`robot_circles`)."""
+    return [circle for name, circle in robot_circles(states, bodies).items() if name != exclude]
 
 
 def check_initial_poses(poses: Mapping[str, RobotState], obstacles: Sequence['Obstacle | Shape'],
@@ -644,7 +690,8 @@ class Scan:
     """A planar scan from the robot's front point (what sensor_msgs/LaserScan carries).
 
     Beam k is at angle_min + k angle_increment [rad] relative to the heading (CCW positive);
-    ranges [m] are coded as in REP 117 (see the module doc).
+    ranges [m] are coded as in REP 117 (see the module doc). `values` holds the same ranges as a
+    read-only float64 array, made once (ranges may be given as any sequence or array).
     """
 
     angle_min: float  # [rad]
@@ -660,14 +707,34 @@ class Scan:
         if not (self.range_min >= 0.0 and self.range_max > self.range_min):
             raise ValueError(f'range_max: need 0 <= range_min < range_max, got '
                              f'[{self.range_min}, {self.range_max}]')
+        values = np.array(self.ranges, dtype=float)
+        values.flags.writeable = False
+        object.__setattr__(self, 'values', values)
         if not isinstance(self.ranges, tuple):
-            ranges = np.asarray(self.ranges, dtype=float)
-            object.__setattr__(self, 'ranges', tuple(ranges.tolist()))
+            object.__setattr__(self, 'ranges', tuple(values.tolist()))
 
     @property
     def angles(self) -> np.ndarray:
         """Beam angles [rad] relative to the heading."""
         return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
+
+    @cached_property
+    def returns(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """(ranges, valid, nearest): the measurements of the scan, found once.
+
+        ranges: `values` with -inf ("too close", REP 117) read as range_min, the conservative
+        reading; valid: the beams that carry a return, finite and within [range_min, range_max]
+        (NaN, +inf and finite ranges outside are no measurement); nearest: the beam of the
+        nearest valid return (ties: the lowest index), -1 when none.
+        """
+        usable = np.where(self.values == -np.inf, self.range_min, self.values)
+        with np.errstate(invalid='ignore'):
+            valid = (np.isfinite(usable) & (usable >= self.range_min)
+                     & (usable <= self.range_max))
+        nearest = int(np.argmin(np.where(valid, usable, np.inf))) if valid.any() else -1
+        usable.flags.writeable = False
+        valid.flags.writeable = False
+        return usable, valid, nearest
 
 
 def _float32(value: float) -> float:
@@ -682,7 +749,7 @@ def as_laser_scan(angle_min: float, angle_increment: float, ranges: np.ndarray,
     what one fed over ROS topics sees.
     """
     return Scan(_float32(angle_min), _float32(angle_increment),
-                tuple(ranges.astype(np.float32).astype(float).tolist()),
+                np.asarray(ranges).astype(np.float32).astype(float),
                 _float32(range_min), _float32(range_max))
 
 
@@ -748,21 +815,37 @@ class ScanSensor:
     def sense(self, shapes: Sequence[Shape], state: RobotState, front_offset: float,
               robot: str = '', stamp_ns: int = 0) -> tuple[Scan, np.ndarray]:
         """(the scan, the obstacle index each beam returns from or -1) of a robot at `state`."""
-        origin = state.front_point(front_offset)
+        return self.sense_team(shapes, [state], [front_offset], [robot], stamp_ns)[0]
+
+    def sense_team(self, shapes: Sequence[Shape], states: Sequence[RobotState],
+                   front_offsets: Sequence[float], robots: Sequence[str], stamp_ns: int = 0,
+                   unseen: Sequence[int | None] | None = None) -> list[tuple[Scan, np.ndarray]]:
+        """`sense` of every robot (states[r], front_offsets[r], robots[r]) in one cast.
+
+        unseen[r]: the index of a shape robot r does not see (its own body), or None. Each
+        result is the one `sense` gives that robot alone with that shape left out.
+        """
+        origins = [state.front_point(d) for state, d in zip(states, front_offsets)]
         # noise can bring a return from just beyond range_max into it: cull 10 σ further out
-        hits = _nearest_hits(origin, state.yaw, self.angles, shapes,
-                             self.range_max + 10.0 * self.noise_std)
-        if hits is None:
-            return self._clear, np.full(self.beams, -1)
-        distances, index = hits
+        rows, distances, index = _team_hits(origins, [state.yaw for state in states],
+                                            self.angles, shapes,
+                                            self.range_max + 10.0 * self.noise_std, unseen)
+        sensed = [(self._clear, np.full(self.beams, -1)) for _ in states]
+        if not rows:
+            return sensed
         if self.noise_std > 0.0:
-            rng = np.random.default_rng([self.seed, _stable_key(robot), int(stamp_ns)])
-            noise = rng.normal(0.0, self.noise_std, len(distances))
+            noise = np.array([
+                np.random.default_rng([self.seed, _stable_key(robots[r]), int(stamp_ns)])
+                .normal(0.0, self.noise_std, self.beams) for r in rows])
             distances = np.where(np.isfinite(distances),
                                  np.maximum(distances + noise, 0.0), distances)
         seen = distances <= self.range_max
         index = np.where(seen, index, -1)
         ranges = np.where(seen, distances, np.inf)
         ranges = np.where(ranges < self.range_min, -np.inf, ranges)
-        return as_laser_scan(self.angle_min, self.angle_increment, ranges, self.range_min,
-                             self.range_max), index
+        rounded = ranges.astype(np.float32).astype(float)  # as sensor_msgs/LaserScan carries it
+        clear = self._clear
+        for i, r in enumerate(rows):
+            sensed[r] = (Scan(clear.angle_min, clear.angle_increment, rounded[i], clear.range_min,
+                              clear.range_max), index[i])
+        return sensed

@@ -23,7 +23,7 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.leader import LeaderController, LeaderOutput
 from formation_ros.core.model import Acceleration, Plant, PlantState, TorqueCommand
 from formation_ros.core.obstacles import (
-    body_clearance, Obstacle, ObstacleField, robot_shapes, RobotBody, Scan, ScanSensor, Shape)
+    body_clearance, Obstacle, ObstacleField, robot_circles, RobotBody, Scan, ScanSensor, Shape)
 from formation_ros.core.sensing import LeaderLink, LinkSpec, OdometrySensor, OdometrySpec
 from formation_ros.core.timing import seconds
 
@@ -108,7 +108,7 @@ class TeamSimulation:
     scan every robot in `scanned` (default: all) carries, ScanSensor() by default when there are
     obstacles; body_radius: the RobotBody radius [m] for clearances (front_offset from each
     robot's controller model); robots_visible: the lidars also see the other robots' bodies
-    (obstacles.robot_shapes), while the detections that start moving obstacles count returns
+    (obstacles.robot_circles), while the detections that start moving obstacles count returns
     from obstacles only.
     """
 
@@ -158,20 +158,21 @@ class TeamSimulation:
             return {}, {}
         shapes = self.field.shapes(t)
         scans: dict[str, Scan] = {}
-        seen = []
         if self.sensor is not None:
-            for member in self.members:
-                if member.name in self.scanned:
-                    scans[member.name], index = self.sensor.sense(
-                        shapes, states[member.name], member.controller.model.front_offset,
-                        member.name, stamp)
-                    seen.append(index)
-                    if self.robots_visible:  # detection above sees obstacles only
-                        scans[member.name], _ = self.sensor.sense(
-                            shapes + robot_shapes(states, self.bodies, member.name),
-                            states[member.name], member.controller.model.front_offset,
-                            member.name, stamp)
-        self.field.record_detections(t, np.concatenate(seen) if seen else ())
+            lidars = [member for member in self.members if member.name in self.scanned]
+            names = [member.name for member in lidars]
+            poses = [states[name] for name in names]
+            offsets = [member.controller.model.front_offset for member in lidars]
+            sensed = self.sensor.sense_team(shapes, poses, offsets, names, stamp)
+            if self.field.awaits_detection:
+                self.field.record_detections(t, np.concatenate(
+                    [index for _, index in sensed]) if sensed else ())
+            if self.robots_visible:  # the detections above see obstacles only
+                bodies = robot_circles(states, self.bodies)
+                own = {name: len(shapes) + k for k, name in enumerate(bodies)}
+                sensed = self.sensor.sense_team(shapes + list(bodies.values()), poses, offsets,
+                                                names, stamp, [own.get(name) for name in names])
+            scans = {name: scan for name, (scan, _) in zip(names, sensed)}
         clearances = {name: body_clearance(plant.robot, self.bodies[name], shapes)
                       for name, plant in self.plants.items()}
         return scans, clearances
