@@ -34,7 +34,7 @@ the distance between that capsule and the nearest obstacle (<= 0 means contact).
 """
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 import math
 from typing import Iterable, Mapping, Sequence
 import zlib
@@ -315,27 +315,29 @@ def _ray_segments(dx: np.ndarray, dy: np.ndarray, wx: np.ndarray, wy: np.ndarray
 class _Columns:
     """The columns of a team cast: one per disc, per segment and per polygon edge, shape order."""
 
-    owner: np.ndarray  # (K,) the shape index of each column
-    spans: dict[int, tuple[int, int]]  # shape index -> its columns [start, stop)
+    owner: np.ndarray  # (K,) the position of each column's shape in the shapes cast
+    spans: tuple[tuple[int, int], ...]  # of each shape: its columns [start, stop)
     circles: list[int]  # columns of discs
     segments: list[int]  # columns of segments and polygon edges
-    centres: np.ndarray  # (C, 2) of the discs
-    radii: np.ndarray  # (C,)
-    starts: np.ndarray  # (M, 2) of the segments and edges
-    edges: np.ndarray  # (M, 2): end - start
+    centres: tuple[Point, ...]  # of the discs
+    radii: tuple[float, ...]
+    starts: tuple[Point, ...]  # of every column's segment ((0, 0) for a disc)
+    edges: np.ndarray  # (K, 2): its end - start (0 for a disc)
 
 
-def _columns(shapes: Sequence[Shape], used: Sequence[int]) -> _Columns:
-    owner, spans, circles, segments = [], {}, [], []
+@lru_cache(maxsize=64)
+def _columns(shapes: tuple[Shape, ...]) -> _Columns:
+    owner, spans, circles, segments = [], [], [], []
     centres, radii, starts, ends = [], [], [], []
-    for k in used:
-        shape = shapes[k]
+    for k, shape in enumerate(shapes):
         first = len(owner)
         if isinstance(shape, Circle):
             circles.append(first)
             centres.append(shape.center)
             radii.append(shape.radius)
             owner.append(k)
+            starts.append((0.0, 0.0))
+            ends.append((0.0, 0.0))
         else:
             edges = ((shape.a, shape.b),) if isinstance(shape, Segment) else shape.edges
             for a, b in edges:
@@ -343,72 +345,100 @@ def _columns(shapes: Sequence[Shape], used: Sequence[int]) -> _Columns:
                 starts.append(a)
                 ends.append(b)
                 owner.append(k)
-        spans[k] = (first, len(owner))
-    starts_array = np.array(starts, dtype=float).reshape(-1, 2)
-    return _Columns(np.array(owner), spans, circles, segments,
-                    np.array(centres, dtype=float).reshape(-1, 2), np.array(radii, dtype=float),
-                    starts_array, np.array(ends, dtype=float).reshape(-1, 2) - starts_array)
+        spans.append((first, len(owner)))
+    return _Columns(np.array(owner), tuple(spans), circles, segments, tuple(centres),
+                    tuple(radii), tuple(starts),
+                    np.array(ends, dtype=float) - np.array(starts, dtype=float))
 
 
 def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.ndarray,
                shapes: Sequence[Shape], reach: float,
-               unseen: Sequence[int | None] | None = None
-               ) -> tuple[list[int], np.ndarray, np.ndarray]:
+               unseen: Sequence[int | None] | None = None, with_index: bool = True
+               ) -> tuple[list[int], np.ndarray, np.ndarray | None]:
     """(rows, distance, shape index) of every beam's nearest hit of every robot at once.
 
     Robot r casts from origins[r] at headings[r] + angles on the shapes whose bounding circle
     comes within `reach` of its origin, except shapes[unseen[r]] (its own body); `rows` lists the
     robots with at least one (the others have no hit), distance and index are (len(rows), N):
     inf, or the nearest hit and its shape (of equally near hits, the first shape's; with no hit
-    the robot's first shape). All rows are cast in one array with a column per disc, segment and
-    polygon edge of any row's shapes: a column reads inf for a row it is not cast for and 0 for
-    a row whose origin is in or on its shape (every beam hits it at 0).
+    the robot's first shape; None unless with_index). All rows are cast in one array with a
+    column per disc, segment and polygon edge of any row's shapes: a column reads inf for a row
+    it is not cast for and 0 for a row whose origin is in or on its shape (every beam hits it
+    at 0).
     """
     skip = unseen if unseen is not None else [None] * len(origins)
-    near = [[k for k, shape in enumerate(shapes)
-             if k != skip[r] and _bound_distance(shape, origin) <= reach]
-            for r, origin in enumerate(origins)]
+    gaps = [[_bound_distance(shape, origin) for shape in shapes] for origin in origins]
+    near = [[k for k, gap in enumerate(row) if gap <= reach and k != skip[r]]
+            for r, row in enumerate(gaps)]
     rows = [r for r, ks in enumerate(near) if ks]
+    n = len(angles)
     if not rows:
-        return rows, np.empty((0, len(angles))), np.empty((0, len(angles)), dtype=int)
+        return rows, np.empty((0, n)), np.empty((0, n), dtype=int)
     used = sorted({k for r in rows for k in near[r]})
-    columns = _columns(shapes, used)
-    origin = np.array([origins[r] for r in rows], dtype=float)  # (R, 2)
+    columns = _columns(tuple(shapes[k] for k in used))
     world = np.array([headings[r] for r in rows], dtype=float)[:, None] + angles  # (R, N)
     dx, dy = np.cos(world)[:, :, None], np.sin(world)[:, :, None]  # (R, N, 1)
-    distances = np.empty((len(rows), len(angles), len(columns.owner)))
-    if columns.circles:
-        ox = origin[:, :1] - columns.centres[:, 0]  # (R, C): o - centre
-        oy = origin[:, 1:] - columns.centres[:, 1]
-        c = (ox * ox + oy * oy - columns.radii * columns.radii)[:, None, :]
-        hits = _ray_circles(dx, dy, ox[:, None, :], oy[:, None, :], c)
-        distances[:, :, columns.circles] = np.where(c <= 0.0, 0.0, hits)  # origin inside: 0
+    distances = None
     if columns.segments:
-        wx = (columns.starts[:, 0] - origin[:, :1])[:, None, :]  # (R, 1, M): start - origin
-        wy = (columns.starts[:, 1] - origin[:, 1:])[:, None, :]
-        distances[:, :, columns.segments] = _ray_segments(dx, dy, wx, wy, columns.edges[:, 0],
-                                                          columns.edges[:, 1])
+        distances = _segment_columns(dx, dy, [origins[r] for r in rows], columns)
+    if columns.circles:
+        discs = _circle_columns(dx, dy, [origins[r] for r in rows], columns)
+        if distances is None:
+            distances = discs
+        else:
+            distances[:, :, columns.circles] = discs
     place = {k: j for j, k in enumerate(used)}
-    cast = np.zeros((len(rows), len(used)), dtype=bool)
-    inside = np.zeros((len(rows), len(used)), dtype=bool)
-    for i, r in enumerate(rows):
-        for k in near[r]:
-            cast[i, place[k]] = True
-            inside[i, place[k]] = (isinstance(shapes[k], Polygon)
-                                   and shapes[k].contains(origins[r]))
-    of_column = np.array([place[k] for k in columns.owner.tolist()])
-    if inside.any():
-        distances = np.where(inside[:, of_column][:, None, :], 0.0, distances)
-    distances = np.where(cast[:, of_column][:, None, :], distances, np.inf)
-    nearest = np.argmin(distances, axis=2)
-    found = np.take_along_axis(distances, nearest[:, :, None], axis=2)[:, :, 0]
-    for i, r in enumerate(rows):
-        start, stop = columns.spans[near[r][0]]
-        if len(near[r]) == 1 and stop - start > 1:  # one polygon: its nearest edge's distance
-            found[i] = distances[i, :, start:stop].min(axis=1)
+    inside = [(i, place[k]) for i, r in enumerate(rows) for k in near[r]
+              if isinstance(shapes[k], Polygon) and gaps[r][k] <= 1e-9
+              and shapes[k].contains(origins[r])]
+    if inside:
+        for i, j in inside:
+            distances[i, :, columns.owner == j] = 0.0
+    if any(len(near[r]) < len(used) for r in rows):
+        cast = np.zeros((len(rows), len(used)), dtype=bool)
+        for i, r in enumerate(rows):
+            cast[i, [place[k] for k in near[r]]] = True
+        distances = np.where(cast[:, columns.owner][:, None, :], distances, np.inf)
+    found = distances.min(axis=2)
+    nearest = None
+    if not (found == 0.0).any():  # signed zeros apart, the minimum is the first nearest hit
+        pass
+    else:
+        nearest = np.argmin(distances, axis=2)
+        found = np.take_along_axis(distances, nearest[:, :, None], axis=2)[:, :, 0]
+        for i, r in enumerate(rows):
+            start, stop = columns.spans[place[near[r][0]]]
+            if len(near[r]) == 1 and stop - start > 1:  # one polygon: np.min of its edges
+                found[i] = distances[i, :, start:stop].min(axis=1)
+    if not with_index:
+        return rows, found, None
+    if nearest is None:
+        nearest = np.argmin(distances, axis=2)
     first = np.array([near[r][0] for r in rows])[:, None]
-    index = np.where(found == np.inf, first, columns.owner[nearest])
-    return rows, found, index
+    owner = np.array(used)[columns.owner]
+    return rows, found, np.where(found == np.inf, first, owner[nearest])
+
+
+def _circle_columns(dx: np.ndarray, dy: np.ndarray, origins: Sequence[Point],
+                    columns: '_Columns') -> np.ndarray:
+    """(R, N, C): the disc columns, 0 for a row whose origin is in or on the disc."""
+    ox = [[o[0] - cx for cx, _ in columns.centres] for o in origins]  # o - centre
+    oy = [[o[1] - cy for _, cy in columns.centres] for o in origins]
+    c = [[x * x + y * y - r * r for x, y, r in zip(xs, ys, columns.radii)]
+         for xs, ys in zip(ox, oy)]
+    c_array = np.array(c)[:, None, :]
+    hits = _ray_circles(dx, dy, np.array(ox)[:, None, :], np.array(oy)[:, None, :], c_array)
+    if any(value <= 0.0 for row in c for value in row):
+        return np.where(c_array <= 0.0, 0.0, hits)
+    return hits
+
+
+def _segment_columns(dx: np.ndarray, dy: np.ndarray, origins: Sequence[Point],
+                     columns: '_Columns') -> np.ndarray:
+    """(R, N, K): every column, the segment and polygon edge ones cast (the others: garbage)."""
+    wx = np.array([[sx - o[0] for sx, _ in columns.starts] for o in origins])[:, None, :]
+    wy = np.array([[sy - o[1] for _, sy in columns.starts] for o in origins])[:, None, :]
+    return _ray_segments(dx, dy, wx, wy, columns.edges[:, 0], columns.edges[:, 1])
 
 
 # ---- motion
@@ -718,6 +748,17 @@ class Scan:
         """Beam angles [rad] relative to the heading."""
         return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
 
+    def with_ranges(self, values: np.ndarray) -> 'Scan':
+        """This scan's geometry with other ranges (float64, as many; taken as they are)."""
+        scan = object.__new__(Scan)
+        for name in ('angle_min', 'angle_increment', 'range_min', 'range_max'):
+            object.__setattr__(scan, name, getattr(self, name))
+        values = np.array(values, dtype=float)
+        values.flags.writeable = False
+        object.__setattr__(scan, 'values', values)
+        object.__setattr__(scan, 'ranges', tuple(values.tolist()))
+        return scan
+
     @cached_property
     def returns(self) -> tuple[np.ndarray, np.ndarray, int]:
         """(ranges, valid, nearest): the measurements of the scan, found once.
@@ -819,18 +860,22 @@ class ScanSensor:
 
     def sense_team(self, shapes: Sequence[Shape], states: Sequence[RobotState],
                    front_offsets: Sequence[float], robots: Sequence[str], stamp_ns: int = 0,
-                   unseen: Sequence[int | None] | None = None) -> list[tuple[Scan, np.ndarray]]:
+                   unseen: Sequence[int | None] | None = None, with_index: bool = True
+                   ) -> list[tuple[Scan, np.ndarray | None]]:
         """`sense` of every robot (states[r], front_offsets[r], robots[r]) in one cast.
 
         unseen[r]: the index of a shape robot r does not see (its own body), or None. Each
-        result is the one `sense` gives that robot alone with that shape left out.
+        result is the one `sense` gives that robot alone with that shape left out (the index
+        None unless with_index).
         """
         origins = [state.front_point(d) for state, d in zip(states, front_offsets)]
         # noise can bring a return from just beyond range_max into it: cull 10 σ further out
         rows, distances, index = _team_hits(origins, [state.yaw for state in states],
                                             self.angles, shapes,
-                                            self.range_max + 10.0 * self.noise_std, unseen)
-        sensed = [(self._clear, np.full(self.beams, -1)) for _ in states]
+                                            self.range_max + 10.0 * self.noise_std, unseen,
+                                            with_index)
+        sensed = [(self._clear, np.full(self.beams, -1) if with_index else None)
+                  for _ in states]
         if not rows:
             return sensed
         if self.noise_std > 0.0:
@@ -840,12 +885,13 @@ class ScanSensor:
             distances = np.where(np.isfinite(distances),
                                  np.maximum(distances + noise, 0.0), distances)
         seen = distances <= self.range_max
-        index = np.where(seen, index, -1)
+        if with_index:
+            index = np.where(seen, index, -1)
         ranges = np.where(seen, distances, np.inf)
-        ranges = np.where(ranges < self.range_min, -np.inf, ranges)
+        if self.range_min > 0.0:
+            ranges = np.where(ranges < self.range_min, -np.inf, ranges)
         rounded = ranges.astype(np.float32).astype(float)  # as sensor_msgs/LaserScan carries it
-        clear = self._clear
         for i, r in enumerate(rows):
-            sensed[r] = (Scan(clear.angle_min, clear.angle_increment, rounded[i], clear.range_min,
-                              clear.range_max), index[i])
+            sensed[r] = (self._clear.with_ranges(rounded[i]),
+                         index[i] if with_index else None)
         return sensed

@@ -163,15 +163,17 @@ class TeamSimulation:
             names = [member.name for member in lidars]
             poses = [states[name] for name in names]
             offsets = [member.controller.model.front_offset for member in lidars]
-            sensed = self.sensor.sense_team(shapes, poses, offsets, names, stamp)
-            if self.field.awaits_detection:
-                self.field.record_detections(t, np.concatenate(
-                    [index for _, index in sensed]) if sensed else ())
+            detect = self.field.awaits_detection
+            sensed = self.sensor.sense_team(shapes, poses, offsets, names, stamp,
+                                            with_index=detect)
+            if detect and sensed:
+                self.field.record_detections(t, np.concatenate([index for _, index in sensed]))
             if self.robots_visible:  # the detections above see obstacles only
                 bodies = robot_circles(states, self.bodies)
                 own = {name: len(shapes) + k for k, name in enumerate(bodies)}
                 sensed = self.sensor.sense_team(shapes + list(bodies.values()), poses, offsets,
-                                                names, stamp, [own.get(name) for name in names])
+                                                names, stamp, [own.get(name) for name in names],
+                                                with_index=False)
             scans = {name: scan for name, (scan, _) in zip(names, sensed)}
         clearances = {name: body_clearance(plant.robot, self.bodies[name], shapes)
                       for name, plant in self.plants.items()}
