@@ -30,7 +30,8 @@ beams, range limits, seeded Gaussian range noise) that makes one from a robot's 
 circle or polygon). A robot body (`RobotBody`) is the capsule swept by a disc of `radius` along the
 segment from base_link (rear-axle midpoint) to the front point: with the default radius 0.25 m it
 covers both wheels (half track R = 0.175 m plus the tyre) and the front point. `body_clearance` is
-the distance between that capsule and the nearest obstacle (<= 0 means contact).
+the distance between that capsule and the nearest obstacle (<= 0 means contact); `body_clearances`
+gives it for every robot of a team against the same shapes.
 """
 
 from dataclasses import dataclass, field
@@ -598,17 +599,29 @@ class RobotBody:
 def body_clearance(state: RobotState, body: RobotBody, obstacles: Sequence['Obstacle | Shape'],
                    t: float = 0.0, detected_at: Sequence[float | None] | None = None) -> float:
     """Gap [m] between the robot's capsule and the nearest obstacle (<= 0: contact; inf: none)."""
-    a, b = body.core(state)
-    shapes = shapes_at(obstacles, t, detected_at)
-    # bounding circles give lower bounds: only shapes that could be the nearest are measured
-    bounds = sorted((point_segment_distance(centre, a, b) - radius, k)
-                    for k, (centre, radius) in enumerate(map(bounding_circle, shapes)))
-    best = math.inf
-    for bound, k in bounds:
-        if bound >= best:
-            break
-        best = min(best, shapes[k].segment_distance(a, b))
-    return best - body.radius
+    return body_clearances([state], [body], shapes_at(obstacles, t, detected_at))[0]
+
+
+def body_clearances(states: Sequence[RobotState], bodies: Sequence[RobotBody],
+                    shapes: Sequence[Shape]) -> list[float]:
+    """`body_clearance` of every robot (states[r], bodies[r]) against the same shapes.
+
+    Bounding circles give lower bounds: only the shapes that could be the nearest are measured
+    (in the order of their bounds, until a bound reaches the nearest gap found).
+    """
+    bounds = [bounding_circle(shape) for shape in shapes]
+    gaps = []
+    for state, body in zip(states, bodies):
+        a, b = body.core(state)
+        order = sorted((point_segment_distance(centre, a, b) - radius, k)
+                       for k, (centre, radius) in enumerate(bounds))
+        best = math.inf
+        for bound, k in order:
+            if bound >= best:
+                break
+            best = min(best, shapes[k].segment_distance(a, b))
+        gaps.append(best - body.radius)
+    return gaps
 
 
 def robot_circles(states: Mapping[str, RobotState], bodies: Mapping[str, RobotBody]
@@ -679,6 +692,8 @@ class ObstacleField:
 
     def shapes(self, t: float) -> list[Shape]:
         """Every obstacle where it is at time t."""
+        if not any(item.motion.moves for item in self.obstacles):
+            return [item.shape for item in self.obstacles]  # all at rest: where they start
         return shapes_at(self.obstacles, t, self.detected_at)
 
     def velocities(self, t: float) -> list[Point]:
@@ -753,8 +768,10 @@ class Scan:
         scan = object.__new__(Scan)
         for name in ('angle_min', 'angle_increment', 'range_min', 'range_max'):
             object.__setattr__(scan, name, getattr(self, name))
-        values = np.array(values, dtype=float)
-        values.flags.writeable = False
+        values = np.asarray(values, dtype=float)
+        if values.flags.writeable:
+            values = values.copy()
+            values.flags.writeable = False
         object.__setattr__(scan, 'values', values)
         object.__setattr__(scan, 'ranges', tuple(values.tolist()))
         return scan
@@ -768,12 +785,16 @@ class Scan:
         (NaN, +inf and finite ranges outside are no measurement); nearest: the beam of the
         nearest valid return (ties: the lowest index), -1 when none.
         """
-        usable = np.where(self.values == -np.inf, self.range_min, self.values)
+        usable = self.values
+        if (usable == -np.inf).any():
+            usable = np.where(usable == -np.inf, self.range_min, usable)
         with np.errstate(invalid='ignore'):
-            valid = (np.isfinite(usable) & (usable >= self.range_min)
-                     & (usable <= self.range_max))
+            valid = (usable >= self.range_min) & (usable <= self.range_max)  # False for NaN
+        if self.range_max == math.inf:
+            valid &= usable != math.inf
         nearest = int(np.argmin(np.where(valid, usable, np.inf))) if valid.any() else -1
-        usable.flags.writeable = False
+        if usable is not self.values:
+            usable.flags.writeable = False
         valid.flags.writeable = False
         return usable, valid, nearest
 
@@ -891,6 +912,7 @@ class ScanSensor:
         if self.range_min > 0.0:
             ranges = np.where(ranges < self.range_min, -np.inf, ranges)
         rounded = ranges.astype(np.float32).astype(float)  # as sensor_msgs/LaserScan carries it
+        rounded.flags.writeable = False  # each scan's values: a row of it
         for i, r in enumerate(rows):
             sensed[r] = (self._clear.with_ranges(rounded[i]),
                          index[i] if with_index else None)

@@ -9,7 +9,7 @@ With obstacles, at t_k every scanned robot gets the scan of its sensor from its 
 reported pose, against the obstacles where they are at t_k; obstacles first seen in any of these
 scans are recorded as detected at t_k (those that start moving on detection move from t_k on).
 Followers get their scan (with avoidance) and t_k. Each record also holds every robot's body
-clearance (core.obstacles.body_clearance of its true pose at t_k).
+clearance (core.obstacles.body_clearance of its true pose at t_k, all at once: body_clearances).
 """
 
 from dataclasses import dataclass, field, replace
@@ -23,7 +23,7 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.core.leader import LeaderController, LeaderOutput
 from formation_ros.core.model import Acceleration, Plant, PlantState, TorqueCommand
 from formation_ros.core.obstacles import (
-    body_clearance, Obstacle, ObstacleField, robot_circles, RobotBody, Scan, ScanSensor, Shape)
+    body_clearances, Obstacle, ObstacleField, robot_circles, RobotBody, Scan, ScanSensor, Shape)
 from formation_ros.core.sensing import LeaderLink, LinkSpec, OdometrySensor, OdometrySpec
 from formation_ros.core.timing import seconds
 
@@ -175,8 +175,10 @@ class TeamSimulation:
                                                 names, stamp, [own.get(name) for name in names],
                                                 with_index=False)
             scans = {name: scan for name, (scan, _) in zip(names, sensed)}
-        clearances = {name: body_clearance(plant.robot, self.bodies[name], shapes)
-                      for name, plant in self.plants.items()}
+        names = list(self.plants)
+        clearances = dict(zip(names, body_clearances(
+            [self.plants[name].robot for name in names], [self.bodies[name] for name in names],
+            shapes)))
         return scans, clearances
 
     def _leader_command(self, outputs: dict[str, Output], member: TeamMember) -> LeaderCommand:
