@@ -399,6 +399,7 @@ class Avoidance:
         self._t: float | None = None
         self._last: SetPoint | None = None  # the set point of instant _t
         self._filter = np.zeros(3)  # q, q̇, q̈
+        self._idle = True  # the filter state is exactly zero
         self._u = 0.0  # the slew-limited push, the filter's input
         self._side = 0.0  # σ, 0 until the first encounter
         self._matrices: dict[float, np.ndarray] = {}
@@ -487,7 +488,7 @@ class Avoidance:
                 self._side = self._side_of(scan, own, leader, slot)
                 p_max = p.push_limit(slot)
                 target = self._side * p_max * math.tanh(0.5 * potential(s, p) ** 2 / p_max)
-        if target == 0.0 and self._u == 0.0 and not self._filter.any():
+        if target == 0.0 and self._u == 0.0 and self._idle:
             self._side = 0.0
             return SetPoint(slot.separation, slot.bearing, **extra)
         if dt is not None:
@@ -503,8 +504,10 @@ class Avoidance:
                 matrix = self._matrices.setdefault(key, _filter_matrix(p.filter_rate, key))
             held = np.array([self._u, 0.0, 0.0])
             self._filter = matrix @ (self._filter - held) + held
+            self._idle = not self._filter.any()
         if target == 0.0 and self._u == 0.0 and (np.abs(self._filter) < _SNAP).all():
             self._filter = np.zeros(3)
+            self._idle = True
             self._side = 0.0
             return SetPoint(slot.separation, slot.bearing, **extra)
         q, q_dot, q_ddot = (float(x) for x in self._filter)

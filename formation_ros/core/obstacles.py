@@ -730,6 +730,26 @@ class ObstacleField:
 
 # ---- scans (what sensor_msgs/LaserScan carries) and the simulated sensor
 
+def _measurements(values: np.ndarray, range_min: float, range_max: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`Scan.returns` of scans of these ranges (beams along the last axis), read-only."""
+    usable = values
+    if (usable == -np.inf).any():
+        usable = np.where(usable == -np.inf, range_min, usable)
+    with np.errstate(invalid='ignore'):
+        valid = (usable >= range_min) & (usable <= range_max)  # False for NaN
+    if range_max == math.inf:
+        valid &= usable != math.inf
+    if not valid.shape[-1]:  # no beams
+        nearest = np.full(valid.shape[:-1], -1)
+    else:
+        nearest = np.where(valid.any(axis=-1),
+                           np.argmin(np.where(valid, usable, np.inf), axis=-1), -1)
+    usable.flags.writeable = False
+    valid.flags.writeable = False
+    return usable, valid, nearest
+
+
 @dataclass(frozen=True)
 class Scan:
     """A planar scan from the robot's front point (what sensor_msgs/LaserScan carries).
@@ -785,18 +805,8 @@ class Scan:
         (NaN, +inf and finite ranges outside are no measurement); nearest: the beam of the
         nearest valid return (ties: the lowest index), -1 when none.
         """
-        usable = self.values
-        if (usable == -np.inf).any():
-            usable = np.where(usable == -np.inf, self.range_min, usable)
-        with np.errstate(invalid='ignore'):
-            valid = (usable >= self.range_min) & (usable <= self.range_max)  # False for NaN
-        if self.range_max == math.inf:
-            valid &= usable != math.inf
-        nearest = int(np.argmin(np.where(valid, usable, np.inf))) if valid.any() else -1
-        if usable is not self.values:
-            usable.flags.writeable = False
-        valid.flags.writeable = False
-        return usable, valid, nearest
+        usable, valid, nearest = _measurements(self.values, self.range_min, self.range_max)
+        return usable, valid, int(nearest)
 
 
 def _float32(value: float) -> float:
@@ -913,7 +923,10 @@ class ScanSensor:
             ranges = np.where(ranges < self.range_min, -np.inf, ranges)
         rounded = ranges.astype(np.float32).astype(float)  # as sensor_msgs/LaserScan carries it
         rounded.flags.writeable = False  # each scan's values: a row of it
+        usable, valid, nearest = _measurements(rounded, self._clear.range_min,
+                                               self._clear.range_max)
         for i, r in enumerate(rows):
-            sensed[r] = (self._clear.with_ranges(rounded[i]),
-                         index[i] if with_index else None)
+            scan = self._clear.with_ranges(rounded[i])
+            scan.__dict__['returns'] = (usable[i], valid[i], int(nearest[i]))  # found at once
+            sensed[r] = (scan, index[i] if with_index else None)
         return sensed
