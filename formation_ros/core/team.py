@@ -6,8 +6,10 @@ torque of t_k (Assumption 5), then every plant integrates over [t_k, t_k+1) with
 held.
 
 With obstacles, at t_k every scanned robot gets the scan of its sensor from its front point at its
-reported pose, against the obstacles where they are at t_k; obstacles first seen in any of these
-scans are recorded as detected at t_k (those that start moving on detection move from t_k on).
+reported pose, against the obstacles where they are at t_k, all robots in one cast
+(core.obstacles.ScanSensor.sense_team); obstacles first seen in any of these scans are recorded as
+detected at t_k (those that start moving on detection move from t_k on). A scan nothing reads (its
+robot has no avoidance, record_scans is off and no obstacle waits for a detection) is not cast.
 Followers get their scan (with avoidance) and t_k. Each record also holds every robot's body
 clearance (core.obstacles.body_clearance of its true pose at t_k, all at once: body_clearances).
 """
@@ -131,6 +133,8 @@ class TeamSimulation:
         self.bodies = {member.name: RobotBody(member.controller.model.front_offset, body_radius)
                        for member in self.members}
         self.record_scans = record_scans
+        self.readers = {member.name for member in self.members  # whose controller reads a scan
+                        if getattr(member.controller, 'avoidance', None) is not None}
         self.robots_visible = robots_visible
         self.odometry = {member.name: OdometrySensor(member.odometry, member.plant.model,
                                                      member.initial)
@@ -160,26 +164,39 @@ class TeamSimulation:
         scans: dict[str, Scan] = {}
         if self.sensor is not None:
             lidars = [member for member in self.members if member.name in self.scanned]
-            names = [member.name for member in lidars]
-            poses = [states[name] for name in names]
-            offsets = [member.controller.model.front_offset for member in lidars]
+            read = [member for member in lidars
+                    if self.record_scans or member.name in self.readers]
             detect = self.field.awaits_detection
-            sensed = self.sensor.sense_team(shapes, poses, offsets, names, stamp,
-                                            with_index=detect)
-            if detect and sensed:
-                self.field.record_detections(t, np.concatenate([index for _, index in sensed]))
-            if self.robots_visible:  # the detections above see obstacles only
-                bodies = robot_circles(states, self.bodies)
-                own = {name: len(shapes) + k for k, name in enumerate(bodies)}
-                sensed = self.sensor.sense_team(shapes + list(bodies.values()), poses, offsets,
-                                                names, stamp, [own.get(name) for name in names],
-                                                with_index=False)
-            scans = {name: scan for name, (scan, _) in zip(names, sensed)}
+            if detect:  # the detections see obstacles only, from every lidar
+                sensed = self._cast(lidars, shapes, states, stamp, False, True)
+                if sensed:
+                    self.field.record_detections(t, np.concatenate(
+                        [index for _, index in sensed]))
+                scans = {member.name: scan for member, (scan, _) in zip(lidars, sensed)
+                         if member in read}
+            if self.robots_visible or not detect:
+                sensed = self._cast(read, shapes, states, stamp, self.robots_visible, False)
+                scans = {member.name: scan for member, (scan, _) in zip(read, sensed)}
         names = list(self.plants)
         clearances = dict(zip(names, body_clearances(
             [self.plants[name].robot for name in names], [self.bodies[name] for name in names],
             shapes)))
         return scans, clearances
+
+    def _cast(self, lidars: Sequence[TeamMember], shapes: list[Shape],
+              states: dict[str, RobotState], stamp: int, bodies: bool, with_index: bool
+              ) -> list[tuple[Scan, np.ndarray | None]]:
+        """The lidars' scans at their reported poses, of the other robots too with `bodies`."""
+        names = [member.name for member in lidars]
+        poses = [states[name] for name in names]
+        offsets = [member.controller.model.front_offset for member in lidars]
+        if not bodies:
+            return self.sensor.sense_team(shapes, poses, offsets, names, stamp,
+                                          with_index=with_index)
+        circles = robot_circles(states, self.bodies)
+        own = {name: len(shapes) + k for k, name in enumerate(circles)}  # each its own left out
+        return self.sensor.sense_team(shapes + list(circles.values()), poses, offsets, names,
+                                      stamp, [own.get(name) for name in names], with_index)
 
     def _leader_command(self, outputs: dict[str, Output], member: TeamMember) -> LeaderCommand:
         """What `member` reads of its leader's command of this instant."""
