@@ -35,7 +35,7 @@ gives it for every robot of a team against the same shapes.
 """
 
 from dataclasses import dataclass, field
-from functools import cached_property, lru_cache
+from functools import lru_cache
 import math
 from typing import Iterable, Mapping, Sequence
 import zlib
@@ -756,7 +756,8 @@ class Scan:
 
     Beam k is at angle_min + k angle_increment [rad] relative to the heading (CCW positive);
     ranges [m] are coded as in REP 117 (see the module doc). `values` holds the same ranges as a
-    read-only float64 array, made once (ranges may be given as any sequence or array).
+    read-only float64 array and `returns` its measurements, both made with the scan (ranges may
+    be given as any sequence or array).
     """
 
     angle_min: float  # [rad]
@@ -777,14 +778,20 @@ class Scan:
         object.__setattr__(self, 'values', values)
         if not isinstance(self.ranges, tuple):
             object.__setattr__(self, 'ranges', tuple(values.tolist()))
+        usable, valid, nearest = _measurements(values, self.range_min, self.range_max)
+        object.__setattr__(self, '_returns', (usable, valid, int(nearest)))
 
     @property
     def angles(self) -> np.ndarray:
         """Beam angles [rad] relative to the heading."""
         return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
 
-    def with_ranges(self, values: np.ndarray) -> 'Scan':
-        """This scan's geometry with other ranges (float64, as many; taken as they are)."""
+    def with_ranges(self, values: np.ndarray,
+                    returns: tuple[np.ndarray, np.ndarray, int] | None = None) -> 'Scan':
+        """This scan's geometry with other ranges (float64, as many; taken as they are).
+
+        `returns`: their `returns`, when already found.
+        """
         scan = object.__new__(Scan)
         for name in ('angle_min', 'angle_increment', 'range_min', 'range_max'):
             object.__setattr__(scan, name, getattr(self, name))
@@ -794,19 +801,22 @@ class Scan:
             values.flags.writeable = False
         object.__setattr__(scan, 'values', values)
         object.__setattr__(scan, 'ranges', tuple(values.tolist()))
+        if returns is None:
+            usable, valid, nearest = _measurements(values, self.range_min, self.range_max)
+            returns = (usable, valid, int(nearest))
+        object.__setattr__(scan, '_returns', returns)
         return scan
 
-    @cached_property
+    @property
     def returns(self) -> tuple[np.ndarray, np.ndarray, int]:
-        """(ranges, valid, nearest): the measurements of the scan, found once.
+        """(ranges, valid, nearest): the measurements of the scan, found with it (read-only).
 
         ranges: `values` with -inf ("too close", REP 117) read as range_min, the conservative
         reading; valid: the beams that carry a return, finite and within [range_min, range_max]
         (NaN, +inf and finite ranges outside are no measurement); nearest: the beam of the
         nearest valid return (ties: the lowest index), -1 when none.
         """
-        usable, valid, nearest = _measurements(self.values, self.range_min, self.range_max)
-        return usable, valid, int(nearest)
+        return self._returns
 
 
 def _float32(value: float) -> float:
@@ -926,7 +936,6 @@ class ScanSensor:
         usable, valid, nearest = _measurements(rounded, self._clear.range_min,
                                                self._clear.range_max)
         for i, r in enumerate(rows):
-            scan = self._clear.with_ranges(rounded[i])
-            scan.__dict__['returns'] = (usable[i], valid[i], int(nearest[i]))  # found at once
+            scan = self._clear.with_ranges(rounded[i], (usable[i], valid[i], int(nearest[i])))
             sensed[r] = (scan, index[i] if with_index else None)
         return sensed
