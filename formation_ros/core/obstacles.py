@@ -389,8 +389,10 @@ def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.n
         else:
             distances[:, :, columns.circles] = discs
     place = {k: j for j, k in enumerate(used)}
+    # an origin in a polygon is in its bounding circle (the margin covers rounding)
     inside = [(i, place[k]) for i, r in enumerate(rows) for k in near[r]
-              if isinstance(shapes[k], Polygon) and gaps[r][k] <= 1e-9
+              if isinstance(shapes[k], Polygon)
+              and gaps[r][k] <= 1e-9 * (1.0 + abs(origins[r][0]) + abs(origins[r][1]))
               and shapes[k].contains(origins[r])]
     if inside:
         for i, j in inside:
@@ -400,11 +402,9 @@ def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.n
         for i, r in enumerate(rows):
             cast[i, [place[k] for k in near[r]]] = True
         distances = np.where(cast[:, columns.owner][:, None, :], distances, np.inf)
-    found = distances.min(axis=2)
+    found = distances.min(axis=2)  # the first nearest hit's distance, unless 0 and -0 tie
     nearest = None
-    if not (found == 0.0).any():  # signed zeros apart, the minimum is the first nearest hit
-        pass
-    else:
+    if (found == 0.0).any():
         nearest = np.argmin(distances, axis=2)
         found = np.take_along_axis(distances, nearest[:, :, None], axis=2)[:, :, 0]
         for i, r in enumerate(rows):
