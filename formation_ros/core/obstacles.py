@@ -17,8 +17,11 @@ beam angles are relative to the robot heading (CCW positive, REP 103), ranges fo
 A beam that grazes a circle or hits a segment or polygon corner exactly counts as a hit (the tests
 pin tangents). The origin inside a filled shape, or on its boundary, is a hit at distance 0 for
 every beam, so with range_min = 0 the scan reads all zeros and with range_min > 0 all -inf. A
-segment seen exactly edge-on hits at its nearer end. A scan casts all its beams on every shape
-within reach at once (arrays with one column per disc, segment and polygon edge).
+segment seen exactly edge-on hits at its nearer end. A cast handles every beam of every robot
+of a team at once (`ScanSensor.sense_team`; a single scan is the case of one robot): one array
+with a row per robot and beam and a column per disc, segment and polygon edge within reach of any
+of them, each robot's columns outside its reach masked as misses. Each element is the formula of
+one beam and one column, so a robot's ranges are the same whatever else is cast with it.
 
 `Scan` is what sensor_msgs/LaserScan carries; `ScanSensor` is the simulated lidar (field of view,
 beams, range limits, seeded Gaussian range noise) that makes one from a robot's pose.
@@ -27,10 +30,12 @@ beams, range limits, seeded Gaussian range noise) that makes one from a robot's 
 circle or polygon). A robot body (`RobotBody`) is the capsule swept by a disc of `radius` along the
 segment from base_link (rear-axle midpoint) to the front point: with the default radius 0.25 m it
 covers both wheels (half track R = 0.175 m plus the tyre) and the front point. `body_clearance` is
-the distance between that capsule and the nearest obstacle (<= 0 means contact).
+the distance between that capsule and the nearest obstacle (<= 0 means contact); `body_clearances`
+gives it for every robot of a team against the same shapes.
 """
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 import math
 from typing import Iterable, Mapping, Sequence
 import zlib
@@ -269,11 +274,12 @@ def _bound_distance(shape: Shape, point: Point) -> float:
 
 def _ray_circles(dx: np.ndarray, dy: np.ndarray, ox: np.ndarray, oy: np.ndarray,
                  c: np.ndarray) -> np.ndarray:
-    """Distance (N, C) along beams (dx, dy) (N, 1) to discs the origin is outside of; inf: miss.
+    """Distance along beams (dx, dy) to discs the origin is outside of; inf: a miss.
 
     Disc j seen from the origin at (ox, oy)_j = o - centre_j, with c_j = |o - centre_j|² - r_j²
     > 0: the nearer root of |o + t D - centre| = r, t = -b - sqrt(b² - c) with b = D·(o - centre)
-    (both roots share its sign: ahead only if b <= 0).
+    (both roots share its sign: ahead only if b <= 0). The arrays broadcast (beams along the
+    last but one axis, one disc per column).
     """
     b = dx * ox + dy * oy
     disc = b * b - c
@@ -281,12 +287,13 @@ def _ray_circles(dx: np.ndarray, dy: np.ndarray, ox: np.ndarray, oy: np.ndarray,
     return np.where((disc >= 0.0) & (b <= 0.0), t, np.inf)
 
 
-def _ray_segments(dx: np.ndarray, dy: np.ndarray, origin: Point, starts: np.ndarray,
-                  ends: np.ndarray) -> np.ndarray:
-    """Distance (N, M) along beams (dx, dy) (N, 1) to the segments starts -> ends; inf: miss."""
-    e = ends - starts
-    w = starts - origin
-    ex, ey, wx, wy = e[:, 0], e[:, 1], w[:, 0], w[:, 1]  # (M,)
+def _ray_segments(dx: np.ndarray, dy: np.ndarray, wx: np.ndarray, wy: np.ndarray,
+                  ex: np.ndarray, ey: np.ndarray) -> np.ndarray:
+    """Distance along beams (dx, dy) to segments start -> start + e; inf: a miss.
+
+    w = start - origin; the arrays broadcast (beams along the last but one axis, one segment
+    per column).
+    """
     den = dx * ey - dy * ex  # D × e
     w_d = wx * dy - wy * dx  # w × D
     with np.errstate(divide='ignore', invalid='ignore'):
@@ -305,55 +312,134 @@ def _ray_segments(dx: np.ndarray, dy: np.ndarray, origin: Point, starts: np.ndar
     return distances
 
 
-def _ray_columns(origin: Point, heading: float, angles: np.ndarray, shapes: Sequence[Shape]
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """(distances (N, K), shape index (K,)): every beam cast on all the shapes at once.
+@dataclass(frozen=True)
+class _Columns:
+    """The columns of a team cast: one per disc, per segment and per polygon edge, shape order."""
 
-    One column per disc, per segment and per polygon edge (inf: a miss), and one column of zeros
-    per shape the origin is in or on (every beam hits it at 0), in shape order.
-    """
-    circles, circle_owners = [], []  # (ox, oy, c) of each disc
-    starts, ends, edge_owners = [], [], []
-    inside = []
+    owner: np.ndarray  # (K,) the position of each column's shape in the shapes cast
+    spans: tuple[tuple[int, int], ...]  # of each shape: its columns [start, stop)
+    circles: list[int]  # columns of discs
+    segments: list[int]  # columns of segments and polygon edges
+    centres: tuple[Point, ...]  # of the discs
+    radii: tuple[float, ...]
+    starts: tuple[Point, ...]  # of every column's segment ((0, 0) for a disc)
+    edges: np.ndarray  # (K, 2): its end - start (0 for a disc)
+
+
+@lru_cache(maxsize=64)
+def _columns(shapes: tuple[Shape, ...]) -> _Columns:
+    owner, spans, circles, segments = [], [], [], []
+    centres, radii, starts, ends = [], [], [], []
     for k, shape in enumerate(shapes):
+        first = len(owner)
         if isinstance(shape, Circle):
-            ox, oy = origin[0] - shape.center[0], origin[1] - shape.center[1]
-            c = ox * ox + oy * oy - shape.radius * shape.radius
-            if c <= 0.0:
-                inside.append(k)
-            else:
-                circles.append((ox, oy, c))
-                circle_owners.append(k)
-        elif isinstance(shape, Segment):
-            starts.append(shape.a)
-            ends.append(shape.b)
-            edge_owners.append(k)
-        elif shape.contains(origin):
-            inside.append(k)
+            circles.append(first)
+            centres.append(shape.center)
+            radii.append(shape.radius)
+            owner.append(k)
+            starts.append((0.0, 0.0))
+            ends.append((0.0, 0.0))
         else:
-            starts.extend(shape.vertices)
-            ends.extend(shape.vertices[1:] + shape.vertices[:1])
-            edge_owners.extend([k] * len(shape.vertices))
-    world = heading + angles
-    dx, dy = np.cos(world)[:, None], np.sin(world)[:, None]  # (N, 1)
-    blocks, owners = [], []
-    if circles:
-        ox, oy, c = np.array(circles).T
-        blocks.append(_ray_circles(dx, dy, ox, oy, c))
-        owners.append(circle_owners)
-    if starts:
-        blocks.append(_ray_segments(dx, dy, origin, np.array(starts), np.array(ends)))
-        owners.append(edge_owners)
+            edges = ((shape.a, shape.b),) if isinstance(shape, Segment) else shape.edges
+            for a, b in edges:
+                segments.append(len(owner))
+                starts.append(a)
+                ends.append(b)
+                owner.append(k)
+        spans.append((first, len(owner)))
+    return _Columns(np.array(owner), tuple(spans), circles, segments, tuple(centres),
+                    tuple(radii), tuple(starts),
+                    np.array(ends, dtype=float) - np.array(starts, dtype=float))
+
+
+def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.ndarray,
+               shapes: Sequence[Shape], reach: float,
+               unseen: Sequence[int | None] | None = None, with_index: bool = True
+               ) -> tuple[list[int], np.ndarray, np.ndarray | None]:
+    """(rows, distance, shape index) of every beam's nearest hit of every robot at once.
+
+    Robot r casts from origins[r] at headings[r] + angles on the shapes whose bounding circle
+    comes within `reach` of its origin, except shapes[unseen[r]] (its own body); `rows` lists the
+    robots with at least one (the others have no hit), distance and index are (len(rows), N):
+    inf, or the nearest hit and its shape (of equally near hits, the first shape's; with no hit
+    the robot's first shape; None unless with_index). All rows are cast in one array with a
+    column per disc, segment and polygon edge of any row's shapes: a column reads inf for a row
+    it is not cast for and 0 for a row whose origin is in or on its shape (every beam hits it
+    at 0).
+    """
+    skip = unseen if unseen is not None else [None] * len(origins)
+    gaps = [[_bound_distance(shape, origin) for shape in shapes] for origin in origins]
+    near = [[k for k, gap in enumerate(row) if gap <= reach and k != skip[r]]
+            for r, row in enumerate(gaps)]
+    rows = [r for r, ks in enumerate(near) if ks]
+    n = len(angles)
+    if not rows:
+        return rows, np.empty((0, n)), np.empty((0, n), dtype=int)
+    used = sorted({k for r in rows for k in near[r]})
+    columns = _columns(tuple(shapes[k] for k in used))
+    world = np.array([headings[r] for r in rows], dtype=float)[:, None] + angles  # (R, N)
+    dx, dy = np.cos(world)[:, :, None], np.sin(world)[:, :, None]  # (R, N, 1)
+    distances = None
+    if columns.segments:
+        distances = _segment_columns(dx, dy, [origins[r] for r in rows], columns)
+    if columns.circles:
+        discs = _circle_columns(dx, dy, [origins[r] for r in rows], columns)
+        if distances is None:
+            distances = discs
+        else:
+            distances[:, :, columns.circles] = discs
+    place = {k: j for j, k in enumerate(used)}
+    # an origin in a polygon is in its bounding circle (the margin covers rounding)
+    inside = [(i, place[k]) for i, r in enumerate(rows) for k in near[r]
+              if isinstance(shapes[k], Polygon)
+              and gaps[r][k] <= 1e-9 * (1.0 + abs(origins[r][0]) + abs(origins[r][1]))
+              and shapes[k].contains(origins[r])]
     if inside:
-        blocks.append(np.zeros((len(angles), len(inside))))
-        owners.append(inside)
-    if len(blocks) == 1:
-        distances, owner = blocks[0], np.array(owners[0])
-    else:  # columns in shape order
-        owner = np.concatenate(owners)
-        order = np.argsort(owner, kind='stable')
-        distances, owner = np.concatenate(blocks, axis=1)[:, order], owner[order]
-    return distances, owner
+        for i, j in inside:
+            distances[i, :, columns.owner == j] = 0.0
+    if any(len(near[r]) < len(used) for r in rows):
+        cast = np.zeros((len(rows), len(used)), dtype=bool)
+        for i, r in enumerate(rows):
+            cast[i, [place[k] for k in near[r]]] = True
+        distances = np.where(cast[:, columns.owner][:, None, :], distances, np.inf)
+    found = distances.min(axis=2)  # the first nearest hit's distance, unless 0 and -0 tie
+    nearest = None
+    if (found == 0.0).any():
+        nearest = np.argmin(distances, axis=2)
+        found = np.take_along_axis(distances, nearest[:, :, None], axis=2)[:, :, 0]
+        for i, r in enumerate(rows):
+            start, stop = columns.spans[place[near[r][0]]]
+            if len(near[r]) == 1 and stop - start > 1:  # one polygon: np.min of its edges
+                found[i] = distances[i, :, start:stop].min(axis=1)
+    if not with_index:
+        return rows, found, None
+    if nearest is None:
+        nearest = np.argmin(distances, axis=2)
+    first = np.array([near[r][0] for r in rows])[:, None]
+    owner = np.array(used)[columns.owner]
+    return rows, found, np.where(found == np.inf, first, owner[nearest])
+
+
+def _circle_columns(dx: np.ndarray, dy: np.ndarray, origins: Sequence[Point],
+                    columns: '_Columns') -> np.ndarray:
+    """(R, N, C): the disc columns, 0 for a row whose origin is in or on the disc."""
+    ox = [[o[0] - cx for cx, _ in columns.centres] for o in origins]  # o - centre
+    oy = [[o[1] - cy for _, cy in columns.centres] for o in origins]
+    c = [[x * x + y * y - r * r for x, y, r in zip(xs, ys, columns.radii)]
+         for xs, ys in zip(ox, oy)]
+    c_array = np.array(c)[:, None, :]
+    hits = _ray_circles(dx, dy, np.array(ox)[:, None, :], np.array(oy)[:, None, :], c_array)
+    if any(value <= 0.0 for row in c for value in row):
+        return np.where(c_array <= 0.0, 0.0, hits)
+    return hits
+
+
+def _segment_columns(dx: np.ndarray, dy: np.ndarray, origins: Sequence[Point],
+                     columns: '_Columns') -> np.ndarray:
+    """(R, N, K): every column, the segment and polygon edge ones cast (the others: garbage)."""
+    wx = np.array([[sx - o[0] for sx, _ in columns.starts] for o in origins])[:, None, :]
+    wy = np.array([[sy - o[1] for _, sy in columns.starts] for o in origins])[:, None, :]
+    return _ray_segments(dx, dy, wx, wy, columns.edges[:, 0], columns.edges[:, 1])
 
 
 # ---- motion
@@ -450,22 +536,6 @@ def shapes_at(obstacles: Iterable['Obstacle | Shape'], t: float = 0.0,
 
 # ---- ray casting and clearance
 
-def _nearest_hits(origin: Point, heading: float, angles: np.ndarray, shapes: Sequence[Shape],
-                  reach: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """(distance, shape index) of every beam's nearest hit (inf: none); None: nothing in reach.
-
-    Only the shapes whose bounding circle comes within `reach` of the origin are cast.
-    """
-    near = [k for k, shape in enumerate(shapes) if _bound_distance(shape, origin) <= reach]
-    if not near:
-        return None
-    distances, owner = _ray_columns(origin, heading, angles, [shapes[k] for k in near])
-    if len(near) == 1:
-        return distances.min(axis=1), np.full(len(angles), near[0])
-    nearest = np.argmin(distances, axis=1)  # of equally near hits, the first shape's
-    return distances[np.arange(len(angles)), nearest], np.array(near)[owner[nearest]]
-
-
 def ray_cast_hits(origin: Point, heading: float, angles: Sequence[float] | np.ndarray,
                   obstacles: Sequence['Obstacle | Shape'], t: float = 0.0,
                   range_min: float = 0.0, range_max: float = math.inf,
@@ -480,11 +550,12 @@ def ray_cast_hits(origin: Point, heading: float, angles: Sequence[float] | np.nd
         raise ValueError(f'range_max: need 0 <= range_min < range_max, got '
                          f'[{range_min}, {range_max}]')
     angles = np.asarray(angles, dtype=float)
-    hits = _nearest_hits(origin, heading, angles, shapes_at(obstacles, t, detected_at),
-                         range_max if cull is None else cull)
-    if hits is None:
+    rows, found, hit = _team_hits([origin], [heading], angles,
+                                  shapes_at(obstacles, t, detected_at),
+                                  range_max if cull is None else cull)
+    if not rows:
         return np.full(len(angles), np.inf), np.full(len(angles), -1)
-    distances, index = hits
+    distances, index = found[0], hit[0]
     index = np.where(distances <= range_max, index, -1)
     ranges = np.where(distances <= range_max, distances, np.inf)
     ranges = np.where(ranges < range_min, -np.inf, ranges)
@@ -528,35 +599,53 @@ class RobotBody:
 def body_clearance(state: RobotState, body: RobotBody, obstacles: Sequence['Obstacle | Shape'],
                    t: float = 0.0, detected_at: Sequence[float | None] | None = None) -> float:
     """Gap [m] between the robot's capsule and the nearest obstacle (<= 0: contact; inf: none)."""
-    a, b = body.core(state)
-    shapes = shapes_at(obstacles, t, detected_at)
-    # bounding circles give lower bounds: only shapes that could be the nearest are measured
-    bounds = sorted((point_segment_distance(centre, a, b) - radius, k)
-                    for k, (centre, radius) in enumerate(map(bounding_circle, shapes)))
-    best = math.inf
-    for bound, k in bounds:
-        if bound >= best:
-            break
-        best = min(best, shapes[k].segment_distance(a, b))
-    return best - body.radius
+    return body_clearances([state], [body], shapes_at(obstacles, t, detected_at))[0]
 
 
-def robot_shapes(states: Mapping[str, RobotState], bodies: Mapping[str, RobotBody],
-                 exclude: str) -> list[Circle]:
-    """Other robots as obstacles for a lidar: each body's capsule covered by one circle.
+def body_clearances(states: Sequence[RobotState], bodies: Sequence[RobotBody],
+                    shapes: Sequence[Shape]) -> list[float]:
+    """`body_clearance` of every robot (states[r], bodies[r]) against the same shapes.
+
+    Bounding circles give lower bounds: only the shapes that could be the nearest are measured
+    (in the order of their bounds, until a bound reaches the nearest gap found).
+    """
+    bounds = [bounding_circle(shape) for shape in shapes]
+    gaps = []
+    for state, body in zip(states, bodies):
+        a, b = body.core(state)
+        order = sorted((point_segment_distance(centre, a, b) - radius, k)
+                       for k, (centre, radius) in enumerate(bounds))
+        best = math.inf
+        for bound, k in order:
+            if bound >= best:
+                break
+            best = min(best, shapes[k].segment_distance(a, b))
+        gaps.append(best - body.radius)
+    return gaps
+
+
+def robot_circles(states: Mapping[str, RobotState], bodies: Mapping[str, RobotBody]
+                  ) -> dict[str, Circle]:
+    """Every robot with a finite state as an obstacle for a lidar, by name in sorted order.
 
     The circle is centred on the middle of base_link -> front point, with radius body radius
     + d/2, so it contains the whole capsule (a slightly larger, conservative outline).
     """
-    shapes = []
+    circles = {}
     for name, state in sorted(states.items()):
-        if name == exclude or not state.is_finite():
+        if not state.is_finite():
             continue
         body = bodies[name]
         (ax, ay), (bx, by) = body.core(state)
-        shapes.append(Circle((0.5 * (ax + bx), 0.5 * (ay + by)),
-                             body.radius + 0.5 * body.front_offset))
-    return shapes
+        circles[name] = Circle((0.5 * (ax + bx), 0.5 * (ay + by)),
+                               body.radius + 0.5 * body.front_offset)
+    return circles
+
+
+def robot_shapes(states: Mapping[str, RobotState], bodies: Mapping[str, RobotBody],
+                 exclude: str) -> list[Circle]:
+    """The other robots than `exclude` as obstacles for a lidar (`robot_circles`)."""
+    return [circle for name, circle in robot_circles(states, bodies).items() if name != exclude]
 
 
 def check_initial_poses(poses: Mapping[str, RobotState], obstacles: Sequence['Obstacle | Shape'],
@@ -603,6 +692,8 @@ class ObstacleField:
 
     def shapes(self, t: float) -> list[Shape]:
         """Every obstacle where it is at time t."""
+        if not any(item.motion.moves for item in self.obstacles):
+            return [item.shape for item in self.obstacles]  # all at rest: where they start
         return shapes_at(self.obstacles, t, self.detected_at)
 
     def velocities(self, t: float) -> list[Point]:
@@ -639,12 +730,34 @@ class ObstacleField:
 
 # ---- scans (what sensor_msgs/LaserScan carries) and the simulated sensor
 
+def _measurements(values: np.ndarray, range_min: float, range_max: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`Scan.returns` of scans of these ranges (beams along the last axis), read-only."""
+    usable = values
+    if (usable == -np.inf).any():
+        usable = np.where(usable == -np.inf, range_min, usable)
+    with np.errstate(invalid='ignore'):
+        valid = (usable >= range_min) & (usable <= range_max)  # False for NaN
+    if range_max == math.inf:
+        valid &= usable != math.inf
+    if not valid.shape[-1]:  # no beams
+        nearest = np.full(valid.shape[:-1], -1)
+    else:
+        nearest = np.where(valid.any(axis=-1),
+                           np.argmin(np.where(valid, usable, np.inf), axis=-1), -1)
+    usable.flags.writeable = False
+    valid.flags.writeable = False
+    return usable, valid, nearest
+
+
 @dataclass(frozen=True)
 class Scan:
     """A planar scan from the robot's front point (what sensor_msgs/LaserScan carries).
 
     Beam k is at angle_min + k angle_increment [rad] relative to the heading (CCW positive);
-    ranges [m] are coded as in REP 117 (see the module doc).
+    ranges [m] are coded as in REP 117 (see the module doc). `values` holds the same ranges as a
+    read-only float64 array and `returns` its measurements, both made with the scan (ranges may
+    be given as any sequence or array).
     """
 
     angle_min: float  # [rad]
@@ -660,14 +773,50 @@ class Scan:
         if not (self.range_min >= 0.0 and self.range_max > self.range_min):
             raise ValueError(f'range_max: need 0 <= range_min < range_max, got '
                              f'[{self.range_min}, {self.range_max}]')
+        values = np.array(self.ranges, dtype=float)
+        values.flags.writeable = False
+        object.__setattr__(self, 'values', values)
         if not isinstance(self.ranges, tuple):
-            ranges = np.asarray(self.ranges, dtype=float)
-            object.__setattr__(self, 'ranges', tuple(ranges.tolist()))
+            object.__setattr__(self, 'ranges', tuple(values.tolist()))
+        usable, valid, nearest = _measurements(values, self.range_min, self.range_max)
+        object.__setattr__(self, '_returns', (usable, valid, int(nearest)))
 
     @property
     def angles(self) -> np.ndarray:
         """Beam angles [rad] relative to the heading."""
         return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
+
+    def with_ranges(self, values: np.ndarray,
+                    returns: tuple[np.ndarray, np.ndarray, int] | None = None) -> 'Scan':
+        """This scan's geometry with other ranges (float64, as many; taken as they are).
+
+        `returns`: their `returns`, when already found.
+        """
+        scan = object.__new__(Scan)
+        for name in ('angle_min', 'angle_increment', 'range_min', 'range_max'):
+            object.__setattr__(scan, name, getattr(self, name))
+        values = np.asarray(values, dtype=float)
+        if values.flags.writeable:
+            values = values.copy()
+            values.flags.writeable = False
+        object.__setattr__(scan, 'values', values)
+        object.__setattr__(scan, 'ranges', tuple(values.tolist()))
+        if returns is None:
+            usable, valid, nearest = _measurements(values, self.range_min, self.range_max)
+            returns = (usable, valid, int(nearest))
+        object.__setattr__(scan, '_returns', returns)
+        return scan
+
+    @property
+    def returns(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """(ranges, valid, nearest): the measurements of the scan, found with it (read-only).
+
+        ranges: `values` with -inf ("too close", REP 117) read as range_min, the conservative
+        reading; valid: the beams that carry a return, finite and within [range_min, range_max]
+        (NaN, +inf and finite ranges outside are no measurement); nearest: the beam of the
+        nearest valid return (ties: the lowest index), -1 when none.
+        """
+        return self._returns
 
 
 def _float32(value: float) -> float:
@@ -682,7 +831,7 @@ def as_laser_scan(angle_min: float, angle_increment: float, ranges: np.ndarray,
     what one fed over ROS topics sees.
     """
     return Scan(_float32(angle_min), _float32(angle_increment),
-                tuple(ranges.astype(np.float32).astype(float).tolist()),
+                np.asarray(ranges).astype(np.float32).astype(float),
                 _float32(range_min), _float32(range_max))
 
 
@@ -748,21 +897,45 @@ class ScanSensor:
     def sense(self, shapes: Sequence[Shape], state: RobotState, front_offset: float,
               robot: str = '', stamp_ns: int = 0) -> tuple[Scan, np.ndarray]:
         """(the scan, the obstacle index each beam returns from or -1) of a robot at `state`."""
-        origin = state.front_point(front_offset)
+        return self.sense_team(shapes, [state], [front_offset], [robot], stamp_ns)[0]
+
+    def sense_team(self, shapes: Sequence[Shape], states: Sequence[RobotState],
+                   front_offsets: Sequence[float], robots: Sequence[str], stamp_ns: int = 0,
+                   unseen: Sequence[int | None] | None = None, with_index: bool = True
+                   ) -> list[tuple[Scan, np.ndarray | None]]:
+        """`sense` of every robot (states[r], front_offsets[r], robots[r]) in one cast.
+
+        unseen[r]: the index of a shape robot r does not see (its own body), or None. Each
+        result is the one `sense` gives that robot alone with that shape left out (the index
+        None unless with_index).
+        """
+        origins = [state.front_point(d) for state, d in zip(states, front_offsets)]
         # noise can bring a return from just beyond range_max into it: cull 10 σ further out
-        hits = _nearest_hits(origin, state.yaw, self.angles, shapes,
-                             self.range_max + 10.0 * self.noise_std)
-        if hits is None:
-            return self._clear, np.full(self.beams, -1)
-        distances, index = hits
+        rows, distances, index = _team_hits(origins, [state.yaw for state in states],
+                                            self.angles, shapes,
+                                            self.range_max + 10.0 * self.noise_std, unseen,
+                                            with_index)
+        sensed = [(self._clear, np.full(self.beams, -1) if with_index else None)
+                  for _ in states]
+        if not rows:
+            return sensed
         if self.noise_std > 0.0:
-            rng = np.random.default_rng([self.seed, _stable_key(robot), int(stamp_ns)])
-            noise = rng.normal(0.0, self.noise_std, len(distances))
+            noise = np.array([
+                np.random.default_rng([self.seed, _stable_key(robots[r]), int(stamp_ns)])
+                .normal(0.0, self.noise_std, self.beams) for r in rows])
             distances = np.where(np.isfinite(distances),
                                  np.maximum(distances + noise, 0.0), distances)
         seen = distances <= self.range_max
-        index = np.where(seen, index, -1)
+        if with_index:
+            index = np.where(seen, index, -1)
         ranges = np.where(seen, distances, np.inf)
-        ranges = np.where(ranges < self.range_min, -np.inf, ranges)
-        return as_laser_scan(self.angle_min, self.angle_increment, ranges, self.range_min,
-                             self.range_max), index
+        if self.range_min > 0.0:
+            ranges = np.where(ranges < self.range_min, -np.inf, ranges)
+        rounded = ranges.astype(np.float32).astype(float)  # as sensor_msgs/LaserScan carries it
+        rounded.flags.writeable = False  # each scan's values: a row of it
+        usable, valid, nearest = _measurements(rounded, self._clear.range_min,
+                                               self._clear.range_max)
+        for i, r in enumerate(rows):
+            scan = self._clear.with_ranges(rounded[i], (usable[i], valid[i], int(nearest[i])))
+            sensed[r] = (scan, index[i] if with_index else None)
+        return sensed
