@@ -212,15 +212,6 @@ def fill_scan(msg: LaserScan, scan: Scan, stamp_ns: int) -> LaserScan:
     return msg
 
 
-def scan_from_message(msg: LaserScan) -> Scan:
-    """The core Scan of a LaserScan (any lidar's: only angles and ranges are used).
-
-    Raises ValueError when its geometry is not finite or its range limits are inconsistent.
-    """
-    return Scan(msg.angle_min, msg.angle_increment, tuple(msg.ranges), msg.range_min,
-                msg.range_max)
-
-
 MARKER_KINDS = {Circle: 'circle', Segment: 'segment', Polygon: 'polygon'}
 OBSTACLE_COLOR = (0.5, 0.5, 0.5, 1.0)  # RGBA of every obstacle marker
 _OBSTACLE_HEIGHT = 0.5  # [m] drawn height of the obstacles (they are planar)

@@ -329,6 +329,40 @@ class LaserScanEncoder:
         return bytes(writer.buffer)
 
 
+class LaserScanValues(NamedTuple):
+    """The fields of a sensor_msgs/LaserScan that the controllers read (named as in the message).
+
+    The float32 fields widened to float64, exactly.
+    """
+
+    stamp_ns: int
+    angle_min: float  # [rad]
+    angle_increment: float  # [rad]
+    ranges: tuple[float, ...]  # [m]
+    range_min: float  # [m]
+    range_max: float  # [m]
+
+    def scan(self) -> Scan:
+        """The core Scan (any lidar's: only angles and ranges are used).
+
+        Raises ValueError when its geometry is not finite or its range limits are inconsistent.
+        """
+        return Scan(self.angle_min, self.angle_increment, self.ranges, self.range_min,
+                    self.range_max)
+
+
+def decode_laser_scan(data: bytes) -> LaserScanValues:
+    """Stamp, beam angles, ranges and range limits of a sensor_msgs/LaserScan (any lidar's)."""
+    reader = _Reader(data)
+    stamp = reader.stamp()
+    reader.skip_string()  # header.frame_id
+    angle_min, _, angle_increment, _, _, range_min, range_max = reader.unpack('7f', 28, 4)
+    beams = reader.count(4)
+    ranges = reader.unpack(f'{beams}f', 4 * beams, 4) if beams else ()
+    reader.skip_sequence(4, 4)  # intensities
+    return LaserScanValues(stamp, angle_min, angle_increment, ranges, range_min, range_max)
+
+
 class PlanarTwistEncoder:
     """geometry_msgs/TwistStamped or AccelStamped in one frame: linear.x and angular.z.
 
@@ -488,18 +522,54 @@ def _skip_marker_tail(reader: _Reader) -> None:
     reader.unpack('?', 1, 1)  # mesh_use_embedded_materials
 
 
+class _DecodedObstacles(NamedTuple):
+    """A MarkerArray decode_obstacles read, and where its markers' stamps are."""
+
+    data: bytes
+    stamps: tuple[int, ...]  # offset of each marker's header.stamp
+    shapes: tuple[Shape, ...]
+
+    def same_but_stamps(self, data: bytes) -> bool:
+        """Whether `data` holds these bytes but for its markers' stamps."""
+        if len(data) != len(self.data):
+            return False
+        start = 0
+        for at in self.stamps:
+            if data[start:at] != self.data[start:at]:
+                return False
+            start = at + _STAMP.size
+        return data[start:] == self.data[start:]
+
+
+_last_obstacles: _DecodedObstacles | None = None  # of this process: see decode_obstacles
+
+
 def decode_obstacles(data: bytes) -> tuple[int | None, list[Shape]]:
     """The first marker's stamp (None: no marker) and the shapes of /formation/obstacles.
 
     Any MarkerArray is walked (textures, meshes and all); ValueError names a marker that is not
     an obstacle (conversions.obstacle_shape), WireError bytes that are not a MarkerArray.
+    The last message read is remembered: one that differs from it only in its markers' stamps
+    (the same message taken by several nodes of a process, or the same obstacles at the next
+    instant) gives its shapes without being walked again.
     """
+    global _last_obstacles
+    last = _last_obstacles
+    if last is not None and last.same_but_stamps(data):
+        return (stamp_ns(data, last.stamps[0]) if last.stamps else None), list(last.shapes)
+    decoded = _walk_obstacles(data)
+    _last_obstacles = decoded
+    return (stamp_ns(data, decoded.stamps[0]) if decoded.stamps else None), list(decoded.shapes)
+
+
+def _walk_obstacles(data: bytes) -> _DecodedObstacles:
+    """Every marker of a MarkerArray read as an obstacle (decode_obstacles)."""
     reader = _Reader(data)
     (count,) = reader.unpack('I', 4, 4)
-    stamp, shapes = None, []
+    stamps, shapes = [], []
     for k in range(count):
-        marker_stamp = reader.stamp()
-        stamp = marker_stamp if stamp is None else stamp
+        reader.stamp()
+        stamps.append(reader.pos - _STAMP.size)
         reader.skip_string()  # header.frame_id
         ns = reader.string()
         reader.unpack('iii', 12, 4)  # id, type, action
@@ -509,4 +579,4 @@ def decode_obstacles(data: bytes) -> tuple[int | None, list[Shape]]:
         _skip_marker_tail(reader)
         shapes.append(obstacle_shape(k, ns, (x, y), scale_x,
                                      list(zip(corners[0::3], corners[1::3]))))
-    return stamp, shapes
+    return _DecodedObstacles(bytes(data), tuple(stamps), tuple(shapes))

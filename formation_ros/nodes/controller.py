@@ -29,7 +29,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64MultiArray, UInt64
 
-from formation_ros.conversions import effort_array_message, ns_from_time, time_from_ns
+from formation_ros.conversions import effort_array_message, time_from_ns
 from formation_ros.core.base import ACTUATIONS
 from formation_ros.core.build import ControllerConfig
 from formation_ros.core.control import CONTROL_MODES
@@ -358,11 +358,6 @@ class ControllerNode(Node):
                                   throttle_duration_sec=WARN_PERIOD)
         for publisher, msg in self.command_messages(self.zero_command(), now):
             publisher.publish(msg)
-
-
-def stamp_of(msg: object) -> int:
-    """Integer nanoseconds of a stamped message."""
-    return ns_from_time(msg.header.stamp)
 
 
 class UnusableInput(ValueError):

@@ -23,7 +23,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, LaserScan
 
-from formation_ros.conversions import CommandError, scan_from_message, torque_from_message
+from formation_ros.conversions import CommandError, torque_from_message
 from formation_ros.core.base import ACTUATIONS
 from formation_ros.core.build import follower_controller, FollowerConfig
 from formation_ros.core.follower import check_reshape, FollowerController, LeaderCommand
@@ -34,7 +34,7 @@ from formation_ros.core.timing import period_ns, seconds
 from formation_ros.nodes import intra
 from formation_ros.nodes.barrier import finish_setup
 from formation_ros.nodes.common import now_ns, run_node
-from formation_ros.nodes.controller import (ControllerNode, read_state, relayable, stamp_of,
+from formation_ros.nodes.controller import (ControllerNode, read_state, relayable,
                                             UnusableInput, WARN_PERIOD)
 from formation_ros.nodes.qos import qos_of, scan_qos
 from formation_ros.nodes.sensing import declare_link
@@ -43,7 +43,8 @@ from formation_ros.params import (build, declare_avoidance, declare_float, decla
                                   ParameterError)
 from formation_ros.scenario.ranges import PARAMETERS
 from formation_ros.topics import FORMATION_ACCEL, FORMATION_STATE, ODOM, SCAN, WHEEL_TORQUES
-from formation_ros.wire import decode_accel, decode_joint_state, stamp_ns, WireError
+from formation_ros.wire import (decode_accel, decode_joint_state, decode_laser_scan,
+                                LaserScanValues, stamp_ns, WireError)
 
 LIVE = ('separation', 'bearing', 'avoidance.s_d')  # what a running follower lets be set
 
@@ -166,7 +167,7 @@ class FollowerNode(ControllerNode):
                                   lambda data: self.on_leader(data, 2), qos_of(command))
         if avoidance:
             intra.create_subscription(self, LaserScan, SCAN.name, self.on_scan,
-                                      scan_qos(self.lockstep), raw=False)
+                                      scan_qos(self.lockstep))
         self.scan_time: int | None = None  # [ns]
         timeout = None if self.lockstep else self.leader_timeout
         self.scan_topic = self.resolve_topic_name('scan')
@@ -233,16 +234,22 @@ class FollowerNode(ControllerNode):
         if self.sent_stamp is None or stamp > self.sent_stamp:
             self.join(stamp, slot, data)
 
-    def on_scan(self, msg: LaserScan) -> None:
-        self.diag.received(self.scan_topic, stamp_of(msg) if self.lockstep else now_ns(self))
-        if not self.lockstep:
-            self.latest[2], self.scan_time = msg, now_ns(self)
+    def on_scan(self, data: bytes) -> None:
+        """A LaserScan, raw: refused (logged) unless its bytes are one."""
+        try:
+            scan = decode_laser_scan(data)
+        except WireError as error:
+            self.get_logger().error(f'{self.scan_topic}: not a LaserScan ({error}): ignored',
+                                    throttle_duration_sec=WARN_PERIOD)
             return
-        stamp = stamp_of(msg)
-        if self.sent_stamp is None or stamp > self.sent_stamp:
-            self.join(stamp, 3, msg)
+        self.diag.received(self.scan_topic, scan.stamp_ns if self.lockstep else now_ns(self))
+        if not self.lockstep:
+            self.latest[2], self.scan_time = scan, now_ns(self)
+            return
+        if self.sent_stamp is None or scan.stamp_ns > self.sent_stamp:
+            self.join(scan.stamp_ns, 3, scan)
 
-    def fresh_scan(self) -> LaserScan | None:
+    def fresh_scan(self) -> LaserScanValues | None:
         """realtime: the latest scan, unless older than leader_timeout (then nothing is seen)."""
         if self.scan_time is None:
             return None
@@ -272,7 +279,7 @@ class FollowerNode(ControllerNode):
                                    self.controller.leader_model)
 
     def control(self, stamp: int, odom: bytes, leader_state: bytes, leader_torque: bytes,
-                scan_msg: LaserScan | None = None) -> None:
+                scan_msg: LaserScanValues | None = None) -> None:
         """Control one instant from the raw odometry and leader messages (through the link)."""
         if self.link is not None:
             leader_state, leader_torque = self.link.deliver(stamp // self.dt_ns,
@@ -288,7 +295,7 @@ class FollowerNode(ControllerNode):
             self.brake(stamp, odom, f'{self.leader_input} unusable ({error})')
             return
         try:
-            scan = scan_from_message(scan_msg) if scan_msg is not None else None
+            scan = scan_msg.scan() if scan_msg is not None else None
         except ValueError as error:
             self.get_logger().warning(f'scan ignored ({error})', throttle_duration_sec=WARN_PERIOD)
             scan = None
