@@ -13,6 +13,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, LaserScan
 from visualization_msgs.msg import MarkerArray, UVCoordinate
 
+from formation_ros import wire
 from formation_ros.conversions import (accel_message, command_message, fill_obstacles, fill_scan,
                                        Frames,
                                        obstacles_from_message, odometry_message, robot_state,
@@ -21,8 +22,9 @@ from formation_ros.conversions import (accel_message, command_message, fill_obst
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.model import RobotModel, TorqueCommand, VelocityCommand
 from formation_ros.core.obstacles import Circle, Polygon, Scan, Segment
-from formation_ros.wire import (decode_accel, decode_clock, decode_joint_state, decode_obstacles,
-                                decode_odometry, decode_pose_stamped, encode_clock,
+from formation_ros.wire import (decode_accel, decode_clock, decode_joint_state, decode_laser_scan,
+                                decode_obstacles, decode_odometry, decode_pose_stamped,
+                                encode_clock,
                                 encode_command, encode_twist, JointStateEncoder,
                                 LaserScanEncoder, ObstaclesEncoder, odometry_or_unknown,
                                 OdometryEncoder, PlanarTwistEncoder, PoseStampedEncoder,
@@ -159,6 +161,100 @@ def test_a_marker_that_is_no_obstacle_is_named(change, match: str) -> None:
         obstacles_from_message(msg)
 
 
+def obstacle_bytes(shapes: list, stamps: list[int]) -> bytes:
+    """The /formation/obstacles bytes of rclpy for the shapes, marker k stamped stamps[k]."""
+    msg = fill_obstacles(MarkerArray(), shapes, 0, 'world')
+    for marker, stamp in zip(msg.markers, stamps):
+        marker.header.stamp = time_from_ns(stamp)
+    return serialize_message(msg)
+
+
+def test_decode_obstacles_reads_again_only_what_changed_beyond_the_stamps(monkeypatch) -> None:
+    walked = []
+    walk = wire._walk_obstacles
+    monkeypatch.setattr(wire, '_walk_obstacles', lambda data: walked.append(data) or walk(data))
+    moved = [Circle((6.55, -10.0), 0.41), *SHAPES[1:]]
+    for shapes, stamps, walks in [
+            (SHAPES, [5, 5, 5], 1), (SHAPES, [5, 5, 5], 0),  # the same bytes again
+            (SHAPES, [7, 7, 7], 0), (SHAPES, [9, 3, 2 ** 40], 0),  # other stamps only
+            (moved, [9, 9, 9], 1),  # one radius changed
+            (SHAPES[:2], [9, 9], 1), ([], [], 1), ([], [], 0), (SHAPES, [1, 1, 1], 1)]:
+        count = len(walked)
+        assert decode_obstacles(obstacle_bytes(shapes, stamps)) == (
+            stamps[0] if stamps else None, shapes)
+        assert len(walked) - count == walks, (shapes, stamps)
+    first = decode_obstacles(obstacle_bytes(SHAPES, [1, 1, 1]))[1]
+    first.clear()  # a caller's list is its own
+    assert decode_obstacles(obstacle_bytes(SHAPES, [2, 2, 2]))[1] == SHAPES
+
+
+def test_decode_obstacles_reads_every_changed_byte_but_the_stamps() -> None:
+    data = ObstaclesEncoder('world').encode(SHAPES, 5)
+    stamps = wire._walk_obstacles(data).stamps
+    assert decode_obstacles(data) == (5, SHAPES)
+    for at in range(4, len(data)):
+        changed = bytearray(data)
+        changed[at] ^= 0x40
+        try:
+            expected = wire._walk_obstacles(bytes(changed))
+        except ValueError:  # WireError too
+            with pytest.raises(ValueError):
+                decode_obstacles(bytes(changed))
+            continue
+        assert decode_obstacles(bytes(changed)) == (
+            stamp_ns(changed, stamps[0]), list(expected.shapes)), at
+        assert decode_obstacles(data) == (5, SHAPES), at
+
+
+def lidar_scan(frame: str, stamp: int, ranges: list[float],
+               intensities: tuple[float, ...] = ()) -> LaserScan:
+    """A LaserScan as a real lidar publishes it: every field set, float32 values."""
+    msg = LaserScan(angle_min=-2.356194, angle_max=2.356194, angle_increment=0.0065540,
+                    time_increment=1.7e-5, scan_time=0.025, range_min=0.02, range_max=30.0,
+                    ranges=ranges, intensities=list(intensities))
+    msg.header.frame_id, msg.header.stamp = frame, time_from_ns(stamp)
+    return msg
+
+
+@pytest.mark.parametrize('frame', FRAME_NAMES)
+def test_decode_laser_scan_reads_what_rclpy_writes(frame: str) -> None:
+    for stamp in STAMPS:
+        for ranges, intensities in [([], ()), ([1.25], ()), ([0.1, 3.3], (7.0, 8.0, 9.0)),
+                                    ([0.5, math.inf, -math.inf, math.nan, 1e-3, 29.99], ())]:
+            msg = lidar_scan(frame, stamp, ranges, intensities)
+            data = serialize_message(msg)
+            values = decode_laser_scan(data)
+            read = deserialize_message(data, LaserScan)
+            assert values.stamp_ns == stamp
+            for name in ('angle_min', 'angle_increment', 'range_min', 'range_max'):
+                assert getattr(values, name) == getattr(read, name), name
+            assert len(values.ranges) == len(read.ranges)
+            assert all(type(r) is float for r in values.ranges)
+            assert np.array_equal(values.ranges, np.asarray(read.ranges, dtype=float),
+                                  equal_nan=True)
+            scan = values.scan()
+            assert (scan.angle_min, scan.angle_increment, scan.range_min, scan.range_max) == (
+                read.angle_min, read.angle_increment, read.range_min, read.range_max)
+
+
+def test_the_simulated_scan_is_read_back_as_the_scan_it_packs() -> None:
+    scan = Scan(-math.pi, 2 * math.pi / 180, (0.5, math.inf, -math.inf, 3.999, 1e-3), 0.05, 4.0)
+    values = decode_laser_scan(LaserScanEncoder('robot2/front_point').encode(scan, STAMPS[4]))
+    assert values.stamp_ns == STAMPS[4]
+    assert values.scan() == Scan(*(float(np.float32(x)) for x in (
+        scan.angle_min, scan.angle_increment)), tuple(float(np.float32(r)) for r in scan.ranges),
+        float(np.float32(scan.range_min)), scan.range_max)
+
+
+def test_a_laser_scan_with_unusable_geometry_is_read_then_refused_as_a_scan() -> None:
+    msg = lidar_scan('laser', 5, [1.0])
+    msg.angle_increment = math.nan
+    values = decode_laser_scan(serialize_message(msg))
+    assert values.stamp_ns == 5
+    with pytest.raises(ValueError, match='angle_increment'):
+        values.scan()
+
+
 def test_big_endian_messages_are_read() -> None:
     clock = b'\x00\x00\x00\x00' + struct.pack('>iI', 3, 250)
     assert decode_clock(clock) == stamp_ns(clock) == 3_000_000_250
@@ -168,13 +264,14 @@ def test_big_endian_messages_are_read() -> None:
 
 
 @pytest.mark.parametrize('decode', [decode_odometry, decode_joint_state, decode_pose_stamped,
-                                    decode_clock, decode_obstacles])
+                                    decode_clock, decode_obstacles, decode_laser_scan])
 def test_truncated_or_foreign_bytes_raise_wire_error(decode) -> None:
     whole = {decode_odometry: OdometryEncoder(Frames('w', 'b')).encode(RobotState(1, 2, 3), 5),
              decode_joint_state: JointStateEncoder(['a', 'b']).encode(5, effort=(1.0, 2.0)),
              decode_pose_stamped: PoseStampedEncoder('world').encode((1.0, 2.0, 0.5), 5),
              decode_clock: encode_clock(5),
-             decode_obstacles: ObstaclesEncoder('world').encode(SHAPES, 5)}[decode]
+             decode_obstacles: ObstaclesEncoder('world').encode(SHAPES, 5),
+             decode_laser_scan: serialize_message(lidar_scan('laser', 5, [1.0, 2.0]))}[decode]
     decode(whole)
     for cut in range(len(whole)):
         with pytest.raises(WireError):
