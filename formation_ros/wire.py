@@ -188,8 +188,25 @@ class OdometryEncoder:
         return bytes(buffer)
 
 
+_last_odometry: tuple[bytes, tuple[int, RobotState]] | None = None  # see decode_odometry
+
+
 def decode_odometry(data: bytes) -> tuple[int, RobotState]:
-    """Stamp and planar state of a nav_msgs/Odometry (may be non-finite: check is_finite)."""
+    """Stamp and planar state of a nav_msgs/Odometry (may be non-finite: check is_finite).
+
+    The last message read is remembered: the nodes of one process that take the same message
+    (a robot's controller, its lidar, the obstacles node, the recorder) read it once.
+    """
+    global _last_odometry
+    last = _last_odometry
+    if last is not None and last[0] == data:
+        return last[1]
+    decoded = _read_odometry(data)
+    _last_odometry = (bytes(data), decoded)
+    return decoded
+
+
+def _read_odometry(data: bytes) -> tuple[int, RobotState]:
     reader = _Reader(data)
     stamp = reader.stamp()
     reader.skip_string()  # header.frame_id
@@ -312,21 +329,24 @@ class LaserScanEncoder:
         writer = _Writer()
         writer.pack('iI', 4, 0, 0)
         writer.string(frame)
+        writer.buffer += bytes(-(len(writer.buffer) - _HEADER) % 4)  # the float32s align to 4
         self._head = bytes(writer.buffer)
 
     def encode(self, scan: Scan, stamp: int) -> bytes:
-        writer = _Writer()
-        writer.buffer = bytearray(self._head)
-        _pack_stamp(writer.buffer, stamp)
+        buffer = bytearray(self._head)
+        _pack_stamp(buffer, stamp)
         beams = len(scan.ranges)
         angle_max = scan.angle_min + scan.angle_increment * max(beams - 1, 0)
-        writer.pack('7f', 4, scan.angle_min, angle_max, scan.angle_increment, 0.0, 0.0,
-                    scan.range_min, scan.range_max)
-        writer.pack('I', 4, beams)
-        if beams:
-            writer.pack(f'{beams}f', 4, *scan.ranges)
-        writer.empty(1)  # intensities
-        return bytes(writer.buffer)
+        buffer += _scan_struct(beams).pack(scan.angle_min, angle_max, scan.angle_increment, 0.0,
+                                           0.0, scan.range_min, scan.range_max, beams,
+                                           *scan.ranges, 0)  # no intensities
+        return bytes(buffer)
+
+
+@lru_cache(maxsize=64)
+def _scan_struct(beams: int) -> struct.Struct:
+    """A LaserScan's fields after its frame_id, `beams` ranges (all 4-aligned from there)."""
+    return struct.Struct(f'<7fI{beams}fI')
 
 
 class LaserScanValues(NamedTuple):

@@ -64,6 +64,26 @@ def test_decode_odometry_reads_what_rclpy_writes(world: str) -> None:
         assert decode_odometry(serialize_message(msg)) == (stamp, robot_state(msg))
 
 
+def test_decode_odometry_reads_the_same_message_once(monkeypatch) -> None:
+    reads = []
+    read = wire._read_odometry
+    monkeypatch.setattr(wire, '_read_odometry', lambda data: reads.append(data) or read(data))
+    encoder = OdometryEncoder(Frames('world', 'robot1/base_link'))
+    first = encoder.encode(RobotState(1.0, 2.0, 0.5, 0.25, -0.125), 5)
+    later = encoder.encode(RobotState(1.0, 2.0, 0.5, 0.25, -0.125), 6)
+    moved = encoder.encode(RobotState(1.0, 2.5, 0.5, 0.25, -0.125), 5)
+    for data, expected_reads in [(first, 1), (first, 0), (bytes(bytearray(first)), 0),
+                                 (later, 1), (moved, 1), (first, 1), (first[:-8], 1)]:
+        count = len(reads)
+        try:
+            assert decode_odometry(data) == read(data)
+        except WireError:
+            with pytest.raises(WireError):
+                read(data)
+        assert len(reads) - count == expected_reads, data
+    assert decode_odometry(moved)[1].y == 2.5 and decode_odometry(later)[0] == 6
+
+
 def test_decode_odometry_keeps_non_finite_values_for_the_nodes_to_refuse() -> None:
     msg = odometry_message(RobotState(1.0, 2.0, 0.3, 4.0, 5.0), 10, Frames('world', 'b'))
     msg.pose.pose.orientation.z = math.inf
