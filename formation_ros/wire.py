@@ -3,10 +3,12 @@
 rclpy turns a taken message into Python objects field by field and back on publish; for
 nav_msgs/Odometry (two 36-element covariances) a publish and take cost ~86 us here, against ~8 us
 for the same bytes published and taken raw. So the nodes publish odom, joint_states,
-wheel_torques, formation/state, formation/target and /clock as CDR bytes packed here, take them
-raw and read only the fields they use. The bytes deserialise to the same message as rclpy's
-serialize_message makes (test_wire checks it; padding bytes aside, which rclpy leaves
-uninitialised), so every other ROS tool sees plain messages; either byte order is read. With
+wheel_torques, formation/state, formation/target, scan, /formation/obstacles and /clock as CDR
+bytes packed here, take them raw (a real lidar's scan too) and read only the fields they use.
+The bytes deserialise to the same message as rclpy's serialize_message makes (test_wire checks
+it; padding bytes aside, which rclpy leaves uninitialised), so every other ROS tool sees plain
+messages; either byte order is read. The decoders of messages that several nodes of a process
+take (odometry, obstacles) remember the last message read, so that it is read once. With
 conversions.py, this is the only place that knows message fields.
 """
 
