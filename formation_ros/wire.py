@@ -15,6 +15,7 @@ conversions.py, this is the only place that knows message fields.
 from functools import lru_cache
 import math
 import struct
+import threading
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -190,21 +191,25 @@ class OdometryEncoder:
         return bytes(buffer)
 
 
-_last_odometry: tuple[bytes, tuple[int, RobotState]] | None = None  # see decode_odometry
+_ODOMETRY_KEPT = 32  # messages decode_odometry remembers: a few instants of a large team's
+_read_odometries: dict[bytes, tuple[int, RobotState]] = {}  # oldest first
+_ODOMETRIES_LOCK = threading.Lock()
 
 
 def decode_odometry(data: bytes) -> tuple[int, RobotState]:
     """Stamp and planar state of a nav_msgs/Odometry (may be non-finite: check is_finite).
 
-    The last message read is remembered: the nodes of one process that take the same message
-    (a robot's controller, its lidar, the obstacles node, the recorder) read it once.
+    The last messages read are remembered: the nodes of one process that take the same message
+    (a robot's controller, its lidar, the obstacles node, the recorder; a leader's formation/state
+    its followers, the orchestrator) read it once.
     """
-    global _last_odometry
-    last = _last_odometry
-    if last is not None and last[0] == data:
-        return last[1]
-    decoded = _read_odometry(data)
-    _last_odometry = (bytes(data), decoded)
+    decoded = _read_odometries.get(data)
+    if decoded is None:
+        decoded = _read_odometry(data)
+        with _ODOMETRIES_LOCK:  # a Dask worker may run several runs in threads
+            if len(_read_odometries) >= _ODOMETRY_KEPT:
+                del _read_odometries[next(iter(_read_odometries))]
+            _read_odometries[bytes(data)] = decoded
     return decoded
 
 

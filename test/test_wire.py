@@ -73,7 +73,7 @@ def test_decode_odometry_reads_the_same_message_once(monkeypatch) -> None:
     later = encoder.encode(RobotState(1.0, 2.0, 0.5, 0.25, -0.125), 6)
     moved = encoder.encode(RobotState(1.0, 2.5, 0.5, 0.25, -0.125), 5)
     for data, expected_reads in [(first, 1), (first, 0), (bytes(bytearray(first)), 0),
-                                 (later, 1), (moved, 1), (first, 1), (first[:-8], 1)]:
+                                 (later, 1), (moved, 1), (first, 0), (first[:-8], 1)]:
         count = len(reads)
         try:
             assert decode_odometry(data) == read(data)
@@ -82,6 +82,11 @@ def test_decode_odometry_reads_the_same_message_once(monkeypatch) -> None:
                 read(data)
         assert len(reads) - count == expected_reads, data
     assert decode_odometry(moved)[1].y == 2.5 and decode_odometry(later)[0] == 6
+    for stamp in range(100, 100 + 2 * wire._ODOMETRY_KEPT):  # a bounded memory
+        assert decode_odometry(encoder.encode(RobotState(1.0, 2.0, 0.5), stamp))[0] == stamp
+    assert len(wire._read_odometries) == wire._ODOMETRY_KEPT
+    count = len(reads)
+    assert decode_odometry(first) == read(first) and len(reads) == count + 1  # forgotten
 
 
 def test_decode_odometry_keeps_non_finite_values_for_the_nodes_to_refuse() -> None:
