@@ -258,7 +258,7 @@ def run_core(scenario: Scenario, options: RunOptions = RunOptions(layout='core')
     if options.progress:
         _show_progress(scenario, simulation, wall)
         print(file=sys.stderr)
-    result = RunResult(scenario, collector.metrics, collector.history,
+    result = RunResult(scenario, collector.finish(), collector.history,
                        collector.history[-1][1] if collector.history else {}, scenario.steps,
                        wall, run_dir, bag_path,
                        tuple(b - a for a, b in zip(step_ends, step_ends[1:])),

@@ -216,7 +216,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     final = collector.history[-1][1] if collector.history else dict(driver.latest)
     steps = driver.index if driver.lockstep else round(wall_time / scenario.dt)
     times = driver.answered_at
-    result = RunResult(scenario, collector.metrics, collector.history, final, steps, wall_time,
+    result = RunResult(scenario, collector.finish(), collector.history, final, steps, wall_time,
                        run_dir, bag, tuple(b - a for a, b in zip(times, times[1:])), rss,
                        cpu_time, driver.started - called, all_stopped - ended,
                        dict(driver.dropped), driver.stale_inputs(), links)
