@@ -15,6 +15,7 @@ from typing import Iterator
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 import pytest
+from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState, LaserScan
 from visualization_msgs.msg import MarkerArray
@@ -29,6 +30,7 @@ from formation_ros.nodes.leader import LeaderNode
 from formation_ros.nodes.obstacle_sensor import ObstacleSensorNode
 from formation_ros.nodes.plant import PlantNode
 from formation_ros.nodes.qos import scan_qos
+from formation_ros.wire import decode_laser_scan
 from run_support import all_finite
 
 pytestmark = pytest.mark.ros
@@ -393,24 +395,27 @@ def test_follower_outputs_stay_finite_for_extreme_scan(graph, capfd, field):
     rig.assert_never_non_finite()
 
 
-def test_follower_refuses_bytes_that_are_no_laser_scan(graph, capfd):
+def test_follower_takes_a_lidars_scan_and_refuses_bytes_that_are_no_laser_scan(graph, capfd):
     rig = FollowerRig(graph, avoidance__law='bounded', **QUIET)
-    scan = graph.publisher(LaserScan, '/robot2/scan')
-    scan_probe: list = []  # raw: rclpy could not make a LaserScan of these bytes
+    lidar = graph.tester.create_publisher(LaserScan, '/robot2/scan', qos_profile_sensor_data)
+    scan_probe: list = []  # raw: rclpy could not make a LaserScan of the bad bytes
     rig.node.create_subscription(LaserScan, '/robot2/scan', scan_probe.append, scan_qos(False),
                                  raw=True)
     graph.wait_matched()
     rig.lead()
-    good = serialize_message(scan_message(rig.stamp))
-    graph.deliver(scan, good, scan_probe)
+    good = scan_message(rig.stamp)
+    graph.deliver(lidar, good, scan_probe)
+    assert rig.node.latest[2] == decode_laser_scan(serialize_message(good))  # the scan seen
     rig.controlled_reply()
-    for bad in (good[:len(good) // 2], b'\x00\x07\x00\x00' + good[4:], good[:12]):
+    data = serialize_message(good)
+    for bad in (data[:len(data) // 2], b'\x00\x07\x00\x00' + data[4:], data[:12]):
         reset_throttle(rig.node)
         capfd.readouterr()
-        graph.deliver(scan, bad, scan_probe)
+        graph.deliver(lidar, bad, scan_probe)
         reply = rig.reply(rig.next_odometry(FOLLOWER))
         assert all_finite(reply.effort) and not is_brake(reply), reply
         assert '/robot2/scan: not a LaserScan' in capfd.readouterr().err
+        assert rig.node.latest[2].stamp_ns == ns_from_time(good.header.stamp)  # still the last
     rig.assert_never_non_finite()
 
 
