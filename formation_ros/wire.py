@@ -3,16 +3,19 @@
 rclpy turns a taken message into Python objects field by field and back on publish; for
 nav_msgs/Odometry (two 36-element covariances) a publish and take cost ~86 us here, against ~8 us
 for the same bytes published and taken raw. So the nodes publish odom, joint_states,
-wheel_torques, formation/state, formation/target and /clock as CDR bytes packed here, take them
-raw and read only the fields they use. The bytes deserialise to the same message as rclpy's
-serialize_message makes (test_wire checks it; padding bytes aside, which rclpy leaves
-uninitialised), so every other ROS tool sees plain messages; either byte order is read. With
+wheel_torques, formation/state, formation/target, scan, /formation/obstacles and /clock as CDR
+bytes packed here, take them raw (a real lidar's scan too) and read only the fields they use.
+The bytes deserialise to the same message as rclpy's serialize_message makes (test_wire checks
+it; padding bytes aside, which rclpy leaves uninitialised), so every other ROS tool sees plain
+messages; either byte order is read. The decoders of messages that several nodes of a process
+take (odometry, obstacles) remember the last message read, so that it is read once. With
 conversions.py, this is the only place that knows message fields.
 """
 
 from functools import lru_cache
 import math
 import struct
+import threading
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -188,8 +191,29 @@ class OdometryEncoder:
         return bytes(buffer)
 
 
+_ODOMETRY_KEPT = 32  # messages decode_odometry remembers: a few instants of a large team's
+_read_odometries: dict[bytes, tuple[int, RobotState]] = {}  # oldest first
+_ODOMETRIES_LOCK = threading.Lock()
+
+
 def decode_odometry(data: bytes) -> tuple[int, RobotState]:
-    """Stamp and planar state of a nav_msgs/Odometry (may be non-finite: check is_finite)."""
+    """Stamp and planar state of a nav_msgs/Odometry (may be non-finite: check is_finite).
+
+    The last messages read are remembered: the nodes of one process that take the same message
+    (a robot's controller, its lidar, the obstacles node, the recorder; a leader's formation/state
+    its followers, the orchestrator) read it once.
+    """
+    decoded = _read_odometries.get(data)
+    if decoded is None:
+        decoded = _read_odometry(data)
+        with _ODOMETRIES_LOCK:  # a Dask worker may run several runs in threads
+            if len(_read_odometries) >= _ODOMETRY_KEPT:
+                del _read_odometries[next(iter(_read_odometries))]
+            _read_odometries[bytes(data)] = decoded
+    return decoded
+
+
+def _read_odometry(data: bytes) -> tuple[int, RobotState]:
     reader = _Reader(data)
     stamp = reader.stamp()
     reader.skip_string()  # header.frame_id
@@ -312,21 +336,58 @@ class LaserScanEncoder:
         writer = _Writer()
         writer.pack('iI', 4, 0, 0)
         writer.string(frame)
+        writer.buffer += bytes(-(len(writer.buffer) - _HEADER) % 4)  # the float32s align to 4
         self._head = bytes(writer.buffer)
 
     def encode(self, scan: Scan, stamp: int) -> bytes:
-        writer = _Writer()
-        writer.buffer = bytearray(self._head)
-        _pack_stamp(writer.buffer, stamp)
+        buffer = bytearray(self._head)
+        _pack_stamp(buffer, stamp)
         beams = len(scan.ranges)
         angle_max = scan.angle_min + scan.angle_increment * max(beams - 1, 0)
-        writer.pack('7f', 4, scan.angle_min, angle_max, scan.angle_increment, 0.0, 0.0,
-                    scan.range_min, scan.range_max)
-        writer.pack('I', 4, beams)
-        if beams:
-            writer.pack(f'{beams}f', 4, *scan.ranges)
-        writer.empty(1)  # intensities
-        return bytes(writer.buffer)
+        buffer += _scan_struct(beams).pack(scan.angle_min, angle_max, scan.angle_increment, 0.0,
+                                           0.0, scan.range_min, scan.range_max, beams,
+                                           *scan.ranges, 0)  # no intensities
+        return bytes(buffer)
+
+
+@lru_cache(maxsize=64)
+def _scan_struct(beams: int) -> struct.Struct:
+    """A LaserScan's fields after its frame_id, `beams` ranges (all 4-aligned from there)."""
+    return struct.Struct(f'<7fI{beams}fI')
+
+
+class LaserScanValues(NamedTuple):
+    """The fields of a sensor_msgs/LaserScan that the controllers read (named as in the message).
+
+    The float32 fields widened to float64, exactly.
+    """
+
+    stamp_ns: int
+    angle_min: float  # [rad]
+    angle_increment: float  # [rad]
+    ranges: tuple[float, ...]  # [m]
+    range_min: float  # [m]
+    range_max: float  # [m]
+
+    def scan(self) -> Scan:
+        """The core Scan (any lidar's: only angles and ranges are used).
+
+        Raises ValueError when its geometry is not finite or its range limits are inconsistent.
+        """
+        return Scan(self.angle_min, self.angle_increment, self.ranges, self.range_min,
+                    self.range_max)
+
+
+def decode_laser_scan(data: bytes) -> LaserScanValues:
+    """Stamp, beam angles, ranges and range limits of a sensor_msgs/LaserScan (any lidar's)."""
+    reader = _Reader(data)
+    stamp = reader.stamp()
+    reader.skip_string()  # header.frame_id
+    angle_min, _, angle_increment, _, _, range_min, range_max = reader.unpack('7f', 28, 4)
+    beams = reader.count(4)
+    ranges = reader.unpack(f'{beams}f', 4 * beams, 4) if beams else ()
+    reader.skip_sequence(4, 4)  # intensities
+    return LaserScanValues(stamp, angle_min, angle_increment, ranges, range_min, range_max)
 
 
 class PlanarTwistEncoder:
@@ -488,18 +549,54 @@ def _skip_marker_tail(reader: _Reader) -> None:
     reader.unpack('?', 1, 1)  # mesh_use_embedded_materials
 
 
+class _DecodedObstacles(NamedTuple):
+    """A MarkerArray decode_obstacles read, and where its markers' stamps are."""
+
+    data: bytes
+    stamps: tuple[int, ...]  # offset of each marker's header.stamp
+    shapes: tuple[Shape, ...]
+
+    def same_but_stamps(self, data: bytes) -> bool:
+        """Whether `data` holds these bytes but for its markers' stamps."""
+        if len(data) != len(self.data):
+            return False
+        start = 0
+        for at in self.stamps:
+            if data[start:at] != self.data[start:at]:
+                return False
+            start = at + _STAMP.size
+        return data[start:] == self.data[start:]
+
+
+_last_obstacles: _DecodedObstacles | None = None  # of this process: see decode_obstacles
+
+
 def decode_obstacles(data: bytes) -> tuple[int | None, list[Shape]]:
     """The first marker's stamp (None: no marker) and the shapes of /formation/obstacles.
 
     Any MarkerArray is walked (textures, meshes and all); ValueError names a marker that is not
     an obstacle (conversions.obstacle_shape), WireError bytes that are not a MarkerArray.
+    The last message read is remembered: one that differs from it only in its markers' stamps
+    (the same message taken by several nodes of a process, or the same obstacles at the next
+    instant) gives its shapes without being walked again.
     """
+    global _last_obstacles
+    last = _last_obstacles
+    if last is not None and last.same_but_stamps(data):
+        return (stamp_ns(data, last.stamps[0]) if last.stamps else None), list(last.shapes)
+    decoded = _walk_obstacles(data)
+    _last_obstacles = decoded
+    return (stamp_ns(data, decoded.stamps[0]) if decoded.stamps else None), list(decoded.shapes)
+
+
+def _walk_obstacles(data: bytes) -> _DecodedObstacles:
+    """Every marker of a MarkerArray read as an obstacle (decode_obstacles)."""
     reader = _Reader(data)
     (count,) = reader.unpack('I', 4, 4)
-    stamp, shapes = None, []
+    stamps, shapes = [], []
     for k in range(count):
-        marker_stamp = reader.stamp()
-        stamp = marker_stamp if stamp is None else stamp
+        reader.stamp()
+        stamps.append(reader.pos - _STAMP.size)
         reader.skip_string()  # header.frame_id
         ns = reader.string()
         reader.unpack('iii', 12, 4)  # id, type, action
@@ -509,4 +606,4 @@ def decode_obstacles(data: bytes) -> tuple[int | None, list[Shape]]:
         _skip_marker_tail(reader)
         shapes.append(obstacle_shape(k, ns, (x, y), scale_x,
                                      list(zip(corners[0::3], corners[1::3]))))
-    return stamp, shapes
+    return _DecodedObstacles(bytes(data), tuple(stamps), tuple(shapes))
