@@ -99,9 +99,43 @@ class RobotClearance:
             return
         cores = body_cores([states[name] for name in names], offsets)
         gaps = capsule_gaps(cores[i], cores[j], radii)
-        self.instants += 1
         nearest = int(np.argmin(gaps))
-        found = PairClearance(float(gaps[nearest]), t, (names[i[nearest]], names[j[nearest]]))
+        self._keep(PairClearance(float(gaps[nearest]), t, (names[i[nearest]], names[j[nearest]])))
+
+    def add_all(self, instants: Sequence[tuple[float, Mapping[str, RobotState]]]) -> None:
+        """add(t, states) of each instant in order, every pair measured: one array pass a team.
+
+        The same figures as add instant by instant (~25 numpy calls in all instead of each).
+        """
+        measured = [tuple(name for name in self.bodies
+                          if name in states and states[name].is_finite())
+                    for _, states in instants]
+        found: list[PairClearance | None] = [None] * len(instants)
+        for names in set(measured):
+            if len(names) > 1:
+                rows = [k for k, robots in enumerate(measured) if robots == names]
+                for k, nearest in zip(rows, self._nearest([instants[k] for k in rows], names)):
+                    found[k] = nearest
+        for nearest in found:
+            if nearest is not None:
+                self._keep(nearest)
+
+    def _nearest(self, instants: Sequence[tuple[float, Mapping[str, RobotState]]],
+                 names: tuple[str, ...]) -> list[PairClearance]:
+        """The nearest pair of `names` (all measured) at each instant."""
+        i, j, radii, offsets = self._pairs(names)
+        cores = body_cores([states[name] for _, states in instants for name in names],
+                           np.tile(offsets, len(instants))).reshape(len(instants), len(names),
+                                                                    2, 2)
+        gaps = capsule_gaps(cores[:, i].reshape(-1, 2, 2), cores[:, j].reshape(-1, 2, 2),
+                            np.tile(radii, len(instants))).reshape(len(instants), -1)
+        nearest = np.argmin(gaps, axis=1)
+        return [PairClearance(float(row[k]), t, (names[i[k]], names[j[k]]))
+                for (t, _), row, k in zip(instants, gaps, nearest.tolist())]
+
+    def _keep(self, found: PairClearance) -> None:
+        """One measured instant's nearest pair: the smallest so far, the first contact."""
+        self.instants += 1
         if self.minimum is None or found.distance < self.minimum.distance:
             self.minimum = found
         if self.first_contact is None and found.contact:

@@ -12,10 +12,9 @@ import signal
 import threading
 from typing import Mapping
 
-import numpy as np
 import yaml
 
-from formation_ros.core.contact import body_cores, capsule_gaps, PairClearance, RobotClearance
+from formation_ros.core.contact import RobotClearance
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.metrics import (ErrorStats, FollowerMetrics, FormationMetrics,
                                         leader_tracking_error, slot_errors)
@@ -63,9 +62,8 @@ class RunOptions:
 class ClearanceBatch:
     """RobotClearance.add of instants at which every robot reported, measured BATCH at a time.
 
-    One array pass measures every pair of every instant of a batch (the figures of add, instant
-    by instant: the same gaps, the first smallest, the first contact); lockstep instants are
-    measured so, ~25 numpy calls a batch instead of an instant.
+    RobotClearance.add_all measures every pair of a batch in one array pass (the figures of add,
+    instant by instant); lockstep instants are measured so.
     """
 
     BATCH = 200  # instants
@@ -82,44 +80,7 @@ class ClearanceBatch:
     def flush(self) -> None:
         """Measure the instants added so far, in their order."""
         instants, self.pending = self.pending, []
-        bodies = self.clearance.bodies
-        measured = [tuple(name for name in bodies if name in states and states[name].is_finite())
-                    for _, states in instants]
-        found: list[PairClearance | None] = [None] * len(instants)
-        for names in set(measured):
-            if len(names) > 1:
-                rows = [k for k, robots in enumerate(measured) if robots == names]
-                for k, nearest in zip(rows, self.nearest([instants[k] for k in rows], names)):
-                    found[k] = nearest
-        for nearest in found:
-            if nearest is not None:
-                self.note(nearest)
-
-    def nearest(self, instants: list[tuple[float, Mapping[str, RobotState]]],
-                names: tuple[str, ...]) -> list[PairClearance]:
-        """The nearest pair of `names` (all measured) at each instant."""
-        i, j = np.triu_indices(len(names), 1)
-        radius = np.array([self.clearance.bodies[name].radius for name in names], dtype=float)
-        offsets = np.array([self.clearance.bodies[name].front_offset for name in names],
-                           dtype=float)
-        cores = body_cores([states[name] for _, states in instants for name in names],
-                           np.tile(offsets, len(instants))).reshape(len(instants), len(names),
-                                                                    2, 2)
-        gaps = capsule_gaps(cores[:, i].reshape(-1, 2, 2), cores[:, j].reshape(-1, 2, 2),
-                            np.tile(radius[i] + radius[j], len(instants))).reshape(
-                                len(instants), -1)
-        nearest = np.argmin(gaps, axis=1)
-        return [PairClearance(float(row[k]), t, (names[i[k]], names[j[k]]))
-                for (t, _), row, k in zip(instants, gaps, nearest.tolist())]
-
-    def note(self, found: PairClearance) -> None:
-        """One instant's nearest pair, as RobotClearance.add keeps it."""
-        clearance = self.clearance
-        clearance.instants += 1
-        if clearance.minimum is None or found.distance < clearance.minimum.distance:
-            clearance.minimum = found
-        if clearance.first_contact is None and found.contact:
-            clearance.first_contact = found
+        self.clearance.add_all(instants)
 
 
 @dataclass
