@@ -63,7 +63,8 @@ def assert_only_progress(stdout: str, stderr: str) -> None:
 def test_bench_keeps_the_runs_and_their_logs_in_out(iso: Isolated) -> None:
     out = iso.tmp / 'runs'
     result = iso.formation('bench', '--robots', '2', '--repeats', '1', '--duration', '0.2',
-                           '--layouts', 'composed', 'robot', '--out', str(out))
+                           '--layouts', 'composed', 'robot', '--lockstep-window', '2',
+                           '--out', str(out))
     assert result.returncode == 0, result.stderr
     assert_only_progress(result.stdout, result.stderr)
     runs = sorted(path.name for path in out.iterdir())

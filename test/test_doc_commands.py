@@ -54,6 +54,7 @@ WIRE = block_after(BENCHMARKS, '## On the wire: each robot')
 LOOPBACK_COLUMN = block_after(BENCHMARKS, 'layout ran the 3 s lockstep column')
 RECORD_AT_BENCH = block_after(BENCHMARKS, 'two rounds (base first, then hosts first), the plain')
 BEFORE_AFTER_BENCH = block_after(BENCHMARKS, 'nothing else running on the machine, one run')
+WINDOW_BENCH = block_after(BENCHMARKS, '## The lockstep window')
 EQUATION = block_after(THEORY, '## The model (eq 6 → eq 10)')
 LAYERS_COMMAND = block_after(ARCHITECTURE, 'Regenerate the page')
 LAYERS_DRAWING = block_after(ARCHITECTURE, '## The layers, top to bottom')
@@ -96,6 +97,9 @@ ELSEWHERE = {
     BEFORE_AFTER_BENCH: 'minutes of benchmark, with each version (V, of round R) in its own '
                         'checkout: test_bench.py runs formation bench on the wedge and with '
                         '--json',
+    WINDOW_BENCH: 'minutes of benchmark: test_bench.py runs formation bench with '
+                  '--lockstep-window 2, and test_record_at.py compares the bag of a robot layout '
+                  "run with 3 instants in flight with the composed run's",
     EXPECT_LINES: 'test_examples.py: the `# expect:` lines a config carries (no command)',
     FRAME_KEYS: 'test_core_sensing.py loads them as the defaults of config/wedge.yaml',
     LAYERS_COMMAND: 'test_layers.py runs it with --check and compares the page with its output',

@@ -11,9 +11,12 @@ reported pose, against the obstacles where they are at t_k, all robots in one ca
 detected at t_k (those that start moving on detection move from t_k on). A scan nothing reads (its
 robot has no avoidance, record_scans is off and no obstacle waits for a detection) is not cast.
 Followers get their scan (with avoidance) and t_k. Each record also holds every robot's body
-clearance (core.obstacles.body_clearance of its true pose at t_k, all at once: body_clearances).
+clearance (core.obstacles.body_clearance of its true pose at t_k, all at once: body_clearances),
+measured when first read: nothing the graph publishes needs it (the report measures it from the
+bag), so a run that does not read it does not pay for it.
 """
 
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Collection, Sequence
 
@@ -46,6 +49,31 @@ class TeamMember:
     link: LinkSpec | None = None  # how its leader's samples reach it (core.sensing)
 
 
+class BodyClearances(Mapping[str, float]):
+    """Every robot's body clearance [m] at one instant (body_clearances), measured when read."""
+
+    def __init__(self, robots: dict[str, RobotState], bodies: Mapping[str, RobotBody],
+                 shapes: Sequence[Shape]) -> None:
+        self._inputs = (robots, bodies, shapes)
+        self._gaps: dict[str, float] | None = None
+
+    def _measured(self) -> dict[str, float]:
+        if self._gaps is None:
+            robots, bodies, shapes = self._inputs
+            self._gaps = dict(zip(robots, body_clearances(
+                list(robots.values()), [bodies[name] for name in robots], shapes)))
+        return self._gaps
+
+    def __getitem__(self, name: str) -> float:
+        return self._measured()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._inputs[0])
+
+    def __len__(self) -> int:
+        return len(self._inputs[0])
+
+
 @dataclass(frozen=True)
 class StepRecord:
     """Everything the graph publishes at one sampling instant."""
@@ -53,7 +81,7 @@ class StepRecord:
     stamp_ns: int
     states: dict[str, RobotState]  # as observed (odom, formation/state)
     outputs: dict[str, Output]
-    clearances: dict[str, float] = field(default_factory=dict)  # body clearance [m] (obstacles)
+    clearances: Mapping[str, float] = field(default_factory=dict)  # body clearance [m]
     scans: dict[str, Scan] = field(default_factory=dict)  # with record_scans only
     # with record_scans only: as measured, before the quaternion of a message (what odom carries)
     measured: dict[str, RobotState] = field(default_factory=dict)
@@ -156,7 +184,7 @@ class TeamSimulation:
         return sample if link is None else link.deliver(self.step_index, sample)
 
     def _sense(self, t: float, stamp: int, states: dict[str, RobotState]
-               ) -> tuple[dict[str, Scan], dict[str, float]]:
+               ) -> tuple[dict[str, Scan], Mapping[str, float]]:
         """Every scanned robot's scan and every robot's body clearance at t."""
         if self.field is None:
             return {}, {}
@@ -177,11 +205,8 @@ class TeamSimulation:
             if self.robots_visible or not detect:
                 sensed = self._cast(read, shapes, states, stamp, self.robots_visible, False)
                 scans = {member.name: scan for member, (scan, _) in zip(read, sensed)}
-        names = list(self.plants)
-        clearances = dict(zip(names, body_clearances(
-            [self.plants[name].robot for name in names], [self.bodies[name] for name in names],
-            shapes)))
-        return scans, clearances
+        robots = {name: plant.robot for name, plant in self.plants.items()}  # true poses at t
+        return scans, BodyClearances(robots, self.bodies, shapes)
 
     def _cast(self, lidars: Sequence[TeamMember], shapes: list[Shape],
               states: dict[str, RobotState], stamp: int, bodies: bool, with_index: bool
