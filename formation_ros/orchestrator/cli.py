@@ -13,8 +13,8 @@ from typing import Callable, NoReturn, Sequence
 from formation_ros.bag.recovery import METADATA_FILE, recover_bag, RecoveryError
 from formation_ros.entry import skip_collection_at_exit
 from formation_ros.orchestrator.failures import exit_code, Failure
-from formation_ros.orchestrator.options import (BENCH_LAYOUTS, DEFAULT_PORT, MAX_DOMAIN_ID,
-                                                RECORD_AT, RUN_LAYOUTS, Timeouts, WINDOWS)
+from formation_ros.orchestrator.options import (BENCH_LAYOUTS, DEFAULT_PORT, DEFAULT_WINDOW,
+                                                MAX_DOMAIN_ID, RECORD_AT, RUN_LAYOUTS, Timeouts)
 from formation_ros.orchestrator.sweep_grid import add_sweep_parser
 from formation_ros.report.cli import add_report_parser, report_command
 from formation_ros.topics import MAX_WINDOW
@@ -49,9 +49,9 @@ team_size = integer_in(1)  # a number of robots
 domain_id = integer_in(0, MAX_DOMAIN_ID)  # a ROS domain id
 port = integer_in(0, 65535)  # a TCP port; 0: any free one
 window = integer_in(1, MAX_WINDOW)  # lockstep: instants in flight
-WINDOW_HELP = (f'lockstep: instants /clock may lead the slowest robot by (1..{MAX_WINDOW}; 1: '
-               't_k+1 only once every controller answered t_k; default '
-               + ', '.join(f'{n} {layout}' for layout, n in WINDOWS.items()) + ')')
+WINDOW_HELP = (f'lockstep: instants in flight at once, /clock leading the slowest robot by W - 1 '
+               f'(1..{MAX_WINDOW}, default {DEFAULT_WINDOW}: t_k+1 only once every controller '
+               'answered t_k)')
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -15,9 +15,9 @@ BENCH_LAYOUTS = ('core', *reversed(LAYOUTS))
 RECORD_AT = ('base', 'hosts')
 # `formation run --layout`: those of the graph, or core: the pure core steps the team, no ROS.
 RUN_LAYOUTS = (*LAYOUTS, 'core')
-# lockstep: the instants in flight by default (`--lockstep-window`): 1 is the strict step, /clock
-# t_k+1 only once every controller answered t_k (docs/interface.md, Clock modes)
-WINDOWS = {'node': 1, 'robot': 1, 'composed': 1}
+# lockstep: the instants in flight by default (`--lockstep-window`): the strict step, /clock t_k+1
+# only once every controller answered t_k (docs/interface.md, Clock modes; docs/benchmarks.md)
+DEFAULT_WINDOW = 1
 
 
 @dataclass(frozen=True)

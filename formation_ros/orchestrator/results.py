@@ -56,7 +56,7 @@ class RunOptions:
     netns: bool = False  # each robot's processes in a network namespace of their own (root)
     hosts_elsewhere: bool = False  # robot layout: print the robots' host commands, start none
     record_at: str | None = None  # base | hosts (options.RECORD_AT); default: parts.record_at
-    window: int | None = None  # lockstep: instants in flight; default: options.WINDOWS
+    window: int | None = None  # lockstep: instants in flight; default: options.DEFAULT_WINDOW
 
 
 class ClearanceBatch:

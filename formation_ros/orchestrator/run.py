@@ -37,7 +37,7 @@ from formation_ros.orchestrator.netns import delete as delete_namespaces
 from formation_ros.orchestrator.netns import (LinkMeter, NETNS_FILE, NetnsError, NetnsTeam,
                                               unavailable)
 from formation_ros.orchestrator.netns import plan as plan_namespaces
-from formation_ros.orchestrator.options import LAYOUTS, LiveOptions, MAX_DOMAIN_ID, WINDOWS
+from formation_ros.orchestrator.options import DEFAULT_WINDOW, LAYOUTS, LiveOptions, MAX_DOMAIN_ID
 from formation_ros.orchestrator.parts import (keep_scenario_with_parts, merge_run_bag,
                                               parts_directory, record_at)
 from formation_ros.orchestrator.processes import (Child, cpu_seconds, executable_command,
@@ -157,7 +157,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                         clock_readers(scenario, nodes), scenario.dt_ns,
                         scenario.steps, scenario.clock == 'lockstep', collector,
                         options.timeouts, recorder=bag is not None, context=context,
-                        window=options.window or WINDOWS[options.layout])
+                        window=options.window or DEFAULT_WINDOW)
         own_nodes.append(driver)
         here = [_in_this_process(options.layout, node) for node in nodes]
         _compose([item for item, local in zip(hosted, here) if local], context, own_nodes,
