@@ -13,9 +13,11 @@ from run_support import (DomainLease, DOMAINS, group_alive, ros_environment, sig
                          start_process, stop, wait_for)
 
 GRACE = 0.3  # [s] between two stop signals here: the children below answer at once or never
-# A child that says which signals it survives, then waits for them.
+# A child that says which signals it survives, then waits for them; one it does not survive kills
+# it at once (SIGINT too: no KeyboardInterrupt, whose traceback and teardown take their time).
 CHILD = textwrap.dedent("""
     import signal, subprocess, sys, time
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
     for name in sys.argv[1].split(','):
         if name:
             signal.signal(getattr(signal, name), signal.SIG_IGN)
