@@ -123,7 +123,8 @@ def test_a_core_run_is_the_team_simulation_in_lockstep_and_keeps_its_scenario(
     assert load_scenario(result.bag / 'scenario.yaml').data == scenario.data
     written = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     assert written['metrics'] == json.loads(json.dumps(result.metrics.as_dict()))
-    assert written['clock'] == 'lockstep'
+    assert written['clock'] == 'lockstep' and written['layout'] == 'core'
+    assert written['lockstep_window'] is None  # no clock to lead
     main(['run', str(CONFIG / 'wedge.yaml'), '--layout', 'core', '--clock', 'realtime',
           '--duration', '0.1', '--no-record', '--run-dir', str(tmp_path / 'rt'), '--quiet'])
     assert ', lockstep, the pure core, no ROS,' in capsys.readouterr().out

@@ -56,6 +56,8 @@ def test_the_merged_bag_of_the_hosts_is_the_single_recorders(iso: Isolated) -> N
                                *layout)
         assert result.returncode in (0, 3), result.stderr
         bags[name] = canonical(run_dir / 'bag')
+    assert [json.loads((iso.tmp / name / 'summary.json').read_text())['lockstep_window']
+            for name in bags] == [3, 1]
     assert sorted(path.name for path in (iso.tmp / 'hosts').iterdir()) == [
         'bag', 'fastdds_profile.xml', 'hosts', 'logs', 'params', 'summary.json']  # parts gone
     hosted = json.loads((iso.tmp / 'hosts' / 'hosts' / 'robot1.json').read_text())

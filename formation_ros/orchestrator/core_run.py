@@ -263,7 +263,7 @@ def run_core(scenario: Scenario, options: RunOptions = RunOptions(layout='core')
                        wall, run_dir, bag_path,
                        tuple(b - a for a, b in zip(step_ends, step_ends[1:])),
                        resident_bytes([os.getpid()]), time.process_time() - cpu,
-                       started - called, 0.0)
+                       started - called, 0.0, layout='core')
     write_summary(result)
     return result
 

@@ -171,6 +171,8 @@ class RunResult:
     # realtime: per robot, the gaps in its inputs it braked for: (from, to [s], input)
     stale: dict[str, list[tuple[float, float, str]]] = field(default_factory=dict)
     links: dict[str, dict[str, float]] = field(default_factory=dict)  # netns: each robot's link
+    layout: str = ''  # options.RUN_LAYOUTS
+    window: int | None = None  # lockstep graph runs: the instants in flight (--lockstep-window)
 
     @property
     def real_time_factor(self) -> float:
@@ -179,7 +181,8 @@ class RunResult:
     def summary(self) -> dict:
         """JSON-ready summary: final poses (exact floats), metrics, timing."""
         return {'scenario': self.scenario.name, 'clock': self.scenario.clock,
-                'steps': self.steps, 'wall_time_s': self.wall_time,
+                'layout': self.layout, 'lockstep_window': self.window, 'steps': self.steps,
+                'wall_time_s': self.wall_time,
                 'real_time_factor': self.real_time_factor, 'startup_s': self.startup_time,
                 'shutdown_s': self.shutdown_time, 'stale_samples_dropped': self.dropped,
                 'stale_inputs': {robot: [list(gap) for gap in gaps]

@@ -220,7 +220,8 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     result = RunResult(scenario, collector.finish(), collector.history, final, steps, wall_time,
                        run_dir, bag, tuple(b - a for a, b in zip(times, times[1:])), rss,
                        cpu_time, driver.started - called, all_stopped - ended,
-                       dict(driver.dropped), driver.stale_inputs(), links)
+                       dict(driver.dropped), driver.stale_inputs(), links, options.layout,
+                       driver.window if driver.lockstep else None)
     write_summary(result)
     return result
 
