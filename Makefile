@@ -14,16 +14,17 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check pip==25.3
 
-# Pinned dependencies, then this package installed non-editable (so its ament index marker,
+# Pinned dependencies (requirements-dev.txt: the package's own, requirements.txt, and what its
+# tests need), then this package installed non-editable (so its ament index marker,
 # package.xml and config/ land in the venv's share/).
-$(INSTALLED): $(BIN)/python requirements.txt $(SOURCES)
-	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements.txt
+$(INSTALLED): $(BIN)/python requirements.txt requirements-dev.txt $(SOURCES)
+	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements-dev.txt
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --force-reinstall .
 	rm -rf build formation_ros.egg-info
 	touch $@
 
 demo: $(INSTALLED)
-	$(BIN)/formation run config/wedge.yaml --report
+	$(BIN)/formation run config/wedge.yaml --layout robot --report
 
 test: $(INSTALLED)
 	$(BIN)/pytest

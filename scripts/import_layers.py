@@ -33,7 +33,7 @@ class Layer:
 
 # Bottom to top: a module may import its own layer and the ones before it, never one after.
 LAYERS = (
-    Layer('core', ('core',), 'The thesis in numpy and scipy: models, control laws, geometry, '
+    Layer('core', ('core',), 'The thesis in numpy: models, control laws, geometry, '
           'obstacles and metrics; no ROS, no file formats.'),
     Layer('scenario', ('scenario', 'resources'), 'The YAML model of a team, the robot presets '
           'and the range of every node parameter, below everything that starts, reads or '

@@ -1,6 +1,6 @@
 """The package's import graph (scripts/import_layers.py): no import up a layer, no cycle.
 
-Also: the core imports only numpy, scipy and the standard library, and docs/architecture.md is what
+Also: the core imports only numpy and the standard library, and docs/architecture.md is what
 the script writes from the sources now.
 """
 
@@ -12,7 +12,7 @@ import sys
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / 'scripts' / 'import_layers.py'
-CORE_ALLOWED = {'numpy', 'scipy'}
+CORE_ALLOWED = {'numpy'}
 
 
 def load_script():
@@ -46,7 +46,7 @@ def test_every_package_init_imports_nothing() -> None:
     assert not found
 
 
-def test_core_imports_only_numpy_scipy_stdlib_and_core() -> None:
+def test_core_imports_only_numpy_stdlib_and_core() -> None:
     bad = []
     for name, targets in sorted(layers.import_graph().items()):
         if not name.startswith('formation_ros.core'):

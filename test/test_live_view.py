@@ -14,6 +14,7 @@ import re
 import socket
 import struct
 import subprocess
+import sys
 import threading
 import time
 
@@ -152,3 +153,12 @@ def test_foxglove_without_the_recorder_or_on_a_taken_port_exits_2(
     assert exited.value.code == 2
     assert '--foxglove: must be in 0..65535, got 70000' in capsys.readouterr().err
     assert not (tmp_path / 'a').exists() and not (tmp_path / 'b').exists()
+
+
+def test_foxglove_without_its_package_exits_2_naming_it(
+        tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, 'foxglove', None)  # as if foxglove-sdk were not installed
+    assert main(['run', str(CONFIG / 'wedge.yaml'), '--foxglove',
+                 '--run-dir', str(tmp_path / 'run')]) == 2
+    assert '--foxglove: the live view needs the foxglove-sdk package' in capsys.readouterr().err
+    assert not (tmp_path / 'run').exists()

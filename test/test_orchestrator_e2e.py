@@ -46,20 +46,18 @@ def assert_formed(metrics: dict, separation_bound: float, bearing_bound: float) 
         assert follower['bearing_deg']['max'] < bearing_bound, (name, follower)
 
 
-def test_lockstep_is_bit_identical_across_runs_layouts_and_the_core(iso: Isolated) -> None:
+def test_lockstep_is_bit_identical_across_layouts_and_the_core(iso: Isolated) -> None:
+    # composed against the core: every shipped config in test_examples.py
     scenario = iso.scenario('wedge.yaml', duration=1.5)
-    finals = []
-    for index, extra in enumerate(([], [], ['--composed'], ['--layout', 'robot'])):
-        run_dir = iso.tmp / f'run{index}'
-        result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet', *extra)
+    core = core_final_states(scenario)
+    for layout in ('node', 'robot'):
+        run_dir = iso.tmp / layout
+        result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet',
+                               '--layout', layout)
         assert result.returncode == 0, result.stderr
-        finals.append(summary(run_dir)['final_states'])
-    assert finals[0] == finals[1], 'two multi-process lockstep runs differ'
-    assert finals[0] == finals[2], 'composed and multi-process lockstep runs differ'
-    assert finals[0] == finals[3], 'per-robot and per-node lockstep runs differ'
-    assert sorted(path.name for path in (iso.tmp / 'run3' / 'logs').iterdir()) == [
+        assert summary(run_dir)['final_states'] == core, f'the {layout} layout is not the core'
+    assert sorted(path.name for path in (iso.tmp / 'robot' / 'logs').iterdir()) == [
         f'robot{k}.log' for k in range(1, 6)]  # one process per robot, the recorder in the run's
-    assert finals[0] == core_final_states(scenario), 'the node graph differs from the pure core'
 
 
 def test_realtime_run_converges_to_a_looser_bound(iso: Isolated) -> None:

@@ -7,6 +7,7 @@ from pathlib import Path
 import signal
 import socket
 import subprocess
+import sys
 
 import distributed
 import pytest
@@ -84,6 +85,15 @@ def test_a_sweep_it_cannot_run_exits_2_before_any_run(
     assert main(['sweep', WEDGE, '--set', 'dt=0.01', *options, '--out', str(tmp_path / 'out'),
                  '--quiet']) == 2
     assert named in capsys.readouterr().err
+    assert not (tmp_path / 'out').exists()
+
+
+def test_dask_without_its_package_exits_2_naming_it_before_any_run(
+        tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, 'distributed', None)  # as if it were not installed
+    assert main(['sweep', WEDGE, '--set', 'dt=0.01', '--dask', f'tcp://127.0.0.1:{closed_port()}',
+                 '--out', str(tmp_path / 'out'), '--quiet']) == 2
+    assert '--dask: needs the Dask distributed package' in capsys.readouterr().err
     assert not (tmp_path / 'out').exists()
 
 

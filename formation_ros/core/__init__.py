@@ -1,1 +1,1 @@
-"""The pure core: models, control laws, geometry and metrics with numpy and scipy, no ROS."""
+"""The pure core: models, control laws, geometry and metrics with numpy, no ROS."""

@@ -11,6 +11,7 @@ With `hosts_elsewhere` (robot layout), this process is the base station alone: i
 robot's host command, for that robot's computer to run, and waits for them at the start-up barrier.
 """
 
+import importlib.util
 import os
 from pathlib import Path
 import shlex
@@ -80,7 +81,10 @@ def domain_from_environment() -> int | None:
 
 
 def check_live(live: LiveOptions, bag: Path | None) -> None:
-    """Refuse a live view without the recorder, or on an address this machine cannot serve."""
+    """Refuse a live view without its package, without the recorder, or where it cannot serve."""
+    if importlib.util.find_spec('foxglove') is None:
+        raise RunSetupError('--foxglove: the live view needs the foxglove-sdk package (pip '
+                            'install foxglove-sdk==0.30.3)')
     if bag is None:
         raise RunSetupError('--foxglove serves what the recorder takes: drop --no-record')
     with socket.socket(socket.AF_INET6 if ':' in live.host else socket.AF_INET) as probe:

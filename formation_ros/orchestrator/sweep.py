@@ -37,6 +37,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 import csv
 from dataclasses import dataclass, field
 import datetime
+import importlib.util
 import itertools
 import json
 import math
@@ -293,8 +294,11 @@ def run_local(jobs: list[Job], workers: int, base_domain: int | None,
             raise
 
 
-def check_reachable(address: str) -> None:
-    """Refuse a tcp:// scheduler address nothing answers at (Dask's client would wait on)."""
+def check_dask(address: str) -> None:
+    """Refuse --dask without its package, or a tcp:// scheduler nothing answers at (Dask waits)."""
+    if importlib.util.find_spec('distributed') is None:
+        raise SweepError('--dask: needs the Dask distributed package (pip install '
+                         'dask==2026.11.0 distributed==2026.11.0)')
     scheme, _, where = address.rpartition('://')
     host, _, port = where.rpartition(':')
     if scheme not in ('', 'tcp') or not port.isdigit():
@@ -310,11 +314,7 @@ def check_reachable(address: str) -> None:
 def run_dask(jobs: list[Job], address: str, on_row: Callable[[dict], None],
              stop: StopFlag) -> None:
     """Run the jobs on the Dask distributed scheduler at `address`."""
-    try:
-        from distributed import Client
-    except ImportError:
-        raise SweepError('--dask: needs the Dask distributed package (pip install dask '
-                         'distributed)') from None
+    from distributed import Client  # an optional dependency (check_dask)
     with Client(address, set_as_default=False) as client:
         pending = set(client.map(run_job, jobs, pure=False))
         try:
@@ -424,7 +424,7 @@ def sweep(base: Scenario, settings: Sequence[Setting], seeds: int = 1, jobs: int
         raise SweepError(f'--domain-id: {domain_id} .. {domain_id + jobs - 1} must be in '
                          f'0..{MAX_DOMAIN_ID}')
     if dask is not None:
-        check_reachable(dask)
+        check_dask(dask)
     plan = grid(base, settings, seeds, layout, out, record)
     seed_keys = list(dict.fromkeys(key for job in plan for key in random_keys(job.data)))
     if seeds > 1 and not seed_keys:
