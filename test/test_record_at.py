@@ -131,6 +131,15 @@ def test_where_a_run_records_is_refused_when_it_cannot_be(
             cli.main(['run', str(CONFIG / 'wedge.yaml'), '--lockstep-window', window,
                       '--run-dir', str(tmp_path / 'run')])
         assert exited.value.code == 2 and '--lockstep-window: ' in capsys.readouterr().err
+    for options, named in ((['--clock', 'realtime'], 'the clock of this run is realtime'),
+                           (['--layout', 'core'], 'the core layout runs no node'),
+                           (['--composed', '--clock', 'realtime'], 'realtime')):
+        assert cli.main(['run', str(CONFIG / 'wedge.yaml'), '--lockstep-window', '2', *options,
+                         '--run-dir', str(tmp_path / 'run')]) == 2
+        error = capsys.readouterr().err
+        assert '--lockstep-window: ' in error and named in error, error
+    assert cli.main(['bench', '--realtime', '--lockstep-window', '2']) == 2
+    assert '--lockstep-window: ' in capsys.readouterr().err
     scenario = load_scenario(CONFIG / 'wedge.yaml')
     for options, reason in ((RunOptions(layout='composed'), 'the composed layout has one'),
                             (RunOptions(layout='robot', hosts_elsewhere=True), 'elsewhere')):

@@ -43,7 +43,7 @@ from formation_ros.core.geometry import RobotState
 from formation_ros.drawing import Drawing, drawn_topics, RobotView, SceneParams, TfDeriver
 from formation_ros.orchestrator import layouts
 from formation_ros.orchestrator.options import BENCH_LAYOUTS, Timeouts
-from formation_ros.orchestrator.results import RunFailure, RunOptions, RunResult
+from formation_ros.orchestrator.results import RunFailure, RunOptions, RunResult, RunSetupError
 from formation_ros.report.timing import realtime_timing
 from formation_ros.resources import config_file
 from formation_ros.scenario.model import load_scenario, parse_scenario, Scenario
@@ -408,6 +408,9 @@ def run_directories(out: Path | None) -> Iterator[str]:
 
 def bench_command(args: argparse.Namespace) -> int:
     """Run the benchmark and print (and optionally save) its table."""
+    if args.realtime and args.lockstep_window is not None:
+        raise RunSetupError('--lockstep-window: how far the lockstep clock may lead; --realtime '
+                            'runs have no such clock')
     path = args.scenario or config_file('wedge.yaml')
     base = load_scenario(path).with_overrides(duration=args.duration, clock='lockstep')
     teams = [generated_team(base, n) for n in args.robots] if args.robots else [base]

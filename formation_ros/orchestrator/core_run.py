@@ -205,7 +205,8 @@ def run_core(scenario: Scenario, options: RunOptions = RunOptions(layout='core')
     from formation_ros.orchestrator.graph import published_topics  # no rclpy (see graph)
     called = time.monotonic()
     graph_only = [flag for flag, asked in (('--netns', options.netns), ('--hosts-elsewhere',
-                  options.hosts_elsewhere), ('--foxglove', options.live is not None)) if asked]
+                  options.hosts_elsewhere), ('--foxglove', options.live is not None),
+                  ('--lockstep-window', options.window is not None)) if asked]
     if graph_only:
         raise RunSetupError(f'{", ".join(graph_only)}: a property of the node graph; the core '
                             'layout runs no node (give --layout node, robot or composed)')

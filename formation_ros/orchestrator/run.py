@@ -102,6 +102,9 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
     if options.hosts_elsewhere and options.layout != 'robot':
         raise RunSetupError('--hosts-elsewhere leaves each robot host to its computer: give '
                             f'--layout robot (not {options.layout})')
+    if options.window is not None and scenario.clock != 'lockstep':
+        raise RunSetupError('--lockstep-window: how far the lockstep clock may lead; the clock '
+                            f'of this run is {scenario.clock}')
     try:
         where = record_at(options.record_at, options.layout, options.record,
                           options.live is not None, options.hosts_elsewhere, options.netns)
