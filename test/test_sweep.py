@@ -41,6 +41,8 @@ def test_values_are_yaml_and_keys_dotted_paths() -> None:
     for text in ('dt', 'dt=', '=1,2'):
         with pytest.raises(SweepError, match='expected KEY=V1,V2'):
             parse_setting(text)
+    with pytest.raises(SweepError, match='--set dt: 0.01 is given twice'):
+        parse_setting('dt=0.01,0.02,0.010')
 
 
 def test_seeds_add_to_every_seed_the_scenario_holds() -> None:
@@ -78,6 +80,7 @@ def closed_port() -> int:
 
 @pytest.mark.parametrize('options, named', [
     (['--jobs', '1000000'], '--jobs: at most'),
+    (['--seeds', '1000000000'], '--set, --seeds: 1000000000 runs; at most 10000'),
     (['--dask', f'tcp://127.0.0.1:{closed_port()}'], '--dask: no scheduler answers at'),
 ])
 def test_a_sweep_it_cannot_run_exits_2_before_any_run(

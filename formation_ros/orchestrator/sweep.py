@@ -66,6 +66,7 @@ _POLL = 0.2  # [s] between checks for a stop while runs are under way
 _ROWS_PERIOD = 1.0  # [s] the rows files are rewritten at most this often while runs end
 _CONNECT_TIMEOUT = 5.0  # [s] for the Dask scheduler to accept a connection
 _PROGRESS_PERIOD = 0.5  # [s] on a terminal (every run's end otherwise)
+MAX_RUNS = 10_000  # in one sweep
 
 
 @dataclass(frozen=True)
@@ -85,25 +86,40 @@ class Job:
 
 def grid(base: Scenario, settings: Sequence[Setting], seeds: int, layout: str, out: Path,
          record: bool) -> list[Job]:
-    """Every job of the sweep, each scenario validated. Raises SweepError naming a bad value."""
+    """Every job of the sweep, each grid point validated. Raises SweepError naming a bad value.
+
+    A point is validated at its first and last seed: a seed only adds to the scenario's seeds,
+    whose ranges are intervals.
+    """
+    count = math.prod(len(setting.values) for setting in settings) * seeds
+    if count > MAX_RUNS:
+        raise SweepError(f'--set, --seeds: {count} runs; at most {MAX_RUNS} in one sweep (each '
+                         'is a directory of runs/ and a row held until the end): split it')
     jobs = []
-    combos = itertools.product(*(setting.values for setting in settings))
-    for index, (values, seed) in enumerate(itertools.product(combos, range(seeds))):
-        data = base.data
+    for values in itertools.product(*(setting.values for setting in settings)):
         point = dict(zip((setting.key for setting in settings), values))
+        data = base.data
         for key, value in point.items():
             data = with_value(data, key, value)
-        data = with_seed(data, seed)
-        try:
-            scenario = parse_scenario(data, base.source)
-            if layout == 'core':
-                scenario.team_members()  # an external plant cannot be simulated by the core
-        except ScenarioError as error:
-            given = ', '.join(f'{key}={value!r}' for key, value in point.items())
-            raise SweepError(f'--set {given}: scenario error: {error}') from None
-        jobs.append(Job(index, point, seed, data, base.source, layout,
-                        out / 'runs' / f'{index:04d}', record))
+        keys = random_keys(data)
+        for seed in range(seeds):
+            seeded = with_seed(data, seed, keys)
+            if seed in (0, seeds - 1):
+                _validate(base, seeded, layout, point)
+            jobs.append(Job(len(jobs), point, seed, seeded, base.source, layout,
+                            out / 'runs' / f'{len(jobs):04d}', record))
     return jobs
+
+
+def _validate(base: Scenario, data: dict, layout: str, point: dict) -> None:
+    """Refuse the scenario of a grid point (SweepError naming its values)."""
+    try:
+        scenario = parse_scenario(data, base.source)
+        if layout == 'core':
+            scenario.team_members()  # an external plant cannot be simulated by the core
+    except ScenarioError as error:
+        given = ', '.join(f'{key}={value!r}' for key, value in point.items())
+        raise SweepError(f'--set {given}: scenario error: {error}') from None
 
 
 def metric_row(result: RunResult, scenario: Scenario) -> dict:
@@ -426,7 +442,8 @@ def sweep(base: Scenario, settings: Sequence[Setting], seeds: int = 1, jobs: int
     if dask is not None:
         check_dask(dask)
     plan = grid(base, settings, seeds, layout, out, record)
-    seed_keys = list(dict.fromkeys(key for job in plan for key in random_keys(job.data)))
+    seed_keys = list(dict.fromkeys(key for job in plan if job.seed == 0
+                                   for key in random_keys(job.data)))
     if seeds > 1 and not seed_keys:
         print(f'formation sweep: nothing in {base.name} is random (no friction: random, sensor '
               'noise or nn mode): every seed runs the same', file=sys.stderr)

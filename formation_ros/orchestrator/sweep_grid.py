@@ -9,6 +9,7 @@ from copy import deepcopy
 import csv
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import yaml
 
@@ -44,6 +45,10 @@ def parse_setting(text: str) -> Setting:
         raise SweepError(f'--set {key}: a value is not YAML: {error}') from None
     if any(value is None for value in parsed):
         raise SweepError(f'--set {key}: empty value in {values!r}')
+    given = [repr(value) for value in parsed]
+    twice = next((text for k, text in enumerate(given) if text in given[:k]), None)
+    if twice is not None:
+        raise SweepError(f'--set {key}: {twice} is given twice')
     return Setting(key, parsed)
 
 
@@ -113,9 +118,12 @@ def lookup(data: dict, key: str, default: object = None) -> object:
     return node
 
 
-def with_seed(data: dict, seed: int) -> dict:
-    """The mapping of seed `seed`: `seed` added to each of random_keys(data) (default 0)."""
-    for key in random_keys(data):
+def with_seed(data: dict, seed: int, keys: Sequence[str] | None = None) -> dict:
+    """The mapping of seed `seed`: `seed` added to each of `keys` (default 0 where absent).
+
+    keys: random_keys(data) unless given.
+    """
+    for key in random_keys(data) if keys is None else keys:
         data = with_value(data, key, int(lookup(data, key, 0)) + seed)
     return data
 
