@@ -11,6 +11,7 @@ from formation_ros.core.contact import RobotClearance
 from formation_ros.core.timing import seconds
 from formation_ros.orchestrator import bench
 from formation_ros.orchestrator.bench import generated_team, median_measured, with_steal
+from formation_ros.orchestrator.cli import main
 from formation_ros.orchestrator.options import BENCH_LAYOUTS
 from formation_ros.scenario.model import load_scenario, Scenario
 from run_support import CONFIG, Isolated, isolated_environment
@@ -132,3 +133,16 @@ def test_steal_is_unmeasured_when_no_clock_tick_passed(monkeypatch: pytest.Monke
     assert with_steal(lambda: None)[1] == pytest.approx(2.0)
     assert median_measured([math.nan, 4.0, 1.0, math.nan]) == 2.5
     assert math.isnan(median_measured([math.nan]))
+
+
+@pytest.mark.parametrize('options, named', [
+    (['--repeats', '0'], '--repeats: must be >= 1, got 0'),
+    (['--robots', '0'], '--robots: must be >= 1, got 0'),
+    (['--duration', 'nan'], '--duration: must be a finite number > 0'),
+    (['--layouts', 'core', 'fast'], "--layouts: invalid choice: 'fast'"),
+])
+def test_a_bench_it_cannot_run_exits_2_naming_the_option(
+        capsys: pytest.CaptureFixture, options: list[str], named: str) -> None:
+    with pytest.raises(SystemExit) as exited:
+        main(['bench', *options])
+    assert exited.value.code == 2 and named in capsys.readouterr().err

@@ -114,7 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench = verbs.add_parser('bench', help='benchmark the lockstep wedge')
     bench.add_argument('scenario', type=Path, nargs='?', default=None,
                        help='scenario YAML (default: the installed config/wedge.yaml)')
-    bench.add_argument('--repeats', type=int, default=3, help='runs per layout (median taken)')
+    bench.add_argument('--repeats', type=integer_in(1), default=3,
+                       help='runs per layout (median taken)')
     bench.add_argument('--duration', type=positive_float, default=10.0,
                        help='simulated seconds per run')
     bench.add_argument('--robots', type=team_size, nargs='+',
