@@ -32,6 +32,17 @@ class Setting:
     values: tuple
 
 
+def _value(text: str) -> object:
+    """One --set value: YAML, but a number however written (YAML 1.1 reads 1e-3 as a string)."""
+    value = yaml.safe_load(text)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            pass
+    return value
+
+
 def parse_setting(text: str) -> Setting:
     """KEY=V1,V2,... -> Setting; each value read as YAML. Raises SweepError."""
     key, sep, values = text.partition('=')
@@ -40,7 +51,7 @@ def parse_setting(text: str) -> Setting:
         raise SweepError(f'--set {text!r}: expected KEY=V1,V2,...')
     parts = [part.strip() for part in next(csv.reader([values], skipinitialspace=True))]
     try:
-        parsed = tuple(yaml.safe_load(part) for part in parts)
+        parsed = tuple(_value(part) for part in parts)
     except yaml.YAMLError as error:
         raise SweepError(f'--set {key}: a value is not YAML: {error}') from None
     if any(value is None for value in parsed):
