@@ -21,7 +21,7 @@ pytestmark = pytest.mark.ros
 
 STALL = 1.0  # [s] SIGSTOP to SIGCONT
 OLD = 0.1  # [s] a command computed from odometry this much older than the resume is a replay
-LATE = 5.0  # [s] from the team's controllers to the external plant
+LATE = 2.0  # [s] from the team's controllers to the external plant
 REALTIME_SEPARATION_BOUND = 0.1  # [m] as test_orchestrator_e2e's realtime run
 REALTIME_BEARING_BOUND = 5.0  # [deg]
 
@@ -55,7 +55,7 @@ def log_text(path: Path) -> str:
 def test_a_stalled_follower_acts_on_its_newest_odometry_only(iso: Isolated) -> None:
     # A follower stopped for a second leaves its slot, and so does robot3 behind it: what is
     # judged here is what it does once resumed, so the verdict's tolerance is wide.
-    scenario = chain(iso, duration=10.0, tolerance={'separation': 2.0, 'bearing_deg': 90.0})
+    scenario = chain(iso, duration=7.0, tolerance={'separation': 2.0, 'bearing_deg': 90.0})
     run_dir = iso.tmp / 'run'
     log = run_dir / 'logs' / 'robot2_follower.log'
     process = iso.start([str(BIN / 'formation'), 'run', str(scenario), '--run-dir',
@@ -151,10 +151,10 @@ def test_a_realtime_start_up_waits_for_external_odometry_until_its_timeout(
     scenario, _ = with_external_robot3(iso, duration=5.0)
     graph.publisher(Odometry, '/robot3/odom')  # advertised, never published
     result = iso.formation('run', str(scenario), '--run-dir', str(iso.tmp / 'run'), '--quiet',
-                           '--composed', '--no-record', '--startup-timeout', '10')
+                           '--composed', '--no-record', '--startup-timeout', '6')
     assert result.returncode == 1, result.stderr
     failure = next(line for line in result.stderr.splitlines() if 'run failed' in line)
-    assert '/robot3/follower not ready after 10 s' in failure, result.stderr
+    assert '/robot3/follower not ready after 6 s' in failure, result.stderr
     assert 'still no message on /robot3/odom after' in result.stderr
 
 
