@@ -93,7 +93,9 @@ def test_other_robots_are_obstacles_only_when_the_sensor_says_so(iso: Isolated) 
     data.update(duration=2.0, sensor={**data['sensor'], 'see_robots': True})
     path = iso.tmp / 'see_robots.yaml'
     path.write_text(yaml.safe_dump(data))
-    result = iso.formation('run', str(path), '--quiet', '--run-dir', str(iso.tmp / 'run'))
+    # composed: the layouts carry the same nodes (test_orchestrator_e2e holds them bit-identical)
+    result = iso.formation('run', str(path), '--composed', '--no-record', '--quiet',
+                           '--run-dir', str(iso.tmp / 'run'))
     assert result.returncode == 0, result.stderr
     scenario = load_scenario(path)
     records = scenario.simulation().run(scenario.steps)
