@@ -116,8 +116,9 @@ def test_an_external_plant_joins_the_lockstep_run(iso: Isolated) -> None:
     scenario = with_external_plant(iso, reference, 'robot5')
     plant = iso.start(external_plant(reference, 'robot5', iso))
     try:
-        run_dir = iso.tmp / 'run'
-        result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet')
+        run_dir = iso.tmp / 'run'  # composed: the external plant is the one other process
+        result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet',
+                               '--composed', '--no-record')
         assert result.returncode == 0, result.stderr
     finally:
         stop(plant)
@@ -126,8 +127,9 @@ def test_an_external_plant_joins_the_lockstep_run(iso: Isolated) -> None:
 
 def test_a_missing_input_fails_the_start_up_naming_the_node(iso: Isolated) -> None:
     scenario = with_external_plant(iso, iso.scenario('wedge.yaml', duration=2.0), 'robot3')
+    # composed: its nodes are ready in a second or two; the 2 s reminder comes before the timeout
     result = iso.formation('run', str(scenario), '--run-dir', str(iso.tmp / 'run'), '--quiet',
-                           '--startup-timeout', '8')
+                           '--composed', '--no-record', '--startup-timeout', '6')
     assert result.returncode == 1
     first_line = result.stderr.splitlines()[0]
     assert '/robot3/follower not ready' in first_line, result.stderr
@@ -261,7 +263,7 @@ def test_a_follower_out_of_its_tolerance_exits_3_naming_it_and_when(iso: Isolate
     assert data['robot_clearance']['min_m'] > 0.5
     default = iso.scenario('wedge.yaml', duration=3.0)  # the same run under the defaults
     result = iso.formation('run', str(default), '--run-dir', str(iso.tmp / 'ok'), '--quiet',
-                           '--composed', '--no-record')
+                           '--layout', 'core', '--no-record')  # the same verdict, of the core
     assert result.returncode == 0, result.stderr
     assert 'verdict: within tolerance (0.5 m / 30°), no robots touched' in result.stdout
 
@@ -414,7 +416,7 @@ def test_a_run_directory_is_new_or_empty_and_never_reused(iso: Isolated) -> None
     scenario = str(CONFIG / 'wedge.yaml')
     run_dir = iso.tmp / 'run'
     run_dir.mkdir()  # an empty directory is used
-    result = iso.formation('run', scenario, '--duration', '2', '--composed', '--quiet',
+    result = iso.formation('run', scenario, '--duration', '2', '--layout', 'core', '--quiet',
                            '--run-dir', str(run_dir))
     assert result.returncode == 0, result.stderr
     earlier = {path: path.read_bytes() for path in run_dir.rglob('*') if path.is_file()}
