@@ -11,13 +11,15 @@ from pathlib import Path
 import signal
 import sys
 import time
+from typing import Sequence
 
 from nav_msgs.msg import Odometry
 import pytest
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters
-from rclpy.exceptions import ParameterUninitializedException
-from rclpy.parameter import parameter_value_to_python
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
+from rclpy.parameter import Parameter, parameter_value_to_python
+import yaml
 
 from formation_ros.nodes.follower import FollowerNode, LIVE
 from formation_ros.nodes.leader import LeaderNode
@@ -25,6 +27,7 @@ from formation_ros.nodes.obstacle_sensor import ObstacleSensorNode
 from formation_ros.nodes.obstacles import ObstacleWorldNode
 from formation_ros.nodes.plant import PlantNode
 from formation_ros.nodes.recorder import RecorderNode
+from formation_ros.params import ParameterError
 from formation_ros.scenario.ranges import PARAMETERS
 from run_support import DomainLease, isolated_graph, NodeProcess
 
@@ -179,13 +182,34 @@ def refusal(process: NodeProcess, program: str) -> str:
     return lines[0]
 
 
+FACTORIES = {'plant': PlantNode, 'leader': LeaderNode, 'follower': FollowerNode}
+
+
+def ros_arguments(args: Sequence[str]) -> tuple[str, list[Parameter]]:
+    """The namespace and parameters of `-r __ns:=NS -p NAME:=VALUE ...`, VALUEs read as YAML."""
+    namespace, parameters = '/', []
+    for flag, assignment in zip(args[::2], args[1::2]):
+        name, value = assignment.split(':=', 1)
+        if flag == '-r':
+            assert name == '__ns', assignment
+            namespace = value
+        else:
+            parameters.append(Parameter(name, value=yaml.safe_load(value)))
+    return namespace, parameters
+
+
 @pytest.mark.parametrize('name, args, parameter', REFUSED,
                          ids=[f'{name}-{" ".join(args[-2:])}' for name, args, _ in REFUSED])
-def test_refused_at_start_up(processes, name, args, parameter):
-    # python -m from the source tree: what is being edited, and immune to a concurrent reinstall
-    process = processes([sys.executable, '-m', f'formation_ros.nodes.{name}', '--ros-args',
-                         *args])
-    assert parameter in refusal(process, f'{name}.py')
+def test_refused_at_start_up(monkeypatch, name, args, parameter):
+    # The node's construction refuses, in this process: run_nodes turns any refusal into exit 2
+    # and the one `<program>: refused: ...` line, which test_console_script_refuses checks for
+    # each of these executables as a process.
+    namespace, parameters = ros_arguments(args)
+    with isolated_graph(monkeypatch) as graph:
+        with pytest.raises((ParameterError, ParameterException)) as refused:
+            graph.add(FACTORIES[name](context=graph.context, namespace=namespace,
+                                      parameter_overrides=parameters))
+    assert parameter in str(refused.value)
 
 
 @pytest.mark.parametrize('name, args, parameter', [
