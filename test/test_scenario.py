@@ -3,6 +3,7 @@
 import copy
 import dataclasses
 from dataclasses import replace
+from functools import cache
 import math
 from pathlib import Path
 import re
@@ -553,7 +554,8 @@ def test_wedge_configs() -> None:
 def test_config_forms_its_formation(name: str, duration: float | None,
                                     window: float | None) -> None:
     scenario = load_scenario(CONFIG / f'{name}.yaml').with_overrides(duration=duration)
-    records = TeamSimulation(scenario.team_members(), scenario.dt_ns).run(scenario.steps)
+    records = (core_records(CONFIG / f'{name}.yaml') if duration is None  # the shipped run
+               else TeamSimulation(scenario.team_members(), scenario.dt_ns).run(scenario.steps))
     tail = records[-round((window or scenario.duration / 3.0) / scenario.dt):]
     assert tail and scenario.followers()
     for robot in scenario.followers():
@@ -703,8 +705,12 @@ def test_tolerance_defaults_and_each_key_overrides() -> None:
         0.5, math.radians(10.0))
 
 
+@cache
 def core_verdict(path: Path) -> FormationMetrics:
-    """The verdict the orchestrator gives a shipped config in lockstep, from the pure core."""
+    """The verdict the orchestrator gives a shipped config in lockstep, from the pure core.
+
+    Computed once per session: the tests only read it.
+    """
     scenario = load_scenario(path)
     metrics = FormationMetrics(scenario.transient, tolerance=scenario.tolerance,
                                clearance=RobotClearance(scenario.bodies()))
