@@ -24,10 +24,10 @@ def iso(tmp_path: Path):
     yield from isolated_environment(tmp_path)
 
 
-def test_bench_prints_and_saves_every_layout_and_team_size(iso: Isolated) -> None:
-    out = iso.tmp / 'bench.json'
+def test_bench_prints_saves_and_keeps_every_layout_and_team_size(iso: Isolated) -> None:
+    out, runs = iso.tmp / 'bench.json', iso.tmp / 'runs'
     result = iso.formation('bench', '--robots', '1', '3', '--repeats', '1', '--duration', '0.2',
-                           '--json', str(out))
+                           '--lockstep-window', '2', '--json', str(out), '--out', str(runs))
     assert result.returncode == 0, result.stderr
     rows = json.loads(out.read_text())
     assert [(row['layout'], row['robots']) for row in rows] == [
@@ -51,6 +51,19 @@ def test_bench_prints_and_saves_every_layout_and_team_size(iso: Isolated) -> Non
                          r'of CPU \([0-9.]+ % of a composed step\), the scene and paths -?[0-9.]+'
                          r' us', result.stdout, flags=re.M), result.stdout
     assert_only_progress(result.stdout, result.stderr)
+    assert_runs_kept(runs)
+
+
+def assert_runs_kept(runs: Path) -> None:
+    """--out keeps each graph run with its logs and summary (the core layout's run has none)."""
+    kept = sorted(path.name for path in runs.iterdir())
+    assert kept == sorted(f'wedge_{n}_{layout}0' for n in (1, 3)
+                          for layout in BENCH_LAYOUTS if layout != 'core')
+    composed = (runs / 'wedge_3_composed0' / 'logs' / 'orchestrator.log').read_text()
+    assert '[robot1.plant]: waiting for /robot1/wheel_torques' in composed
+    robot = runs / 'wedge_3_robot0' / 'logs'
+    assert '[robot2.follower]: waiting for' in (robot / 'robot2.log').read_text()
+    assert all((runs / run / 'summary.json').is_file() for run in kept)
 
 
 def assert_only_progress(stdout: str, stderr: str) -> None:
@@ -58,22 +71,6 @@ def assert_only_progress(stdout: str, stderr: str) -> None:
     for text in (stdout, stderr):
         assert '[INFO]' not in text and 'waiting for' not in text, text
     assert stderr.splitlines() and all(line.endswith(': done') for line in stderr.splitlines())
-
-
-def test_bench_keeps_the_runs_and_their_logs_in_out(iso: Isolated) -> None:
-    out = iso.tmp / 'runs'
-    result = iso.formation('bench', '--robots', '2', '--repeats', '1', '--duration', '0.2',
-                           '--layouts', 'composed', 'robot', '--lockstep-window', '2',
-                           '--out', str(out))
-    assert result.returncode == 0, result.stderr
-    assert_only_progress(result.stdout, result.stderr)
-    runs = sorted(path.name for path in out.iterdir())
-    assert runs == ['wedge_2_composed0', 'wedge_2_robot0']
-    composed = (out / 'wedge_2_composed0' / 'logs' / 'orchestrator.log').read_text()
-    assert '[robot1.plant]: waiting for /robot1/wheel_torques' in composed
-    robot = out / 'wedge_2_robot0' / 'logs'
-    assert '[robot2.follower]: waiting for' in (robot / 'robot2.log').read_text()
-    assert all((out / run / 'summary.json').is_file() for run in runs)
 
 
 def test_bench_realtime_reports_the_timing_of_each_layout(iso: Isolated) -> None:
