@@ -18,6 +18,8 @@ from formation_ros.nodes.diagnostics import at_limit, DIAGNOSTICS_TOPIC
 from formation_ros.nodes.recorder import recorded_topics, RecorderNode
 from formation_ros.orchestrator import graph
 from formation_ros.params import ParameterError
+from formation_ros.report.analysis import analyse, team_of
+from formation_ros.report.bag import read_bag as read_for_report
 from formation_ros.scenario.model import load_scenario
 from formation_ros.topics import OBSTACLES
 from run_support import (BIN, CONFIG, finish, Isolated, isolated_environment, isolated_graph,
@@ -161,8 +163,9 @@ def test_an_existing_bag_is_never_overwritten(iso: Isolated) -> None:
 
 def test_no_record_writes_no_bag(iso: Isolated) -> None:
     # 2 s: the wedge is in its slots by 1.3 s; a shorter run ends out of tolerance (exit 3)
+    # composed: graph_nodes leaves the recorder out of every layout alike
     result = iso.formation('run', str(iso.scenario('wedge.yaml', duration=2.0)), '--no-record',
-                           '--run-dir', str(iso.tmp / 'run'), '--quiet')
+                           '--composed', '--run-dir', str(iso.tmp / 'run'), '--quiet')
     assert result.returncode == 0, result.stderr
     assert not (iso.tmp / 'run' / 'bag').exists()
     assert 'bag:' not in result.stdout
@@ -228,9 +231,20 @@ def test_a_killed_robot_host_leaves_its_part_of_the_bag_recovered_and_merged(
 
 def assert_reported(iso: Isolated, bag: Path) -> None:
     """`formation report` and rosbags' reader read the bag."""
-    assert recorded_counts(bag)['/robot1/odom'] > 10
+    assert_analysed(bag)
     report = iso.formation('report', str(bag), '--out', str(iso.tmp / 'report'), timeout=120.0)
     assert report.returncode == 0, report.stderr
+
+
+def assert_analysed(bag: Path) -> None:
+    """The bag is read by rosbags' reader and the report's, and the report analyses every robot.
+
+    What `formation report` adds, its figures and page, it draws from that analysis.
+    """
+    assert recorded_counts(bag)['/robot1/odom'] > 10
+    data = read_for_report(bag)
+    table = analyse(data, team_of(data)).table()
+    assert all(f'robot{k}' in table for k in range(1, 6)), table
 
 
 def test_a_killed_recorder_fails_the_run_and_the_run_recovers_its_bag(iso: Isolated) -> None:
@@ -273,8 +287,9 @@ def test_a_killed_orchestrator_leaves_a_readable_bag_with_its_scenario_and_no_sh
     assert (bag / 'scenario.yaml').is_file()
     # The robot layout's hosts close their parts when their parent dies, and the reaper merges
     # them, the team's (which died with the orchestrator) recovered first; composed, the
-    # recorder died with the orchestrator and the reaper recovered its bag.
-    assert_reported(iso, bag)
+    # recorder died with the orchestrator and the reaper recovered its bag. (`formation report`
+    # itself reads a recovered bag in test_a_killed_recorder_fails_the_run_and_the_run_...)
+    assert_analysed(bag)
     result = iso.formation('bag', 'recover', str(bag), timeout=60.0)
     assert result.returncode == 0 and 'nothing to recover' in result.stdout, result.stdout
 
