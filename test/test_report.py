@@ -56,15 +56,19 @@ isolated = contextlib.contextmanager(isolated_environment)  # for module-scoped 
 
 
 class Recorded:
-    """Lockstep runs recorded once for the module: the wedge (--report), its kinematic twin."""
+    """Lockstep runs recorded once for the module: the wedge (--report), its kinematic twin.
+
+    The wedge composed, its twin by the core layout: the graph's layouts record the same bag
+    (test_recorder); this module reads bags.
+    """
 
     def __init__(self, iso: Isolated) -> None:
         self.iso = iso
         self.wedge = iso.tmp / 'wedge'
         self.kinematic = iso.tmp / 'kinematic'
         self.wedge_run = iso.formation('run', str(CONFIG / 'wedge.yaml'), '--duration', '4',
-                                       '--run-dir', str(self.wedge), '--quiet', '--report',
-                                       timeout=120.0)
+                                       '--composed', '--run-dir', str(self.wedge), '--quiet',
+                                       '--report', timeout=120.0)
         self.kinematic_run = iso.formation('run', str(CONFIG / 'wedge_kinematic.yaml'),
                                            '--duration', '2', '--layout', 'core',
                                            '--run-dir', str(self.kinematic), '--quiet',
