@@ -279,11 +279,10 @@ def test_the_report_summarises_the_diagnostics_with_the_warnings(recorded: Recor
 
 def test_comparison_overlays_a_kinematic_run(recorded: Recorded) -> None:
     out = recorded.kinematic / 'comparison'
-    result = recorded.iso.formation('report', str(recorded.wedge / 'bag'), '--compare',
-                                    str(recorded.kinematic / 'bag'), '--out', str(out),
-                                    timeout=60.0)
-    assert result.returncode == 0, result.stderr
-    assert 'wedge_kinematic' in result.stdout and result.stdout.count('after the transient') == 2
+    code, stdout, stderr = report(str(recorded.wedge / 'bag'), '--compare',
+                                  str(recorded.kinematic / 'bag'), '--out', str(out))
+    assert code == 0, stderr
+    assert 'wedge_kinematic' in stdout and stdout.count('after the transient') == 2
     for name in ('comparison_trajectories.png', 'comparison_separation_errors.png', *FIGURES):
         assert (out / name).stat().st_size > 20_000, name
     metrics = json.loads((out / 'metrics.json').read_text())
