@@ -131,8 +131,10 @@ def test_a_missing_input_fails_the_start_up_naming_the_node(iso: Isolated) -> No
     result = iso.formation('run', str(scenario), '--run-dir', str(iso.tmp / 'run'), '--quiet',
                            '--composed', '--no-record', '--startup-timeout', '6')
     assert result.returncode == 1
-    first_line = result.stderr.splitlines()[0]
-    assert '/robot3/follower not ready' in first_line, result.stderr
+    # the first thing the orchestrator says (composed, the nodes' log lines come before it)
+    said = next(line for line in result.stderr.splitlines() if line.startswith('formation'))
+    assert said.startswith('formation: run failed: start-up: /robot3/follower not ready after'
+                           ' 6 s'), result.stderr
     assert 'still no publisher on /robot3/odom after' in result.stderr
 
 
