@@ -114,7 +114,8 @@ def graph(iso: Isolated, monkeypatch: pytest.MonkeyPatch):
 
 def test_a_realtime_team_starts_only_once_its_late_external_plant_is_there(
         iso: Isolated, graph: RosGraph) -> None:
-    scenario, plant_command = with_external_robot3(iso, duration=8.0, transient=4.0)
+    # 5 s: the chain is in its slots by about 1.3 s (lockstep); errors count from 3 s
+    scenario, plant_command = with_external_robot3(iso, duration=5.0, transient=3.0)
     run_dir = iso.tmp / 'run'
     process = iso.start([str(BIN / 'formation'), 'run', str(scenario), '--run-dir',
                          str(run_dir), '--quiet', '--composed', '--startup-timeout', '120'])
