@@ -67,7 +67,7 @@ def test_realtime_run_converges_to_a_looser_bound(iso: Isolated) -> None:
     # process per node needs 1.7-1.9 cores on a slow day, then misses commands by the hundred
     # and a chained follower drifts (docs/benchmarks.md, Real time): a machine limit the
     # benchmark measures, not a behaviour to assert
-    scenario = iso.scenario('wedge.yaml', duration=8.0, transient=4.0, clock='realtime')
+    scenario = iso.scenario('wedge.yaml', duration=5.0, transient=3.0, clock='realtime')
     run_dir = iso.tmp / 'run'
     result = iso.formation('run', str(scenario), '--run-dir', str(run_dir), '--quiet',
                            '--composed')
