@@ -65,6 +65,7 @@ def test_a_stalled_follower_acts_on_its_newest_odometry_only(iso: Isolated) -> N
         pid = iso.node_pid('/robot2', 'follower')
         started = time.monotonic()
         wait_for(lambda: time.monotonic() - started > 2.0, 5.0, 'the follower to control')
+        stopped = time.time_ns()
         os.kill(pid, signal.SIGSTOP)
         time.sleep(STALL)
         resumed = time.time_ns()
@@ -81,7 +82,11 @@ def test_a_stalled_follower_acts_on_its_newest_odometry_only(iso: Isolated) -> N
     assert len(replayed) <= 10, f'{len(replayed)} commands from odometry older than {OLD} s'
     dropped = summary(run_dir)['stale_samples_dropped']
     assert set(dropped) == {'robot1', 'robot2', 'robot3'}
-    assert dropped['robot2'] >= 50, dropped  # the backlog of about 100 samples
+    # the backlog: robot2's odometry of the stall (about 100 samples, fewer when the plant's
+    # own process lagged on a loaded machine), taken once resumed and dropped as stale
+    backlog = [stamp for stamp, _ in received(run_dir / 'bag', '/robot2/odom')
+               if stopped <= stamp <= resumed]
+    assert len(backlog) >= 10 and dropped['robot2'] >= len(backlog) // 2, (len(backlog), dropped)
     assert f'{dropped["robot2"]} stale odometry samples dropped in all' in log_text(log)
     assert f'stale odometry samples dropped: robot1 {dropped["robot1"]}, ' in result.stdout
 
