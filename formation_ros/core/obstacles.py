@@ -314,42 +314,93 @@ def _ray_segments(dx: np.ndarray, dy: np.ndarray, wx: np.ndarray, wy: np.ndarray
 
 @dataclass(frozen=True)
 class _Columns:
-    """The columns of a team cast: one per disc, per segment and per polygon edge, shape order."""
+    """The columns of a team cast: one per disc, per segment and per polygon edge, shape order.
+
+    Per column (K): its shape's position, disc or not, the disc's centre and radius, the
+    segment's start and end - start (zeros where they do not apply); per shape (S): its first
+    column, how many it has and its bounding circle.
+    """
 
     owner: np.ndarray  # (K,) the position of each column's shape in the shapes cast
     spans: tuple[tuple[int, int], ...]  # of each shape: its columns [start, stop)
-    circles: list[int]  # columns of discs
-    segments: list[int]  # columns of segments and polygon edges
-    centres: tuple[Point, ...]  # of the discs
-    radii: tuple[float, ...]
-    starts: tuple[Point, ...]  # of every column's segment ((0, 0) for a disc)
-    edges: np.ndarray  # (K, 2): its end - start (0 for a disc)
+    disc: np.ndarray  # (K,) bool: a disc's column
+    centres: np.ndarray  # (K, 2) of the discs
+    radii: np.ndarray  # (K,)
+    starts: np.ndarray  # (K, 2) of every segment and edge
+    edges: np.ndarray  # (K, 2): its end - start
+    first: np.ndarray  # (S,) each shape's first column
+    count: np.ndarray  # (S,) its columns
+    bounds: np.ndarray  # (S, 3) its bounding circle: centre x, y, radius
 
 
 @lru_cache(maxsize=64)
 def _columns(shapes: tuple[Shape, ...]) -> _Columns:
-    owner, spans, circles, segments = [], [], [], []
-    centres, radii, starts, ends = [], [], [], []
+    owner, spans, disc, centres, radii, starts, ends = [], [], [], [], [], [], []
     for k, shape in enumerate(shapes):
         first = len(owner)
         if isinstance(shape, Circle):
-            circles.append(first)
+            pieces = [((0.0, 0.0), (0.0, 0.0))]
             centres.append(shape.center)
             radii.append(shape.radius)
-            owner.append(k)
-            starts.append((0.0, 0.0))
-            ends.append((0.0, 0.0))
         else:
-            edges = ((shape.a, shape.b),) if isinstance(shape, Segment) else shape.edges
-            for a, b in edges:
-                segments.append(len(owner))
-                starts.append(a)
-                ends.append(b)
-                owner.append(k)
+            pieces = ((shape.a, shape.b),) if isinstance(shape, Segment) else shape.edges
+            centres.extend([(0.0, 0.0)] * len(pieces))
+            radii.extend([0.0] * len(pieces))
+        for a, b in pieces:
+            starts.append(a)
+            ends.append(b)
+            owner.append(k)
+            disc.append(isinstance(shape, Circle))
         spans.append((first, len(owner)))
-    return _Columns(np.array(owner), tuple(spans), circles, segments, tuple(centres),
-                    tuple(radii), tuple(starts),
-                    np.array(ends, dtype=float) - np.array(starts, dtype=float))
+    first, stop = np.array(spans).T
+    start_array = np.array(starts, dtype=float)
+    bounds = [(*centre, radius) for centre, radius in map(bounding_circle, shapes)]
+    return _Columns(np.array(owner), tuple(spans), np.array(disc), np.array(centres, dtype=float),
+                    np.array(radii, dtype=float), start_array,
+                    np.array(ends, dtype=float) - start_array, first, stop - first,
+                    np.array(bounds, dtype=float))
+
+
+SECTOR_MARGIN = 1e-6  # [rad] a sector's widening beyond its bounding circle's tangents
+_TURN = 2.0 * math.pi
+
+
+def _concatenated(starts: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(owner, value): the ranges [starts[i], starts[i] + lengths[i]) end to end, with each i."""
+    owner = np.repeat(np.arange(len(lengths)), lengths)
+    ends = np.cumsum(lengths)
+    return owner, np.arange(len(owner)) + (starts - ends + lengths)[owner]
+
+
+def _sector_beams(angles: np.ndarray, headings: np.ndarray, to_x: np.ndarray, to_y: np.ndarray,
+                  radii: np.ndarray, full: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(pair, beam) of every beam of every pair (a robot, a circle) that can meet the circle.
+
+    Pair p: beams at headings[p] + angles from an origin the circle's centre is (to_x, to_y)[p]
+    away from, the circle of radius radii[p]. Its beams are those within asin(radius /
+    distance) of the direction to the centre, widened by SECTOR_MARGIN and the angles' rounding:
+    every beam's angle reduced mod 2π (sorted once) against the sector's, split in two where it
+    wraps. Every beam with full[p] (the origin in or on the circle) or a sector that is not a
+    number.
+    """
+    turns = np.mod(angles, _TURN)
+    order = np.argsort(turns, kind='stable')
+    ordered = turns[order]
+    count = len(angles)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        sine = np.minimum(radii / np.hypot(to_x, to_y), 1.0)
+        half = np.arcsin(sine) + (SECTOR_MARGIN + 1e-12 * (
+            np.abs(headings) + np.abs(angles).max(initial=0.0)))
+        low = np.mod(np.arctan2(to_y, to_x) - headings - half, _TURN)
+    high = low + 2.0 * half  # < low + 2π: half <= π/2 + the margin
+    full = full | ~np.isfinite(high)
+    zeros = np.zeros(len(full), dtype=int)
+    starts = np.concatenate((np.where(full, 0, np.searchsorted(ordered, low, 'left')), zeros))
+    stops = np.concatenate((
+        np.where(full, count, np.searchsorted(ordered, np.minimum(high, _TURN), 'right')),
+        np.where(full, 0, np.searchsorted(ordered, high - _TURN, 'right'))))  # the wrap
+    pair, position = _concatenated(starts, np.maximum(stops - starts, 0))
+    return pair % len(full), order[position]
 
 
 def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.ndarray,
@@ -362,10 +413,11 @@ def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.n
     comes within `reach` of its origin, except shapes[unseen[r]] (its own body); `rows` lists the
     robots with at least one (the others have no hit), distance and index are (len(rows), N):
     inf, or the nearest hit and its shape (of equally near hits, the first shape's; with no hit
-    the robot's first shape; None unless with_index). All rows are cast in one array with a
-    column per disc, segment and polygon edge of any row's shapes: a column reads inf for a row
-    it is not cast for and 0 for a row whose origin is in or on its shape (every beam hits it
-    at 0).
+    the robot's first shape; None unless with_index). All rows share one array with a column per
+    disc, segment and polygon edge of any row's shapes; of a row and a shape it casts on, only
+    the beams of the shape's sector (`_sector_beams`) are cast, each on every column of the
+    shape: every other element reads inf (a miss), a row whose origin is in or on a shape reads
+    0 for every beam in its columns.
     """
     skip = unseen if unseen is not None else [None] * len(origins)
     gaps = [[_bound_distance(shape, origin) for shape in shapes] for origin in origins]
@@ -377,31 +429,41 @@ def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.n
         return rows, np.empty((0, n)), np.empty((0, n), dtype=int)
     used = sorted({k for r in rows for k in near[r]})
     columns = _columns(tuple(shapes[k] for k in used))
-    world = np.array([headings[r] for r in rows], dtype=float)[:, None] + angles  # (R, N)
-    dx, dy = np.cos(world)[:, :, None], np.sin(world)[:, :, None]  # (R, N, 1)
-    distances = None
-    if columns.segments:
-        distances = _segment_columns(dx, dy, [origins[r] for r in rows], columns)
-    if columns.circles:
-        discs = _circle_columns(dx, dy, [origins[r] for r in rows], columns)
-        if distances is None:
-            distances = discs
-        else:
-            distances[:, :, columns.circles] = discs
     place = {k: j for j, k in enumerate(used)}
+    row_headings = np.array([headings[r] for r in rows], dtype=float)
+    world = row_headings[:, None] + angles  # (R, N)
+    dx, dy = np.cos(world), np.sin(world)
+    cast = [(i, place[k], gaps[r][k]) for i, r in enumerate(rows) for k in near[r]]
+    pair_row, pair_shape, pair_gap = (np.array(column) for column in zip(*cast))
+    row_origins = np.array([origins[r] for r in rows], dtype=float)
+    to = columns.bounds[pair_shape, :2] - row_origins[pair_row]
+    radii = columns.bounds[pair_shape, 2]
+    # the origin in or near a bounding circle: every beam (the margin covers rounding)
+    margin = 1e-9 * (1.0 + np.abs(row_origins[pair_row]).sum(axis=1)
+                     + np.abs(columns.bounds[pair_shape]).sum(axis=1))
+    pair, beam = _sector_beams(angles, row_headings[pair_row], to[:, 0], to[:, 1],
+                               radii + margin, pair_gap <= margin)
+    element, column = _concatenated(columns.first[pair_shape[pair]],
+                                    columns.count[pair_shape[pair]])
+    row, beam = pair_row[pair[element]], beam[element]
+    distances = np.full(len(rows) * n * len(columns.owner), np.inf)
+    cells = (row * n + beam) * len(columns.owner) + column
+    disc = columns.disc[column]
+    if disc.any():
+        distances[cells[disc]] = _circle_cells(dx, dy, row_origins, columns, row[disc],
+                                               beam[disc], column[disc])
+    if not disc.all():
+        segment = ~disc
+        distances[cells[segment]] = _segment_cells(dx, dy, row_origins, columns, row[segment],
+                                                   beam[segment], column[segment])
+    distances = distances.reshape(len(rows), n, len(columns.owner))
     # an origin in a polygon is in its bounding circle (the margin covers rounding)
     inside = [(i, place[k]) for i, r in enumerate(rows) for k in near[r]
               if isinstance(shapes[k], Polygon)
               and gaps[r][k] <= 1e-9 * (1.0 + abs(origins[r][0]) + abs(origins[r][1]))
               and shapes[k].contains(origins[r])]
-    if inside:
-        for i, j in inside:
-            distances[i, :, columns.owner == j] = 0.0
-    if any(len(near[r]) < len(used) for r in rows):
-        cast = np.zeros((len(rows), len(used)), dtype=bool)
-        for i, r in enumerate(rows):
-            cast[i, [place[k] for k in near[r]]] = True
-        distances = np.where(cast[:, columns.owner][:, None, :], distances, np.inf)
+    for i, j in inside:
+        distances[i, :, columns.owner == j] = 0.0
     found = distances.min(axis=2)  # the first nearest hit's distance, unless 0 and -0 tie
     nearest = None
     if (found == 0.0).any():
@@ -420,26 +482,23 @@ def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.n
     return rows, found, np.where(found == np.inf, first, owner[nearest])
 
 
-def _circle_columns(dx: np.ndarray, dy: np.ndarray, origins: Sequence[Point],
-                    columns: '_Columns') -> np.ndarray:
-    """(R, N, C): the disc columns, 0 for a row whose origin is in or on the disc."""
-    ox = [[o[0] - cx for cx, _ in columns.centres] for o in origins]  # o - centre
-    oy = [[o[1] - cy for _, cy in columns.centres] for o in origins]
-    c = [[x * x + y * y - r * r for x, y, r in zip(xs, ys, columns.radii)]
-         for xs, ys in zip(ox, oy)]
-    c_array = np.array(c)[:, None, :]
-    hits = _ray_circles(dx, dy, np.array(ox)[:, None, :], np.array(oy)[:, None, :], c_array)
-    if any(value <= 0.0 for row in c for value in row):
-        return np.where(c_array <= 0.0, 0.0, hits)
-    return hits
+def _circle_cells(dx: np.ndarray, dy: np.ndarray, origins: np.ndarray, columns: _Columns,
+                  row: np.ndarray, beam: np.ndarray, column: np.ndarray) -> np.ndarray:
+    """Elements (row, beam, disc column): `_ray_circles`, 0 where the origin is in or on it."""
+    ox = origins[row, 0] - columns.centres[column, 0]  # o - centre
+    oy = origins[row, 1] - columns.centres[column, 1]
+    radii = columns.radii[column]
+    c = ox * ox + oy * oy - radii * radii
+    return np.where(c <= 0.0, 0.0, _ray_circles(dx[row, beam], dy[row, beam], ox, oy, c))
 
 
-def _segment_columns(dx: np.ndarray, dy: np.ndarray, origins: Sequence[Point],
-                     columns: '_Columns') -> np.ndarray:
-    """(R, N, K): every column, the segment and polygon edge ones cast (the others: garbage)."""
-    wx = np.array([[sx - o[0] for sx, _ in columns.starts] for o in origins])[:, None, :]
-    wy = np.array([[sy - o[1] for _, sy in columns.starts] for o in origins])[:, None, :]
-    return _ray_segments(dx, dy, wx, wy, columns.edges[:, 0], columns.edges[:, 1])
+def _segment_cells(dx: np.ndarray, dy: np.ndarray, origins: np.ndarray, columns: _Columns,
+                   row: np.ndarray, beam: np.ndarray, column: np.ndarray) -> np.ndarray:
+    """Elements (row, beam, segment or edge column): `_ray_segments`."""
+    return _ray_segments(dx[row, beam], dy[row, beam],
+                         columns.starts[column, 0] - origins[row, 0],
+                         columns.starts[column, 1] - origins[row, 1],
+                         columns.edges[column, 0], columns.edges[column, 1])
 
 
 # ---- motion
