@@ -34,6 +34,7 @@ the distance between that capsule and the nearest obstacle (<= 0 means contact);
 gives it for every robot of a team against the same shapes.
 """
 
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass, field
 from functools import lru_cache
 import math
@@ -266,20 +267,13 @@ def _enclosing(points: Sequence[Point]) -> tuple[Point, float]:
     return ((cx, cy), max(math.hypot(p[0] - cx, p[1] - cy) for p in points))
 
 
-def _bound_distance(shape: Shape, point: Point) -> float:
-    """A lower bound of the distance from point to the shape (<= 0 near or inside it)."""
-    centre, radius = bounding_circle(shape)
-    return math.hypot(point[0] - centre[0], point[1] - centre[1]) - radius
-
-
 def _ray_circles(dx: np.ndarray, dy: np.ndarray, ox: np.ndarray, oy: np.ndarray,
                  c: np.ndarray) -> np.ndarray:
     """Distance along beams (dx, dy) to discs the origin is outside of; inf: a miss.
 
     Disc j seen from the origin at (ox, oy)_j = o - centre_j, with c_j = |o - centre_j|² - r_j²
     > 0: the nearer root of |o + t D - centre| = r, t = -b - sqrt(b² - c) with b = D·(o - centre)
-    (both roots share its sign: ahead only if b <= 0). The arrays broadcast (beams along the
-    last but one axis, one disc per column).
+    (both roots share its sign: ahead only if b <= 0). The arrays broadcast.
     """
     b = dx * ox + dy * oy
     disc = b * b - c
@@ -288,22 +282,26 @@ def _ray_circles(dx: np.ndarray, dy: np.ndarray, ox: np.ndarray, oy: np.ndarray,
 
 
 def _ray_segments(dx: np.ndarray, dy: np.ndarray, wx: np.ndarray, wy: np.ndarray,
-                  ex: np.ndarray, ey: np.ndarray) -> np.ndarray:
+                  ex: np.ndarray, ey: np.ndarray, w_e: np.ndarray) -> np.ndarray:
     """Distance along beams (dx, dy) to segments start -> start + e; inf: a miss.
 
-    w = start - origin; the arrays broadcast (beams along the last but one axis, one segment
-    per column).
+    w = start - origin, w_e = w × e (given: it does not depend on the beam); the arrays
+    broadcast. A beam parallel to its segment (D × e = 0) gives u = ±inf or nan: a miss unless
+    collinear.
     """
     den = dx * ey - dy * ex  # D × e
     w_d = wx * dy - wy * dx  # w × D
-    with np.errstate(divide='ignore', invalid='ignore'):
-        t = (wx * ey - wy * ex) / den  # w × e / D × e
+    if den.all():  # no beam parallel to its segment: none collinear, no division by 0
+        t = w_e / den  # w × e / D × e
         u = w_d / den
-    hit = (den != 0.0) & (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
-    distances = np.where(hit, t, np.inf)
+        return np.where((t >= 0.0) & (u >= 0.0) & (u <= 1.0), t, np.inf)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t = w_e / den
+        u = w_d / den
+    distances = np.where((t >= 0.0) & (u >= 0.0) & (u <= 1.0), t, np.inf)
     # a segment on the ray's own line (D × e = 0 and w × D = 0): its nearer end ahead, or 0
     collinear = (den == 0.0) & (w_d == 0.0)
-    if np.any(collinear):
+    if collinear.any():
         t_a = wx * dx + wy * dy  # projections of both ends on the ray
         t_b = (wx + ex) * dx + (wy + ey) * dy
         near = np.where((t_a <= 0.0) != (t_b <= 0.0), 0.0, np.minimum(t_a, t_b))
@@ -316,91 +314,70 @@ def _ray_segments(dx: np.ndarray, dy: np.ndarray, wx: np.ndarray, wy: np.ndarray
 class _Columns:
     """The columns of a team cast: one per disc, per segment and per polygon edge, shape order.
 
-    Per column (K): its shape's position, disc or not, the disc's centre and radius, the
-    segment's start and end - start (zeros where they do not apply); per shape (S): its first
-    column, how many it has and its bounding circle.
+    Per column: its shape's position, and the disc (centre, radius) or the segment (start, end -
+    start) it casts on.
     """
 
     owner: np.ndarray  # (K,) the position of each column's shape in the shapes cast
     spans: tuple[tuple[int, int], ...]  # of each shape: its columns [start, stop)
-    disc: np.ndarray  # (K,) bool: a disc's column
-    centres: np.ndarray  # (K, 2) of the discs
-    radii: np.ndarray  # (K,)
-    starts: np.ndarray  # (K, 2) of every segment and edge
-    edges: np.ndarray  # (K, 2): its end - start
-    first: np.ndarray  # (S,) each shape's first column
-    count: np.ndarray  # (S,) its columns
-    bounds: np.ndarray  # (S, 3) its bounding circle: centre x, y, radius
+    pieces: tuple[tuple[Point, float] | tuple[Point, Point], ...]
 
 
 @lru_cache(maxsize=64)
 def _columns(shapes: tuple[Shape, ...]) -> _Columns:
-    owner, spans, disc, centres, radii, starts, ends = [], [], [], [], [], [], []
+    owner, spans, pieces = [], [], []
     for k, shape in enumerate(shapes):
         first = len(owner)
         if isinstance(shape, Circle):
-            pieces = [((0.0, 0.0), (0.0, 0.0))]
-            centres.append(shape.center)
-            radii.append(shape.radius)
+            pieces.append((shape.center, shape.radius))
         else:
-            pieces = ((shape.a, shape.b),) if isinstance(shape, Segment) else shape.edges
-            centres.extend([(0.0, 0.0)] * len(pieces))
-            radii.extend([0.0] * len(pieces))
-        for a, b in pieces:
-            starts.append(a)
-            ends.append(b)
-            owner.append(k)
-            disc.append(isinstance(shape, Circle))
+            edges = ((shape.a, shape.b),) if isinstance(shape, Segment) else shape.edges
+            pieces.extend((a, (b[0] - a[0], b[1] - a[1])) for a, b in edges)
+        owner.extend([k] * (len(pieces) - first))
         spans.append((first, len(owner)))
-    first, stop = np.array(spans).T
-    start_array = np.array(starts, dtype=float)
-    bounds = [(*centre, radius) for centre, radius in map(bounding_circle, shapes)]
-    return _Columns(np.array(owner), tuple(spans), np.array(disc), np.array(centres, dtype=float),
-                    np.array(radii, dtype=float), start_array,
-                    np.array(ends, dtype=float) - start_array, first, stop - first,
-                    np.array(bounds, dtype=float))
+    return _Columns(np.array(owner), tuple(spans), tuple(pieces))
 
 
-SECTOR_MARGIN = 1e-6  # [rad] a sector's widening beyond its bounding circle's tangents
+SECTOR_MARGIN = 1e-6  # [rad] a sector's widening beyond the tangents to its bounding circle
 _TURN = 2.0 * math.pi
 
 
-def _concatenated(starts: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(owner, value): the ranges [starts[i], starts[i] + lengths[i]) end to end, with each i."""
-    owner = np.repeat(np.arange(len(lengths)), lengths)
-    ends = np.cumsum(lengths)
-    return owner, np.arange(len(owner)) + (starts - ends + lengths)[owner]
+@lru_cache(maxsize=16)
+def _beam_turns(angles: bytes) -> tuple[list[float], np.ndarray, float]:
+    """(every beam's angle mod 2π sorted, the beams in that order, the largest |angle|).
 
-
-def _sector_beams(angles: np.ndarray, headings: np.ndarray, to_x: np.ndarray, to_y: np.ndarray,
-                  radii: np.ndarray, full: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(pair, beam) of every beam of every pair (a robot, a circle) that can meet the circle.
-
-    Pair p: beams at headings[p] + angles from an origin the circle's centre is (to_x, to_y)[p]
-    away from, the circle of radius radii[p]. Its beams are those within asin(radius /
-    distance) of the direction to the centre, widened by SECTOR_MARGIN and the angles' rounding:
-    every beam's angle reduced mod 2π (sorted once) against the sector's, split in two where it
-    wraps. Every beam with full[p] (the origin in or on the circle) or a sector that is not a
-    number.
+    `angles`: the float64 beam angles' bytes.
     """
-    turns = np.mod(angles, _TURN)
+    values = np.frombuffer(angles, dtype=float)
+    turns = np.mod(values, _TURN)
     order = np.argsort(turns, kind='stable')
-    ordered = turns[order]
-    count = len(angles)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        sine = np.minimum(radii / np.hypot(to_x, to_y), 1.0)
-        half = np.arcsin(sine) + (SECTOR_MARGIN + 1e-12 * (
-            np.abs(headings) + np.abs(angles).max(initial=0.0)))
-        low = np.mod(np.arctan2(to_y, to_x) - headings - half, _TURN)
-    high = low + 2.0 * half  # < low + 2π: half <= π/2 + the margin
-    full = full | ~np.isfinite(high)
-    zeros = np.zeros(len(full), dtype=int)
-    starts = np.concatenate((np.where(full, 0, np.searchsorted(ordered, low, 'left')), zeros))
-    stops = np.concatenate((
-        np.where(full, count, np.searchsorted(ordered, np.minimum(high, _TURN), 'right')),
-        np.where(full, 0, np.searchsorted(ordered, high - _TURN, 'right'))))  # the wrap
-    pair, position = _concatenated(starts, np.maximum(stops - starts, 0))
-    return pair % len(full), order[position]
+    return turns[order].tolist(), order, float(np.abs(values).max(initial=0.0))
+
+
+def _sector(turns: list[float], widest: float, origin: Point, heading: float,
+            bound: tuple[Point, float], gap: float) -> tuple[tuple[int, int], ...]:
+    """The beams that can meet a bounding circle: ranges [start, stop) of positions in `turns`.
+
+    The circle's sector seen from the origin, its centre's direction ± asin(radius / distance),
+    widened by SECTOR_MARGIN and by the rounding of the angles (`widest`: the largest |beam
+    angle|) and of the positions (the radius by 1e-9 of the coordinates' size), split in two
+    where it wraps at 2π. Every beam when the origin is in, on or within that rounding of the
+    circle (gap: its distance from the origin less the radius) or the sector is not a number.
+    """
+    (cx, cy), radius = bound
+    ox, oy = origin
+    margin = 1e-9 * (1.0 + abs(ox) + abs(oy) + abs(cx) + abs(cy) + radius)
+    if not gap > margin:
+        return ((0, len(turns)),)
+    half = (math.asin(min((radius + margin) / math.hypot(cx - ox, cy - oy), 1.0))
+            + SECTOR_MARGIN + 1e-12 * (abs(heading) + widest))
+    low = (math.atan2(cy - oy, cx - ox) - heading - half) % _TURN
+    high = low + 2.0 * half  # < low + 2π: half <= π/2 + the margins
+    if not math.isfinite(high):
+        return ((0, len(turns)),)
+    start, stop = bisect_left(turns, low), bisect_right(turns, min(high, _TURN))
+    wrapped = bisect_right(turns, high - _TURN)  # [0, high - 2π]
+    return ((start, stop), (0, wrapped)) if wrapped else ((start, stop),)
 
 
 def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.ndarray,
@@ -415,12 +392,14 @@ def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.n
     inf, or the nearest hit and its shape (of equally near hits, the first shape's; with no hit
     the robot's first shape; None unless with_index). All rows share one array with a column per
     disc, segment and polygon edge of any row's shapes; of a row and a shape it casts on, only
-    the beams of the shape's sector (`_sector_beams`) are cast, each on every column of the
-    shape: every other element reads inf (a miss), a row whose origin is in or on a shape reads
-    0 for every beam in its columns.
+    the beams of the shape's sector (`_sector`) are cast, each on every column of the shape
+    (`_cast_cells`): every other element reads inf (a miss), a row whose origin is in or on a
+    shape reads 0 for every beam in its columns.
     """
     skip = unseen if unseen is not None else [None] * len(origins)
-    gaps = [[_bound_distance(shape, origin) for shape in shapes] for origin in origins]
+    bounds = [bounding_circle(shape) for shape in shapes]
+    gaps = [[math.hypot(ox - cx, oy - cy) - radius for (cx, cy), radius in bounds]
+            for ox, oy in origins]  # lower bounds of the distance to each shape
     near = [[k for k, gap in enumerate(row) if gap <= reach and k != skip[r]]
             for r, row in enumerate(gaps)]
     rows = [r for r, ks in enumerate(near) if ks]
@@ -430,75 +409,106 @@ def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.n
     used = sorted({k for r in rows for k in near[r]})
     columns = _columns(tuple(shapes[k] for k in used))
     place = {k: j for j, k in enumerate(used)}
-    row_headings = np.array([headings[r] for r in rows], dtype=float)
-    world = row_headings[:, None] + angles  # (R, N)
-    dx, dy = np.cos(world), np.sin(world)
-    cast = [(i, place[k], gaps[r][k]) for i, r in enumerate(rows) for k in near[r]]
-    pair_row, pair_shape, pair_gap = (np.array(column) for column in zip(*cast))
-    row_origins = np.array([origins[r] for r in rows], dtype=float)
-    to = columns.bounds[pair_shape, :2] - row_origins[pair_row]
-    radii = columns.bounds[pair_shape, 2]
-    # the origin in or near a bounding circle: every beam (the margin covers rounding)
-    margin = 1e-9 * (1.0 + np.abs(row_origins[pair_row]).sum(axis=1)
-                     + np.abs(columns.bounds[pair_shape]).sum(axis=1))
-    pair, beam = _sector_beams(angles, row_headings[pair_row], to[:, 0], to[:, 1],
-                               radii + margin, pair_gap <= margin)
-    element, column = _concatenated(columns.first[pair_shape[pair]],
-                                    columns.count[pair_shape[pair]])
-    row, beam = pair_row[pair[element]], beam[element]
-    distances = np.full(len(rows) * n * len(columns.owner), np.inf)
-    cells = (row * n + beam) * len(columns.owner) + column
-    disc = columns.disc[column]
-    if disc.any():
-        distances[cells[disc]] = _circle_cells(dx, dy, row_origins, columns, row[disc],
-                                               beam[disc], column[disc])
-    if not disc.all():
-        segment = ~disc
-        distances[cells[segment]] = _segment_cells(dx, dy, row_origins, columns, row[segment],
-                                                   beam[segment], column[segment])
-    distances = distances.reshape(len(rows), n, len(columns.owner))
+    turns, order, widest = _beam_turns(np.asarray(angles, dtype=float).tobytes())
+    cells = ([], [])  # (row, column, first position, positions) on discs, on the others
+    for i, r in enumerate(rows):
+        for k in near[r]:
+            start, stop = columns.spans[place[k]]
+            for first, last in _sector(turns, widest, origins[r], headings[r], bounds[k],
+                                       gaps[r][k]):
+                if last > first:
+                    cells[not isinstance(shapes[k], Circle)].extend(
+                        (i, column, first, last - first) for column in range(start, stop))
+    world = np.array([headings[r] for r in rows], dtype=float)[:, None] + angles  # (R, N)
+    distances = _cast_cells(np.cos(world), np.sin(world), [origins[r] for r in rows], columns,
+                            order, *cells)  # (K, R, N)
     # an origin in a polygon is in its bounding circle (the margin covers rounding)
-    inside = [(i, place[k]) for i, r in enumerate(rows) for k in near[r]
-              if isinstance(shapes[k], Polygon)
-              and gaps[r][k] <= 1e-9 * (1.0 + abs(origins[r][0]) + abs(origins[r][1]))
-              and shapes[k].contains(origins[r])]
-    for i, j in inside:
-        distances[i, :, columns.owner == j] = 0.0
-    found = distances.min(axis=2)  # the first nearest hit's distance, unless 0 and -0 tie
-    nearest = None
-    if (found == 0.0).any():
-        nearest = np.argmin(distances, axis=2)
-        found = np.take_along_axis(distances, nearest[:, :, None], axis=2)[:, :, 0]
-        for i, r in enumerate(rows):
-            start, stop = columns.spans[place[near[r][0]]]
-            if len(near[r]) == 1 and stop - start > 1:  # one polygon: np.min of its edges
-                found[i] = distances[i, :, start:stop].min(axis=1)
+    for i, r in enumerate(rows):
+        for k in near[r]:
+            if (isinstance(shapes[k], Polygon)
+                    and gaps[r][k] <= 1e-9 * (1.0 + abs(origins[r][0]) + abs(origins[r][1]))
+                    and shapes[k].contains(origins[r])):
+                start, stop = columns.spans[place[k]]
+                distances[start:stop, i] = 0.0
+    found = distances.min(axis=0)  # the nearest hit's distance, unless 0 and -0 tie
+    if (found == 0.0).any():  # as one (R, N, K) array gives them, its rows reduced in order
+        return _ties_at_zero(distances.transpose(1, 2, 0).copy(), rows, near, place, columns,
+                             used, with_index)
     if not with_index:
         return rows, found, None
-    if nearest is None:
-        nearest = np.argmin(distances, axis=2)
+    first = np.array([near[r][0] for r in rows])[:, None]
+    owner = np.array(used)[columns.owner]
+    return rows, found, np.where(found == np.inf, first, owner[np.argmin(distances, axis=0)])
+
+
+def _ties_at_zero(distances: np.ndarray, rows: list[int], near: list[list[int]],
+                  place: dict[int, int], columns: _Columns, used: list[int], with_index: bool
+                  ) -> tuple[list[int], np.ndarray, np.ndarray | None]:
+    """`_team_hits` from its (R, N, K) array when some beam's nearest hit is at distance 0.
+
+    Of 0 and -0 the first column's; a row casting on one polygon only: the min of its edges.
+    """
+    nearest = np.argmin(distances, axis=2)
+    found = np.take_along_axis(distances, nearest[:, :, None], axis=2)[:, :, 0]
+    for i, r in enumerate(rows):
+        start, stop = columns.spans[place[near[r][0]]]
+        if len(near[r]) == 1 and stop - start > 1:  # one polygon: np.min of its edges
+            found[i] = distances[i, :, start:stop].min(axis=1)
+    if not with_index:
+        return rows, found, None
     first = np.array([near[r][0] for r in rows])[:, None]
     owner = np.array(used)[columns.owner]
     return rows, found, np.where(found == np.inf, first, owner[nearest])
 
 
-def _circle_cells(dx: np.ndarray, dy: np.ndarray, origins: np.ndarray, columns: _Columns,
-                  row: np.ndarray, beam: np.ndarray, column: np.ndarray) -> np.ndarray:
-    """Elements (row, beam, disc column): `_ray_circles`, 0 where the origin is in or on it."""
-    ox = origins[row, 0] - columns.centres[column, 0]  # o - centre
-    oy = origins[row, 1] - columns.centres[column, 1]
-    radii = columns.radii[column]
-    c = ox * ox + oy * oy - radii * radii
-    return np.where(c <= 0.0, 0.0, _ray_circles(dx[row, beam], dy[row, beam], ox, oy, c))
+def _cast_cells(dx: np.ndarray, dy: np.ndarray, origins: Sequence[Point], columns: _Columns,
+                order: np.ndarray, discs: list[tuple[int, int, int, int]],
+                segments: list[tuple[int, int, int, int]]) -> np.ndarray:
+    """(K, R, N): the cells (row, column, first position, positions) cast, inf elsewhere.
 
-
-def _segment_cells(dx: np.ndarray, dy: np.ndarray, origins: np.ndarray, columns: _Columns,
-                   row: np.ndarray, beam: np.ndarray, column: np.ndarray) -> np.ndarray:
-    """Elements (row, beam, segment or edge column): `_ray_segments`."""
-    return _ray_segments(dx[row, beam], dy[row, beam],
-                         columns.starts[column, 0] - origins[row, 0],
-                         columns.starts[column, 1] - origins[row, 1],
-                         columns.edges[column, 0], columns.edges[column, 1])
+    A cell is row i's beams order[first position:][:positions] (dx, dy: (R, N)) on a disc
+    (`_ray_circles`, 0 with the origin in or on it) or segment column (`_ray_segments`). What
+    does not depend on the beam (o - centre and c; w = start - origin and w × e) is computed
+    once per cell, the same operations as for each element.
+    """
+    n_rows, n = dx.shape
+    size = n_rows * n
+    ints, floats, counts = [], [], []
+    offset = 0
+    inside = False
+    for i, column, first, count in discs:
+        (cx, cy), radius = columns.pieces[column]
+        x, y = origins[i][0] - cx, origins[i][1] - cy
+        c = x * x + y * y - radius * radius
+        inside = inside or c <= 0.0
+        floats.append((x, y, c, 0.0, 0.0))
+        ints.append((first - offset, i * n, column * size + i * n))
+        counts.append(count)
+        offset += count
+    split = offset
+    for i, column, first, count in segments:
+        (sx, sy), (ex, ey) = columns.pieces[column]
+        wx, wy = sx - origins[i][0], sy - origins[i][1]
+        floats.append((wx, wy, ex, ey, wx * ey - wy * ex))
+        ints.append((first - offset, i * n, column * size + i * n))
+        counts.append(count)
+        offset += count
+    distances = np.full(len(columns.owner) * size, np.inf)
+    if offset:
+        shift, ray, cell = np.repeat(np.array(ints).T, counts, axis=1)
+        beam = order[np.arange(offset) + shift]
+        ray += beam
+        cell += beam
+        f = np.repeat(np.array(floats).T, counts, axis=1)
+        bx, by = dx.ravel()[ray], dy.ravel()[ray]
+        if split:
+            hits = _ray_circles(bx[:split], by[:split], f[0, :split], f[1, :split],
+                                f[2, :split])
+            distances[cell[:split]] = (np.where(f[2, :split] <= 0.0, 0.0, hits) if inside
+                                       else hits)
+        if split < offset:
+            distances[cell[split:]] = _ray_segments(bx[split:], by[split:], *f[:, split:])
+    return distances.reshape(len(columns.owner), n_rows, n)
 
 
 # ---- motion
