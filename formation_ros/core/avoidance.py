@@ -398,7 +398,7 @@ class Avoidance:
         self._previous: tuple[float, float] | None = None  # (t, s) of the last return
         self._t: float | None = None
         self._last: SetPoint | None = None  # the set point of instant _t
-        self._filter = np.zeros(3)  # q, q̇, q̈
+        self._filter = [0.0, 0.0, 0.0]  # q, q̇, q̈
         self._idle = True  # the filter state is exactly zero
         self._u = 0.0  # the slew-limited push, the filter's input
         self._side = 0.0  # σ, 0 until the first encounter
@@ -502,16 +502,18 @@ class Avoidance:
                 if len(self._matrices) > 16:
                     self._matrices.clear()
                 matrix = self._matrices.setdefault(key, _filter_matrix(p.filter_rate, key))
-            held = np.array([self._u, 0.0, 0.0])
-            self._filter = matrix @ (self._filter - held) + held
-            self._idle = not self._filter.any()
-        if target == 0.0 and self._u == 0.0 and (np.abs(self._filter) < _SNAP).all():
-            self._filter = np.zeros(3)
+            # x(t + dt) = exp(A dt) (x - held) + held, held = (u, 0, 0): x - 0 is x, x + 0 is
+            # x but for -0
+            q, q_dot, q_ddot = self._filter
+            q, q_dot, q_ddot = (matrix @ np.array([q - self._u, q_dot, q_ddot])).tolist()
+            self._filter = [q + self._u, q_dot + 0.0, q_ddot + 0.0]
+            self._idle = not any(self._filter)
+        if target == 0.0 and self._u == 0.0 and all(abs(x) < _SNAP for x in self._filter):
+            self._filter = [0.0, 0.0, 0.0]
             self._idle = True
             self._side = 0.0
             return SetPoint(slot.separation, slot.bearing, **extra)
-        q, q_dot, q_ddot = (float(x) for x in self._filter)
-        return _push_derivatives(slot, p, q, q_dot, q_ddot, law_active=True, **extra)
+        return _push_derivatives(slot, p, *self._filter, law_active=True, **extra)
 
     def control(self, sp: SetPoint, separation: float, bearing: float, own: RobotState,
                 leader: RobotState, leader_accel: tuple[float, float], gains: FollowerGains,

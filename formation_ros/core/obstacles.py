@@ -35,6 +35,7 @@ gives it for every robot of a team against the same shapes.
 """
 
 from bisect import bisect_left, bisect_right
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from functools import lru_cache
 import math
@@ -805,7 +806,7 @@ def _measurements(values: np.ndarray, range_min: float, range_max: float
     usable = values
     if (usable == -np.inf).any():
         usable = np.where(usable == -np.inf, range_min, usable)
-    with np.errstate(invalid='ignore'):
+    with np.errstate(invalid='ignore') if np.isnan(usable).any() else nullcontext():
         valid = (usable >= range_min) & (usable <= range_max)  # False for NaN
     if range_max == math.inf:
         valid &= usable != math.inf
@@ -826,7 +827,8 @@ class Scan:
     Beam k is at angle_min + k angle_increment [rad] relative to the heading (CCW positive);
     ranges [m] are coded as in REP 117 (see the module doc). `values` holds the same ranges as a
     read-only float64 array and `returns` its measurements, both made with the scan (ranges may
-    be given as any sequence or array).
+    be given as any sequence or array; a scan made by `with_ranges` makes its ranges tuple when
+    it is first read).
     """
 
     angle_min: float  # [rad]
@@ -853,7 +855,7 @@ class Scan:
     @property
     def angles(self) -> np.ndarray:
         """Beam angles [rad] relative to the heading."""
-        return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
+        return self.angle_min + self.angle_increment * np.arange(len(self.values))
 
     def with_ranges(self, values: np.ndarray,
                     returns: tuple[np.ndarray, np.ndarray, int] | None = None) -> 'Scan':
@@ -861,20 +863,26 @@ class Scan:
 
         `returns`: their `returns`, when already found.
         """
-        scan = object.__new__(Scan)
-        for name in ('angle_min', 'angle_increment', 'range_min', 'range_max'):
-            object.__setattr__(scan, name, getattr(self, name))
         values = np.asarray(values, dtype=float)
         if values.flags.writeable:
             values = values.copy()
             values.flags.writeable = False
-        object.__setattr__(scan, 'values', values)
-        object.__setattr__(scan, 'ranges', tuple(values.tolist()))
         if returns is None:
             usable, valid, nearest = _measurements(values, self.range_min, self.range_max)
             returns = (usable, valid, int(nearest))
-        object.__setattr__(scan, '_returns', returns)
+        scan = object.__new__(Scan)
+        vars(scan).update(angle_min=self.angle_min, angle_increment=self.angle_increment,
+                          range_min=self.range_min, range_max=self.range_max, values=values,
+                          _returns=returns)  # ranges: made when first read (__getattr__)
         return scan
+
+    def __getattr__(self, name: str) -> tuple[float, ...]:
+        """`ranges` of a scan made by `with_ranges`: `values` as a tuple, made when first read."""
+        if name != 'ranges' or 'values' not in vars(self):
+            raise AttributeError(f'{type(self).__name__!r} object has no attribute {name!r}')
+        ranges = tuple(self.values.tolist())
+        object.__setattr__(self, 'ranges', ranges)
+        return ranges
 
     @property
     def returns(self) -> tuple[np.ndarray, np.ndarray, int]:
