@@ -13,7 +13,8 @@ import pytest
 
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import (
-    bounding_circle, Circle, Polygon, ray_cast_hits, ScanSensor, Segment, Shape)
+    _beam_turns, _sector, bounding_circle, Circle, Polygon, ray_cast_hits, ScanSensor, Segment,
+    Shape)
 
 
 # ---- the reference: one shape at a time
@@ -232,4 +233,95 @@ def test_noisy_scans_equal_the_reference(seed):
     ranges, ref_index = reference_sense(sensor, shapes, state, 'robot2', 10_000_000 * seed)
     assert scan.ranges == ranges
     assert np.array(scan.ranges).tobytes() == np.array(ranges).tobytes()  # signed zeros too
+    assert index.tolist() == ref_index.tolist()
+
+
+# ---- sectors: each beam is cast only on the shapes whose bounding circle it can meet
+
+def sector_beams(origin, heading, angles, shape):
+    """The beams `_sector` casts on a shape, as a set of beam indices."""
+    turns, order, widest = _beam_turns(np.asarray(angles, dtype=float).tobytes())
+    centre, radius = bounding_circle(shape)
+    gap = math.hypot(origin[0] - centre[0], origin[1] - centre[1]) - radius
+    return {int(order[p]) for start, stop in _sector(turns, widest, origin, heading,
+                                                     (centre, radius), gap)
+            for p in range(start, stop)}
+
+
+TWELVE = -math.pi + np.arange(12) * (math.pi / 6.0)  # beam k at -π + k π/6
+
+
+def test_a_sector_holds_the_beams_between_the_tangents_and_wraps():
+    # seen from the origin the disc spans ±π/6 about 0: beams 5-7, the tangents included,
+    # a sector that wraps at 0 = 2π (the beams' angles mod 2π)
+    assert sector_beams((0.0, 0.0), 0.0, TWELVE, Circle((2.0, 0.0), 1.0)) == {5, 6, 7}
+    # behind the robot (about ±π) and turned: the same three beams about the centre's direction
+    assert sector_beams((0.0, 0.0), 0.0, TWELVE, Circle((-2.0, 0.0), 1.0)) == {11, 0, 1}
+    assert sector_beams((1.0, 1.0), math.pi / 2.0, TWELVE, Circle((1.0, 3.0), 1.0)) == {5, 6, 7}
+    # a polygon: the sector of its bounding circle (centroid (2, 0), radius √2: ±45°)
+    assert sector_beams((0.0, 0.0), 0.0, TWELVE, Polygon(
+        ((1.0, -1.0), (3.0, -1.0), (3.0, 1.0), (1.0, 1.0)))) == {5, 6, 7}
+
+
+def test_a_sector_is_every_beam_from_inside_or_on_the_bounding_circle():
+    every = set(range(12))
+    assert sector_beams((0.0, 0.0), 0.3, TWELVE, Circle((1.0, 0.0), 1.0)) == every  # on it
+    assert sector_beams((0.5, 0.0), 0.3, TWELVE, Circle((1.0, 0.0), 1.0)) == every  # in it
+    wall = Segment((-1.0, 0.0), (1.0, 0.0))  # bounding circle: centre (0, 0), radius 1
+    assert sector_beams((0.0, 1.0), 0.0, TWELVE, wall) == every
+
+
+def stress_scene(seed: int):
+    """Shapes about the ±π wrap, behind, exactly tangent to beams, origins on bounding circles."""
+    rng = np.random.default_rng(1000 + seed)
+    heading = float(rng.choice([0.0, math.pi, -math.pi, math.pi / 2.0,
+                                rng.uniform(-math.pi, math.pi)]))
+    beams = int(rng.choice([1, 2, 12, 180]))
+    fov = float(rng.choice([2.0 * math.pi, 2.0 * math.pi, 1.0, 3.0]))
+    angles = (-math.pi + 2.0 * math.pi / beams * np.arange(beams) if fov > 6.0
+              else np.linspace(-0.5 * fov, 0.5 * fov, beams))
+    origin = tuple(rng.uniform(-2.0, 2.0, 2).tolist())
+    shapes = []
+    for _ in range(rng.integers(1, 6)):
+        # towards a beam (often the one at ±π), at a distance that puts a beam on a tangent
+        beam = float(angles[rng.integers(beams)] if rng.random() < 0.5 else math.pi)
+        distance = float(rng.uniform(0.5, 4.0))
+        direction = heading + beam + float(rng.choice([0.0, 0.5, -0.5])) * (
+            2.0 * math.pi / max(beams, 2))
+        centre = (origin[0] + distance * math.cos(direction),
+                  origin[1] + distance * math.sin(direction))
+        if rng.random() < 0.5:  # a disc tangent to the beam at `beam` + one increment
+            offset = 2.0 * math.pi / max(beams, 2)
+            radius = distance * abs(math.sin(offset)) or 0.3
+            shapes.append(Circle(centre, min(radius, 0.9 * distance)))
+        else:
+            shape = random_shape(rng, False)
+            (cx, cy), _ = bounding_circle(shape)
+            shapes.append(shape.translated(centre[0] - cx, centre[1] - cy)
+                          if not isinstance(shape, Circle)
+                          else Circle(centre, min(shape.radius, 0.9 * distance)))
+    if rng.random() < 0.3:  # the origin on one shape's bounding circle
+        (cx, cy), radius = bounding_circle(shapes[rng.integers(len(shapes))])
+        phase = float(rng.choice([0.0, math.pi / 2.0, rng.uniform(0.0, 2.0 * math.pi)]))
+        origin = (cx + radius * math.cos(phase), cy + radius * math.sin(phase))
+    return shapes, origin, heading, angles
+
+
+@pytest.mark.parametrize('seed', range(300))
+def test_scenes_that_stress_the_sectors_equal_the_reference(seed):
+    shapes, origin, heading, angles = stress_scene(seed)
+    for range_min, range_max in ((0.0, math.inf), (0.1, 3.0)):
+        assert_same(ray_cast_hits(origin, heading, angles, shapes, range_min=range_min,
+                                  range_max=range_max, cull=math.inf),
+                    reference_ray_cast_hits(origin, heading, angles, shapes, range_min,
+                                            range_max, cull=math.inf))
+    fov = float(angles[-1] - angles[0]) if len(angles) > 1 else 0.5
+    sensor = ScanSensor(fov=2.0 * math.pi if len(angles) > 1 and fov > 6.0 else fov,
+                        beams=len(angles), range_min=0.05, range_max=3.5,
+                        noise_std=0.03 * (seed % 2), seed=seed)
+    state = RobotState(origin[0] - 0.45 * math.cos(heading),
+                       origin[1] - 0.45 * math.sin(heading), heading)
+    scan, index = sensor.sense(shapes, state, 0.45, 'robot3', 20_000_000 * seed)
+    ranges, ref_index = reference_sense(sensor, shapes, state, 'robot3', 20_000_000 * seed)
+    assert np.array(scan.ranges).tobytes() == np.array(ranges).tobytes()
     assert index.tolist() == ref_index.tolist()
