@@ -482,25 +482,25 @@ def _cast_cells(dx: np.ndarray, dy: np.ndarray, origins: Sequence[Point], column
         x, y = origins[i][0] - cx, origins[i][1] - cy
         c = x * x + y * y - radius * radius
         inside = inside or c <= 0.0
-        floats.append((x, y, c, 0.0, 0.0))
-        ints.append((first - offset, i * n, column * size + i * n))
+        floats.extend((x, y, c, 0.0, 0.0))
+        ints.extend((first - offset, i * n, column * size + i * n))
         counts.append(count)
         offset += count
     split = offset
     for i, column, first, count in segments:
         (sx, sy), (ex, ey) = columns.pieces[column]
         wx, wy = sx - origins[i][0], sy - origins[i][1]
-        floats.append((wx, wy, ex, ey, wx * ey - wy * ex))
-        ints.append((first - offset, i * n, column * size + i * n))
+        floats.extend((wx, wy, ex, ey, wx * ey - wy * ex))
+        ints.extend((first - offset, i * n, column * size + i * n))
         counts.append(count)
         offset += count
     distances = np.full(len(columns.owner) * size, np.inf)
     if offset:
-        shift, ray, cell = np.repeat(np.array(ints).T, counts, axis=1)
+        shift, ray, cell = np.repeat(np.array(ints).reshape(-1, 3), counts, axis=0).T
         beam = order[np.arange(offset) + shift]
         ray += beam
         cell += beam
-        f = np.repeat(np.array(floats).T, counts, axis=1)
+        f = np.repeat(np.array(floats).reshape(-1, 5), counts, axis=0).T
         bx, by = dx.ravel()[ray], dy.ravel()[ray]
         if split:
             hits = _ray_circles(bx[:split], by[:split], f[0, :split], f[1, :split],
