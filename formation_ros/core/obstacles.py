@@ -394,7 +394,7 @@ def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.n
     the robot's first shape; None unless with_index). All rows share one array with a column per
     disc, segment and polygon edge of any row's shapes; of a row and a shape it casts on, only
     the beams of the shape's sector (`_sector`) are cast, each on every column of the shape
-    (`_cast_cells`): every other element reads inf (a miss), a row whose origin is in or on a
+    (`_Cells`): every other element reads inf (a miss), a row whose origin is in or on a
     shape reads 0 for every beam in its columns.
     """
     skip = unseen if unseen is not None else [None] * len(origins)
@@ -411,18 +411,16 @@ def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.n
     columns = _columns(tuple(shapes[k] for k in used))
     place = {k: j for j, k in enumerate(used)}
     turns, order, widest = _beam_turns(np.asarray(angles, dtype=float).tobytes())
-    cells = ([], [])  # (row, column, first position, positions) on discs, on the others
+    cells = _Cells(columns, len(rows), n)
     for i, r in enumerate(rows):
         for k in near[r]:
-            start, stop = columns.spans[place[k]]
+            add = cells.disc if isinstance(shapes[k], Circle) else cells.segments
             for first, last in _sector(turns, widest, origins[r], headings[r], bounds[k],
                                        gaps[r][k]):
                 if last > first:
-                    cells[not isinstance(shapes[k], Circle)].extend(
-                        (i, column, first, last - first) for column in range(start, stop))
+                    add(i, origins[r], place[k], first, last - first)
     world = np.array([headings[r] for r in rows], dtype=float)[:, None] + angles  # (R, N)
-    distances = _cast_cells(np.cos(world), np.sin(world), [origins[r] for r in rows], columns,
-                            order, *cells)  # (K, R, N)
+    distances = cells.cast(np.cos(world), np.sin(world), order)  # (K, R, N)
     # an origin in a polygon is in its bounding circle (the margin covers rounding)
     for i, r in enumerate(rows):
         for k in near[r]:
@@ -462,54 +460,71 @@ def _ties_at_zero(distances: np.ndarray, rows: list[int], near: list[list[int]],
     return rows, found, np.where(found == np.inf, first, owner[nearest])
 
 
-def _cast_cells(dx: np.ndarray, dy: np.ndarray, origins: Sequence[Point], columns: _Columns,
-                order: np.ndarray, discs: list[tuple[int, int, int, int]],
-                segments: list[tuple[int, int, int, int]]) -> np.ndarray:
-    """(K, R, N): the cells (row, column, first position, positions) cast, inf elsewhere.
+class _Cells:
+    """The cells of a team cast: one row's beams (consecutive in `_sector`'s order) on a column.
 
-    A cell is row i's beams order[first position:][:positions] (dx, dy: (R, N)) on a disc
-    (`_ray_circles`, 0 with the origin in or on it) or segment column (`_ray_segments`). What
-    does not depend on the beam (o - centre and c; w = start - origin and w × e) is computed
-    once per cell, the same operations as for each element.
+    Each cell keeps what does not depend on the beam, computed once with the same operations as
+    for each element: o - centre and c of a disc (`_ray_circles`); w = start - origin, e and
+    w × e of a segment or polygon edge (`_ray_segments`).
     """
-    n_rows, n = dx.shape
-    size = n_rows * n
-    ints, floats, counts = [], [], []
-    offset = 0
-    inside = False
-    for i, column, first, count in discs:
-        (cx, cy), radius = columns.pieces[column]
-        x, y = origins[i][0] - cx, origins[i][1] - cy
+
+    def __init__(self, columns: _Columns, rows: int, beams: int) -> None:
+        self.columns, self.beams, self.size = columns, beams, rows * beams
+        self.ints = ([], [])  # of discs, of segments: (first position - offset, ray, element)
+        self.floats = ([], [])  # five of each cell
+        self.counts = ([], [])  # its beams
+        self.offsets = [0, 0]  # the beams of each kind so far
+        self.inside = False  # an origin in or on a disc
+
+    def disc(self, row: int, origin: Point, shape: int, first: int, count: int) -> None:
+        """Row `row`'s beams [first, first + count) (positions in `_sector`'s order) on a disc."""
+        column = self.columns.spans[shape][0]
+        (cx, cy), radius = self.columns.pieces[column]
+        x, y = origin[0] - cx, origin[1] - cy  # o - centre
         c = x * x + y * y - radius * radius
-        inside = inside or c <= 0.0
-        floats.extend((x, y, c, 0.0, 0.0))
-        ints.extend((first - offset, i * n, column * size + i * n))
-        counts.append(count)
-        offset += count
-    split = offset
-    for i, column, first, count in segments:
-        (sx, sy), (ex, ey) = columns.pieces[column]
-        wx, wy = sx - origins[i][0], sy - origins[i][1]
-        floats.extend((wx, wy, ex, ey, wx * ey - wy * ex))
-        ints.extend((first - offset, i * n, column * size + i * n))
-        counts.append(count)
-        offset += count
-    distances = np.full(len(columns.owner) * size, np.inf)
-    if offset:
-        shift, ray, cell = np.repeat(np.array(ints).reshape(-1, 3), counts, axis=0).T
-        beam = order[np.arange(offset) + shift]
-        ray += beam
-        cell += beam
-        f = np.repeat(np.array(floats).reshape(-1, 5), counts, axis=0).T
-        bx, by = dx.ravel()[ray], dy.ravel()[ray]
-        if split:
-            hits = _ray_circles(bx[:split], by[:split], f[0, :split], f[1, :split],
-                                f[2, :split])
-            distances[cell[:split]] = (np.where(f[2, :split] <= 0.0, 0.0, hits) if inside
-                                       else hits)
-        if split < offset:
-            distances[cell[split:]] = _ray_segments(bx[split:], by[split:], *f[:, split:])
-    return distances.reshape(len(columns.owner), n_rows, n)
+        self.inside = self.inside or c <= 0.0
+        self._add(0, row, column, first, count, (x, y, c, 0.0, 0.0))
+
+    def segments(self, row: int, origin: Point, shape: int, first: int, count: int) -> None:
+        """The same beams on every segment column of a segment or polygon."""
+        start, stop = self.columns.spans[shape]
+        for column in range(start, stop):
+            (sx, sy), (ex, ey) = self.columns.pieces[column]
+            wx, wy = sx - origin[0], sy - origin[1]  # w = start - origin
+            self._add(1, row, column, first, count, (wx, wy, ex, ey, wx * ey - wy * ex))
+
+    def _add(self, kind: int, row: int, column: int, first: int, count: int,
+             values: tuple[float, ...]) -> None:
+        ray = row * self.beams
+        self.ints[kind].extend((first - self.offsets[kind], ray, column * self.size + ray))
+        self.floats[kind].extend(values)
+        self.counts[kind].append(count)
+        self.offsets[kind] += count
+
+    def cast(self, dx: np.ndarray, dy: np.ndarray, order: np.ndarray) -> np.ndarray:
+        """(K, R, N) distances: every cell's, inf elsewhere (dx, dy: (R, N); `_sector`'s order)."""
+        split = self.offsets[0]
+        total = split + self.offsets[1]
+        width = len(self.columns.owner)
+        distances = np.full(width * self.size, np.inf)
+        if total:
+            shift, ray, cell = np.repeat(np.array(self.ints[0] + self.ints[1]).reshape(-1, 3),
+                                         self.counts[0] + self.counts[1], axis=0).T
+            shift[split:] -= split  # the segments' offsets start after the discs'
+            beam = order[np.arange(total) + shift]
+            ray += beam
+            cell += beam
+            f = np.repeat(np.array(self.floats[0] + self.floats[1]).reshape(-1, 5),
+                          self.counts[0] + self.counts[1], axis=0).T
+            bx, by = dx.ravel()[ray], dy.ravel()[ray]
+            if split:
+                hits = _ray_circles(bx[:split], by[:split], f[0, :split], f[1, :split],
+                                    f[2, :split])
+                distances[cell[:split]] = (np.where(f[2, :split] <= 0.0, 0.0, hits)
+                                           if self.inside else hits)
+            if split < total:
+                distances[cell[split:]] = _ray_segments(bx[split:], by[split:], *f[:, split:])
+        return distances.reshape(width, -1, self.beams)
 
 
 # ---- motion
@@ -815,8 +830,8 @@ def _measurements(values: np.ndarray, range_min: float, range_max: float
     else:
         nearest = np.where(valid.any(axis=-1),
                            np.argmin(np.where(valid, usable, np.inf), axis=-1), -1)
-    usable.flags.writeable = False
-    valid.flags.writeable = False
+    usable.setflags(write=False)
+    valid.setflags(write=False)
     return usable, valid, nearest
 
 
@@ -1009,7 +1024,7 @@ class ScanSensor:
         if self.range_min > 0.0:
             ranges = np.where(ranges < self.range_min, -np.inf, ranges)
         rounded = ranges.astype(np.float32).astype(float)  # as sensor_msgs/LaserScan carries it
-        rounded.flags.writeable = False  # each scan's values: a row of it
+        rounded.setflags(write=False)  # each scan's values: a row of it
         usable, valid, nearest = _measurements(rounded, self._clear.range_min,
                                                self._clear.range_max)
         for i, r in enumerate(rows):
