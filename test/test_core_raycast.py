@@ -325,3 +325,15 @@ def test_scenes_that_stress_the_sectors_equal_the_reference(seed):
     ranges, ref_index = reference_sense(sensor, shapes, state, 'robot3', 20_000_000 * seed)
     assert np.array(scan.ranges).tobytes() == np.array(ranges).tobytes()
     assert index.tolist() == ref_index.tolist()
+
+
+def test_no_beams_and_beams_that_are_not_numbers_equal_the_reference():
+    shapes = [Circle((1.0, 0.0), 0.5), Polygon(((2.0, 2.0), (3.0, 2.0), (3.0, 3.0))),
+              Segment((-1.0, -1.0), (-2.0, -1.0))]
+    ranges, index = ray_cast_hits((0.0, 0.0), 0.3, [], shapes)
+    assert ranges.shape == index.shape == (0,)
+    with np.errstate(invalid='ignore'):
+        for angles in ([math.nan, 0.0], [math.inf, 1.0], [0.0, 2.0 * math.pi + 1.0, -40.0]):
+            for origin in ((0.0, 0.0), (1.0, 0.0)):  # outside every shape, on the disc
+                assert_same(ray_cast_hits(origin, 0.3, angles, shapes, range_max=10.0),
+                            reference_ray_cast_hits(origin, 0.3, angles, shapes, 0.0, 10.0))

@@ -20,8 +20,10 @@ every beam, so with range_min = 0 the scan reads all zeros and with range_min > 
 segment seen exactly edge-on hits at its nearer end. A cast handles every beam of every robot
 of a team at once (`ScanSensor.sense_team`; a single scan is the case of one robot): one array
 with a row per robot and beam and a column per disc, segment and polygon edge within reach of any
-of them, each robot's columns outside its reach masked as misses. Each element is the formula of
-one beam and one column, so a robot's ranges are the same whatever else is cast with it.
+of them. A robot casts a beam on a shape only if the beam lies in the sector of the shape's
+bounding circle seen from its origin (widened for rounding; every beam from inside or on that
+circle); every other element is a miss. Each element cast is the formula of one beam and one
+column, so a robot's ranges are the same whatever else is cast with it.
 
 `Scan` is what sensor_msgs/LaserScan carries; `ScanSensor` is the simulated lidar (field of view,
 beams, range limits, seeded Gaussian range noise) that makes one from a robot's pose.
@@ -350,8 +352,10 @@ def _beam_turns(angles: bytes) -> tuple[list[float], np.ndarray, float]:
     `angles`: the float64 beam angles' bytes.
     """
     values = np.frombuffer(angles, dtype=float)
-    turns = np.mod(values, _TURN)
+    with np.errstate(invalid='ignore'):  # an infinite angle: nan, sorted last
+        turns = np.mod(values, _TURN)
     order = np.argsort(turns, kind='stable')
+    order.setflags(write=False)  # shared by the casts of these angles
     return turns[order].tolist(), order, float(np.abs(values).max(initial=0.0))
 
 
@@ -469,7 +473,7 @@ class _Cells:
     """
 
     def __init__(self, columns: _Columns, rows: int, beams: int) -> None:
-        self.columns, self.beams, self.size = columns, beams, rows * beams
+        self.columns, self.rows, self.beams, self.size = columns, rows, beams, rows * beams
         self.ints = ([], [])  # of discs, of segments: (first position - offset, ray, element)
         self.floats = ([], [])  # five of each cell
         self.counts = ([], [])  # its beams
@@ -524,7 +528,7 @@ class _Cells:
                                            if self.inside else hits)
             if split < total:
                 distances[cell[split:]] = _ray_segments(bx[split:], by[split:], *f[:, split:])
-        return distances.reshape(width, -1, self.beams)
+        return distances.reshape(width, self.rows, self.beams)
 
 
 # ---- motion
