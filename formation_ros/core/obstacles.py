@@ -416,23 +416,26 @@ def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.n
     place = {k: j for j, k in enumerate(used)}
     turns, order, widest = _beam_turns(np.asarray(angles, dtype=float).tobytes())
     cells = _Cells(columns, len(rows), n)
+    inside = []  # (row, shape) of an origin in or on a polygon
     for i, r in enumerate(rows):
+        origin = origins[r]
         for k in near[r]:
-            add = cells.disc if isinstance(shapes[k], Circle) else cells.segments
-            for first, last in _sector(turns, widest, origins[r], headings[r], bounds[k],
+            shape = shapes[k]
+            add = cells.disc if isinstance(shape, Circle) else cells.segments
+            # an origin in a polygon is in its bounding circle (the margin covers rounding)
+            if (isinstance(shape, Polygon)
+                    and gaps[r][k] <= 1e-9 * (1.0 + abs(origin[0]) + abs(origin[1]))
+                    and shape.contains(origin)):
+                inside.append((i, place[k]))
+            for first, last in _sector(turns, widest, origin, headings[r], bounds[k],
                                        gaps[r][k]):
                 if last > first:
-                    add(i, origins[r], place[k], first, last - first)
+                    add(i, origin, place[k], first, last - first)
     world = np.array([headings[r] for r in rows], dtype=float)[:, None] + angles  # (R, N)
     distances = cells.cast(np.cos(world), np.sin(world), order)  # (K, R, N)
-    # an origin in a polygon is in its bounding circle (the margin covers rounding)
-    for i, r in enumerate(rows):
-        for k in near[r]:
-            if (isinstance(shapes[k], Polygon)
-                    and gaps[r][k] <= 1e-9 * (1.0 + abs(origins[r][0]) + abs(origins[r][1]))
-                    and shapes[k].contains(origins[r])):
-                start, stop = columns.spans[place[k]]
-                distances[start:stop, i] = 0.0
+    for i, j in inside:  # every beam at 0
+        start, stop = columns.spans[j]
+        distances[start:stop, i] = 0.0
     found = distances.min(axis=0)  # the nearest hit's distance, unless 0 and -0 tie
     if (found == 0.0).any():  # as one (R, N, K) array gives them, its rows reduced in order
         return _ties_at_zero(distances.transpose(1, 2, 0).copy(), rows, near, place, columns,
