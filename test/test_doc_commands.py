@@ -55,6 +55,7 @@ LOOPBACK_COLUMN = block_after(BENCHMARKS, 'layout ran the 3 s lockstep column')
 RECORD_AT_BENCH = block_after(BENCHMARKS, 'two rounds (base first, then hosts first), the plain')
 BEFORE_AFTER_BENCH = block_after(BENCHMARKS, 'nothing else running on the machine, one run')
 WINDOW_BENCH = block_after(BENCHMARKS, '## The lockstep window')
+CORE_RATIO = block_after(BENCHMARKS, "## The obstacle wedge's core step")
 EQUATION = block_after(THEORY, '## The model (eq 6 → eq 10)')
 LAYERS_COMMAND = block_after(ARCHITECTURE, 'Regenerate the page')
 LAYERS_DRAWING = block_after(ARCHITECTURE, '## The layers, top to bottom')
@@ -97,6 +98,8 @@ ELSEWHERE = {
     BEFORE_AFTER_BENCH: 'minutes of benchmark, with each version (V, of round R) in its own '
                         'checkout: test_bench.py runs formation bench on the wedge and with '
                         '--json',
+    CORE_RATIO: 'a minute of CPU timing per version, each from its own checkout: '
+                'test_core_ratio.py runs scripts/core_ratio.py on 5 steps',
     WINDOW_BENCH: 'minutes of benchmark: test_bench.py runs formation bench with '
                   '--lockstep-window 2, and test_record_at.py compares the bag of a robot layout '
                   "run with 3 instants in flight with the composed run's",
