@@ -1,6 +1,7 @@
 """Obstacles, ray casting and clearance of formation_ros.core.obstacles."""
 
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -314,3 +315,16 @@ def test_sensor_noise_is_seeded_by_robot_and_instant_only():
 def test_sensor_rejects_bad_values(kwargs, match):
     with pytest.raises(ValueError, match=f'^{match}:'):
         ScanSensor(**kwargs)
+
+
+def test_a_sensed_scan_makes_its_ranges_tuple_when_first_read():
+    scan, _ = ScanSensor(beams=8).sense([Circle((2.0, 0.0), 0.5)], RobotState(0.0, 0.0, 0.0),
+                                        0.45)
+    assert 'ranges' not in vars(scan)  # nothing read it yet
+    eager = Scan(scan.angle_min, scan.angle_increment, tuple(scan.values.tolist()),
+                 scan.range_min, scan.range_max)
+    assert scan == eager and repr(scan) == repr(eager) and hash(scan) == hash(eager)
+    assert scan.ranges is scan.ranges and scan.ranges[4] == 1.0499999523162842
+    assert pickle.loads(pickle.dumps(scan)) == eager
+    with pytest.raises(AttributeError, match='intensities'):
+        scan.intensities
