@@ -20,8 +20,10 @@ every beam, so with range_min = 0 the scan reads all zeros and with range_min > 
 segment seen exactly edge-on hits at its nearer end. A cast handles every beam of every robot
 of a team at once (`ScanSensor.sense_team`; a single scan is the case of one robot): one array
 with a row per robot and beam and a column per disc, segment and polygon edge within reach of any
-of them, each robot's columns outside its reach masked as misses. Each element is the formula of
-one beam and one column, so a robot's ranges are the same whatever else is cast with it.
+of them. A robot casts a beam on a shape only if the beam lies in the sector of the shape's
+bounding circle seen from its origin (widened for rounding; every beam from inside or on that
+circle); every other element is a miss. Each element cast is the formula of one beam and one
+column, so a robot's ranges are the same whatever else is cast with it.
 
 `Scan` is what sensor_msgs/LaserScan carries; `ScanSensor` is the simulated lidar (field of view,
 beams, range limits, seeded Gaussian range noise) that makes one from a robot's pose.
@@ -34,6 +36,8 @@ the distance between that capsule and the nearest obstacle (<= 0 means contact);
 gives it for every robot of a team against the same shapes.
 """
 
+from bisect import bisect_left, bisect_right
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from functools import lru_cache
 import math
@@ -266,20 +270,13 @@ def _enclosing(points: Sequence[Point]) -> tuple[Point, float]:
     return ((cx, cy), max(math.hypot(p[0] - cx, p[1] - cy) for p in points))
 
 
-def _bound_distance(shape: Shape, point: Point) -> float:
-    """A lower bound of the distance from point to the shape (<= 0 near or inside it)."""
-    centre, radius = bounding_circle(shape)
-    return math.hypot(point[0] - centre[0], point[1] - centre[1]) - radius
-
-
 def _ray_circles(dx: np.ndarray, dy: np.ndarray, ox: np.ndarray, oy: np.ndarray,
                  c: np.ndarray) -> np.ndarray:
     """Distance along beams (dx, dy) to discs the origin is outside of; inf: a miss.
 
     Disc j seen from the origin at (ox, oy)_j = o - centre_j, with c_j = |o - centre_j|² - r_j²
     > 0: the nearer root of |o + t D - centre| = r, t = -b - sqrt(b² - c) with b = D·(o - centre)
-    (both roots share its sign: ahead only if b <= 0). The arrays broadcast (beams along the
-    last but one axis, one disc per column).
+    (both roots share its sign: ahead only if b <= 0). The arrays broadcast.
     """
     b = dx * ox + dy * oy
     disc = b * b - c
@@ -288,22 +285,26 @@ def _ray_circles(dx: np.ndarray, dy: np.ndarray, ox: np.ndarray, oy: np.ndarray,
 
 
 def _ray_segments(dx: np.ndarray, dy: np.ndarray, wx: np.ndarray, wy: np.ndarray,
-                  ex: np.ndarray, ey: np.ndarray) -> np.ndarray:
+                  ex: np.ndarray, ey: np.ndarray, w_e: np.ndarray) -> np.ndarray:
     """Distance along beams (dx, dy) to segments start -> start + e; inf: a miss.
 
-    w = start - origin; the arrays broadcast (beams along the last but one axis, one segment
-    per column).
+    w = start - origin, w_e = w × e (given: it does not depend on the beam); the arrays
+    broadcast. A beam parallel to its segment (D × e = 0) gives u = ±inf or nan: a miss unless
+    collinear.
     """
     den = dx * ey - dy * ex  # D × e
     w_d = wx * dy - wy * dx  # w × D
-    with np.errstate(divide='ignore', invalid='ignore'):
-        t = (wx * ey - wy * ex) / den  # w × e / D × e
+    if den.all():  # no beam parallel to its segment: none collinear, no division by 0
+        t = w_e / den  # w × e / D × e
         u = w_d / den
-    hit = (den != 0.0) & (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
-    distances = np.where(hit, t, np.inf)
+        return np.where((t >= 0.0) & (u >= 0.0) & (u <= 1.0), t, np.inf)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t = w_e / den
+        u = w_d / den
+    distances = np.where((t >= 0.0) & (u >= 0.0) & (u <= 1.0), t, np.inf)
     # a segment on the ray's own line (D × e = 0 and w × D = 0): its nearer end ahead, or 0
     collinear = (den == 0.0) & (w_d == 0.0)
-    if np.any(collinear):
+    if collinear.any():
         t_a = wx * dx + wy * dy  # projections of both ends on the ray
         t_b = (wx + ex) * dx + (wy + ey) * dy
         near = np.where((t_a <= 0.0) != (t_b <= 0.0), 0.0, np.minimum(t_a, t_b))
@@ -314,42 +315,74 @@ def _ray_segments(dx: np.ndarray, dy: np.ndarray, wx: np.ndarray, wy: np.ndarray
 
 @dataclass(frozen=True)
 class _Columns:
-    """The columns of a team cast: one per disc, per segment and per polygon edge, shape order."""
+    """The columns of a team cast: one per disc, per segment and per polygon edge, shape order.
+
+    Per column: its shape's position, and the disc (centre, radius) or the segment (start, end -
+    start) it casts on.
+    """
 
     owner: np.ndarray  # (K,) the position of each column's shape in the shapes cast
     spans: tuple[tuple[int, int], ...]  # of each shape: its columns [start, stop)
-    circles: list[int]  # columns of discs
-    segments: list[int]  # columns of segments and polygon edges
-    centres: tuple[Point, ...]  # of the discs
-    radii: tuple[float, ...]
-    starts: tuple[Point, ...]  # of every column's segment ((0, 0) for a disc)
-    edges: np.ndarray  # (K, 2): its end - start (0 for a disc)
+    pieces: tuple[tuple[Point, float] | tuple[Point, Point], ...]
 
 
 @lru_cache(maxsize=64)
 def _columns(shapes: tuple[Shape, ...]) -> _Columns:
-    owner, spans, circles, segments = [], [], [], []
-    centres, radii, starts, ends = [], [], [], []
+    owner, spans, pieces = [], [], []
     for k, shape in enumerate(shapes):
         first = len(owner)
         if isinstance(shape, Circle):
-            circles.append(first)
-            centres.append(shape.center)
-            radii.append(shape.radius)
-            owner.append(k)
-            starts.append((0.0, 0.0))
-            ends.append((0.0, 0.0))
+            pieces.append((shape.center, shape.radius))
         else:
             edges = ((shape.a, shape.b),) if isinstance(shape, Segment) else shape.edges
-            for a, b in edges:
-                segments.append(len(owner))
-                starts.append(a)
-                ends.append(b)
-                owner.append(k)
+            pieces.extend((a, (b[0] - a[0], b[1] - a[1])) for a, b in edges)
+        owner.extend([k] * (len(pieces) - first))
         spans.append((first, len(owner)))
-    return _Columns(np.array(owner), tuple(spans), circles, segments, tuple(centres),
-                    tuple(radii), tuple(starts),
-                    np.array(ends, dtype=float) - np.array(starts, dtype=float))
+    return _Columns(np.array(owner), tuple(spans), tuple(pieces))
+
+
+SECTOR_MARGIN = 1e-6  # [rad] a sector's widening beyond the tangents to its bounding circle
+_TURN = 2.0 * math.pi
+
+
+@lru_cache(maxsize=16)
+def _beam_turns(angles: bytes) -> tuple[list[float], np.ndarray, float]:
+    """(every beam's angle mod 2π sorted, the beams in that order, the largest |angle|).
+
+    `angles`: the float64 beam angles' bytes.
+    """
+    values = np.frombuffer(angles, dtype=float)
+    with np.errstate(invalid='ignore'):  # an infinite angle: nan, sorted last
+        turns = np.mod(values, _TURN)
+    order = np.argsort(turns, kind='stable')
+    order.setflags(write=False)  # shared by the casts of these angles
+    return turns[order].tolist(), order, float(np.abs(values).max(initial=0.0))
+
+
+def _sector(turns: list[float], widest: float, origin: Point, heading: float,
+            bound: tuple[Point, float], gap: float) -> tuple[tuple[int, int], ...]:
+    """The beams that can meet a bounding circle: ranges [start, stop) of positions in `turns`.
+
+    The circle's sector seen from the origin, its centre's direction ± asin(radius / distance),
+    widened by SECTOR_MARGIN and by the rounding of the angles (`widest`: the largest |beam
+    angle|) and of the positions (the radius by 1e-9 of the coordinates' size), split in two
+    where it wraps at 2π. Every beam when the origin is in, on or within that rounding of the
+    circle (gap: its distance from the origin less the radius) or the sector is not a number.
+    """
+    (cx, cy), radius = bound
+    ox, oy = origin
+    margin = 1e-9 * (1.0 + abs(ox) + abs(oy) + abs(cx) + abs(cy) + radius)
+    if not gap > margin:
+        return ((0, len(turns)),)
+    half = (math.asin(min((radius + margin) / math.hypot(cx - ox, cy - oy), 1.0))
+            + SECTOR_MARGIN + 1e-12 * (abs(heading) + widest))
+    low = (math.atan2(cy - oy, cx - ox) - heading - half) % _TURN
+    high = low + 2.0 * half  # < low + 2π: half <= π/2 + the margins
+    if not math.isfinite(high):
+        return ((0, len(turns)),)
+    start, stop = bisect_left(turns, low), bisect_right(turns, min(high, _TURN))
+    wrapped = bisect_right(turns, high - _TURN)  # [0, high - 2π]
+    return ((start, stop), (0, wrapped)) if wrapped else ((start, stop),)
 
 
 def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.ndarray,
@@ -362,13 +395,16 @@ def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.n
     comes within `reach` of its origin, except shapes[unseen[r]] (its own body); `rows` lists the
     robots with at least one (the others have no hit), distance and index are (len(rows), N):
     inf, or the nearest hit and its shape (of equally near hits, the first shape's; with no hit
-    the robot's first shape; None unless with_index). All rows are cast in one array with a
-    column per disc, segment and polygon edge of any row's shapes: a column reads inf for a row
-    it is not cast for and 0 for a row whose origin is in or on its shape (every beam hits it
-    at 0).
+    the robot's first shape; None unless with_index). All rows share one array with a column per
+    disc, segment and polygon edge of any row's shapes; of a row and a shape it casts on, only
+    the beams of the shape's sector (`_sector`) are cast, each on every column of the shape
+    (`_Cells`): every other element reads inf (a miss), a row whose origin is in or on a
+    shape reads 0 for every beam in its columns.
     """
     skip = unseen if unseen is not None else [None] * len(origins)
-    gaps = [[_bound_distance(shape, origin) for shape in shapes] for origin in origins]
+    bounds = [bounding_circle(shape) for shape in shapes]
+    gaps = [[math.hypot(ox - cx, oy - cy) - radius for (cx, cy), radius in bounds]
+            for ox, oy in origins]  # lower bounds of the distance to each shape
     near = [[k for k, gap in enumerate(row) if gap <= reach and k != skip[r]]
             for r, row in enumerate(gaps)]
     rows = [r for r, ks in enumerate(near) if ks]
@@ -377,69 +413,125 @@ def _team_hits(origins: Sequence[Point], headings: Sequence[float], angles: np.n
         return rows, np.empty((0, n)), np.empty((0, n), dtype=int)
     used = sorted({k for r in rows for k in near[r]})
     columns = _columns(tuple(shapes[k] for k in used))
-    world = np.array([headings[r] for r in rows], dtype=float)[:, None] + angles  # (R, N)
-    dx, dy = np.cos(world)[:, :, None], np.sin(world)[:, :, None]  # (R, N, 1)
-    distances = None
-    if columns.segments:
-        distances = _segment_columns(dx, dy, [origins[r] for r in rows], columns)
-    if columns.circles:
-        discs = _circle_columns(dx, dy, [origins[r] for r in rows], columns)
-        if distances is None:
-            distances = discs
-        else:
-            distances[:, :, columns.circles] = discs
     place = {k: j for j, k in enumerate(used)}
-    # an origin in a polygon is in its bounding circle (the margin covers rounding)
-    inside = [(i, place[k]) for i, r in enumerate(rows) for k in near[r]
-              if isinstance(shapes[k], Polygon)
-              and gaps[r][k] <= 1e-9 * (1.0 + abs(origins[r][0]) + abs(origins[r][1]))
-              and shapes[k].contains(origins[r])]
-    if inside:
-        for i, j in inside:
-            distances[i, :, columns.owner == j] = 0.0
-    if any(len(near[r]) < len(used) for r in rows):
-        cast = np.zeros((len(rows), len(used)), dtype=bool)
-        for i, r in enumerate(rows):
-            cast[i, [place[k] for k in near[r]]] = True
-        distances = np.where(cast[:, columns.owner][:, None, :], distances, np.inf)
-    found = distances.min(axis=2)  # the first nearest hit's distance, unless 0 and -0 tie
-    nearest = None
-    if (found == 0.0).any():
-        nearest = np.argmin(distances, axis=2)
-        found = np.take_along_axis(distances, nearest[:, :, None], axis=2)[:, :, 0]
-        for i, r in enumerate(rows):
-            start, stop = columns.spans[place[near[r][0]]]
-            if len(near[r]) == 1 and stop - start > 1:  # one polygon: np.min of its edges
-                found[i] = distances[i, :, start:stop].min(axis=1)
+    turns, order, widest = _beam_turns(np.asarray(angles, dtype=float).tobytes())
+    cells = _Cells(columns, len(rows), n)
+    inside = []  # (row, shape) of an origin in or on a polygon
+    for i, r in enumerate(rows):
+        origin = origins[r]
+        for k in near[r]:
+            shape = shapes[k]
+            add = cells.disc if isinstance(shape, Circle) else cells.segments
+            # an origin in a polygon is in its bounding circle (the margin covers rounding)
+            if (isinstance(shape, Polygon)
+                    and gaps[r][k] <= 1e-9 * (1.0 + abs(origin[0]) + abs(origin[1]))
+                    and shape.contains(origin)):
+                inside.append((i, place[k]))
+            for first, last in _sector(turns, widest, origin, headings[r], bounds[k],
+                                       gaps[r][k]):
+                if last > first:
+                    add(i, origin, place[k], first, last - first)
+    world = np.array([headings[r] for r in rows], dtype=float)[:, None] + angles  # (R, N)
+    distances = cells.cast(np.cos(world), np.sin(world), order)  # (K, R, N)
+    for i, j in inside:  # every beam at 0
+        start, stop = columns.spans[j]
+        distances[start:stop, i] = 0.0
+    found = distances.min(axis=0)  # the nearest hit's distance, unless 0 and -0 tie
+    if (found == 0.0).any():  # as one (R, N, K) array gives them, its rows reduced in order
+        return _ties_at_zero(distances.transpose(1, 2, 0).copy(), rows, near, place, columns,
+                             used, with_index)
     if not with_index:
         return rows, found, None
-    if nearest is None:
-        nearest = np.argmin(distances, axis=2)
+    first = np.array([near[r][0] for r in rows])[:, None]
+    owner = np.array(used)[columns.owner]
+    return rows, found, np.where(found == np.inf, first, owner[np.argmin(distances, axis=0)])
+
+
+def _ties_at_zero(distances: np.ndarray, rows: list[int], near: list[list[int]],
+                  place: dict[int, int], columns: _Columns, used: list[int], with_index: bool
+                  ) -> tuple[list[int], np.ndarray, np.ndarray | None]:
+    """`_team_hits` from its (R, N, K) array when some beam's nearest hit is at distance 0.
+
+    Of 0 and -0 the first column's; a row casting on one polygon only: the min of its edges.
+    """
+    nearest = np.argmin(distances, axis=2)
+    found = np.take_along_axis(distances, nearest[:, :, None], axis=2)[:, :, 0]
+    for i, r in enumerate(rows):
+        start, stop = columns.spans[place[near[r][0]]]
+        if len(near[r]) == 1 and stop - start > 1:  # one polygon: np.min of its edges
+            found[i] = distances[i, :, start:stop].min(axis=1)
+    if not with_index:
+        return rows, found, None
     first = np.array([near[r][0] for r in rows])[:, None]
     owner = np.array(used)[columns.owner]
     return rows, found, np.where(found == np.inf, first, owner[nearest])
 
 
-def _circle_columns(dx: np.ndarray, dy: np.ndarray, origins: Sequence[Point],
-                    columns: '_Columns') -> np.ndarray:
-    """(R, N, C): the disc columns, 0 for a row whose origin is in or on the disc."""
-    ox = [[o[0] - cx for cx, _ in columns.centres] for o in origins]  # o - centre
-    oy = [[o[1] - cy for _, cy in columns.centres] for o in origins]
-    c = [[x * x + y * y - r * r for x, y, r in zip(xs, ys, columns.radii)]
-         for xs, ys in zip(ox, oy)]
-    c_array = np.array(c)[:, None, :]
-    hits = _ray_circles(dx, dy, np.array(ox)[:, None, :], np.array(oy)[:, None, :], c_array)
-    if any(value <= 0.0 for row in c for value in row):
-        return np.where(c_array <= 0.0, 0.0, hits)
-    return hits
+class _Cells:
+    """The cells of a team cast: one row's beams (consecutive in `_sector`'s order) on a column.
 
+    Each cell keeps what does not depend on the beam, computed once with the same operations as
+    for each element: o - centre and c of a disc (`_ray_circles`); w = start - origin, e and
+    w × e of a segment or polygon edge (`_ray_segments`).
+    """
 
-def _segment_columns(dx: np.ndarray, dy: np.ndarray, origins: Sequence[Point],
-                     columns: '_Columns') -> np.ndarray:
-    """(R, N, K): every column, the segment and polygon edge ones cast (the others: garbage)."""
-    wx = np.array([[sx - o[0] for sx, _ in columns.starts] for o in origins])[:, None, :]
-    wy = np.array([[sy - o[1] for _, sy in columns.starts] for o in origins])[:, None, :]
-    return _ray_segments(dx, dy, wx, wy, columns.edges[:, 0], columns.edges[:, 1])
+    def __init__(self, columns: _Columns, rows: int, beams: int) -> None:
+        self.columns, self.rows, self.beams, self.size = columns, rows, beams, rows * beams
+        self.ints = ([], [])  # of discs, of segments: (first position - offset, ray, element)
+        self.floats = ([], [])  # five of each cell
+        self.counts = ([], [])  # its beams
+        self.offsets = [0, 0]  # the beams of each kind so far
+        self.inside = False  # an origin in or on a disc
+
+    def disc(self, row: int, origin: Point, shape: int, first: int, count: int) -> None:
+        """Row `row`'s beams [first, first + count) (positions in `_sector`'s order) on a disc."""
+        column = self.columns.spans[shape][0]
+        (cx, cy), radius = self.columns.pieces[column]
+        x, y = origin[0] - cx, origin[1] - cy  # o - centre
+        c = x * x + y * y - radius * radius
+        self.inside = self.inside or c <= 0.0
+        self._add(0, row, column, first, count, (x, y, c, 0.0, 0.0))
+
+    def segments(self, row: int, origin: Point, shape: int, first: int, count: int) -> None:
+        """The same beams on every segment column of a segment or polygon."""
+        start, stop = self.columns.spans[shape]
+        for column in range(start, stop):
+            (sx, sy), (ex, ey) = self.columns.pieces[column]
+            wx, wy = sx - origin[0], sy - origin[1]  # w = start - origin
+            self._add(1, row, column, first, count, (wx, wy, ex, ey, wx * ey - wy * ex))
+
+    def _add(self, kind: int, row: int, column: int, first: int, count: int,
+             values: tuple[float, ...]) -> None:
+        ray = row * self.beams
+        self.ints[kind].extend((first - self.offsets[kind], ray, column * self.size + ray))
+        self.floats[kind].extend(values)
+        self.counts[kind].append(count)
+        self.offsets[kind] += count
+
+    def cast(self, dx: np.ndarray, dy: np.ndarray, order: np.ndarray) -> np.ndarray:
+        """(K, R, N) distances: every cell's, inf elsewhere (dx, dy: (R, N); `_sector`'s order)."""
+        split = self.offsets[0]
+        total = split + self.offsets[1]
+        width = len(self.columns.owner)
+        distances = np.full(width * self.size, np.inf)
+        if total:
+            shift, ray, cell = np.repeat(np.array(self.ints[0] + self.ints[1]).reshape(-1, 3),
+                                         self.counts[0] + self.counts[1], axis=0).T
+            shift[split:] -= split  # the segments' offsets start after the discs'
+            beam = order[np.arange(total) + shift]
+            ray += beam
+            cell += beam
+            f = np.repeat(np.array(self.floats[0] + self.floats[1]).reshape(-1, 5),
+                          self.counts[0] + self.counts[1], axis=0).T
+            bx, by = dx.ravel()[ray], dy.ravel()[ray]
+            if split:
+                hits = _ray_circles(bx[:split], by[:split], f[0, :split], f[1, :split],
+                                    f[2, :split])
+                distances[cell[:split]] = (np.where(f[2, :split] <= 0.0, 0.0, hits)
+                                           if self.inside else hits)
+            if split < total:
+                distances[cell[split:]] = _ray_segments(bx[split:], by[split:], *f[:, split:])
+        return distances.reshape(width, self.rows, self.beams)
 
 
 # ---- motion
@@ -736,7 +828,7 @@ def _measurements(values: np.ndarray, range_min: float, range_max: float
     usable = values
     if (usable == -np.inf).any():
         usable = np.where(usable == -np.inf, range_min, usable)
-    with np.errstate(invalid='ignore'):
+    with np.errstate(invalid='ignore') if np.isnan(usable).any() else nullcontext():
         valid = (usable >= range_min) & (usable <= range_max)  # False for NaN
     if range_max == math.inf:
         valid &= usable != math.inf
@@ -745,8 +837,8 @@ def _measurements(values: np.ndarray, range_min: float, range_max: float
     else:
         nearest = np.where(valid.any(axis=-1),
                            np.argmin(np.where(valid, usable, np.inf), axis=-1), -1)
-    usable.flags.writeable = False
-    valid.flags.writeable = False
+    usable.setflags(write=False)
+    valid.setflags(write=False)
     return usable, valid, nearest
 
 
@@ -757,7 +849,8 @@ class Scan:
     Beam k is at angle_min + k angle_increment [rad] relative to the heading (CCW positive);
     ranges [m] are coded as in REP 117 (see the module doc). `values` holds the same ranges as a
     read-only float64 array and `returns` its measurements, both made with the scan (ranges may
-    be given as any sequence or array).
+    be given as any sequence or array; a scan made by `with_ranges` makes its ranges tuple when
+    it is first read).
     """
 
     angle_min: float  # [rad]
@@ -784,7 +877,7 @@ class Scan:
     @property
     def angles(self) -> np.ndarray:
         """Beam angles [rad] relative to the heading."""
-        return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
+        return self.angle_min + self.angle_increment * np.arange(len(self.values))
 
     def with_ranges(self, values: np.ndarray,
                     returns: tuple[np.ndarray, np.ndarray, int] | None = None) -> 'Scan':
@@ -792,20 +885,26 @@ class Scan:
 
         `returns`: their `returns`, when already found.
         """
-        scan = object.__new__(Scan)
-        for name in ('angle_min', 'angle_increment', 'range_min', 'range_max'):
-            object.__setattr__(scan, name, getattr(self, name))
         values = np.asarray(values, dtype=float)
         if values.flags.writeable:
             values = values.copy()
             values.flags.writeable = False
-        object.__setattr__(scan, 'values', values)
-        object.__setattr__(scan, 'ranges', tuple(values.tolist()))
         if returns is None:
             usable, valid, nearest = _measurements(values, self.range_min, self.range_max)
             returns = (usable, valid, int(nearest))
-        object.__setattr__(scan, '_returns', returns)
+        scan = object.__new__(Scan)
+        vars(scan).update(angle_min=self.angle_min, angle_increment=self.angle_increment,
+                          range_min=self.range_min, range_max=self.range_max, values=values,
+                          _returns=returns)  # ranges: made when first read (__getattr__)
         return scan
+
+    def __getattr__(self, name: str) -> tuple[float, ...]:
+        """`ranges` of a scan made by `with_ranges`: `values` as a tuple, made when first read."""
+        if name != 'ranges' or 'values' not in vars(self):
+            raise AttributeError(f'{type(self).__name__!r} object has no attribute {name!r}')
+        ranges = tuple(self.values.tolist())
+        object.__setattr__(self, 'ranges', ranges)
+        return ranges
 
     @property
     def returns(self) -> tuple[np.ndarray, np.ndarray, int]:
@@ -932,7 +1031,7 @@ class ScanSensor:
         if self.range_min > 0.0:
             ranges = np.where(ranges < self.range_min, -np.inf, ranges)
         rounded = ranges.astype(np.float32).astype(float)  # as sensor_msgs/LaserScan carries it
-        rounded.flags.writeable = False  # each scan's values: a row of it
+        rounded.setflags(write=False)  # each scan's values: a row of it
         usable, valid, nearest = _measurements(rounded, self._clear.range_min,
                                                self._clear.range_max)
         for i, r in enumerate(rows):
