@@ -294,14 +294,13 @@ def _ray_segments(dx: np.ndarray, dy: np.ndarray, wx: np.ndarray, wy: np.ndarray
     """
     den = dx * ey - dy * ex  # D × e
     w_d = wx * dy - wy * dx  # w × D
-    if den.all():  # no beam parallel to its segment: none collinear, no division by 0
+    parallel = not den.all()  # a beam parallel to its segment: a division by 0
+    with np.errstate(divide='ignore', invalid='ignore') if parallel else nullcontext():
         t = w_e / den  # w × e / D × e
         u = w_d / den
-        return np.where((t >= 0.0) & (u >= 0.0) & (u <= 1.0), t, np.inf)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        t = w_e / den
-        u = w_d / den
     distances = np.where((t >= 0.0) & (u >= 0.0) & (u <= 1.0), t, np.inf)
+    if not parallel:  # none collinear either
+        return distances
     # a segment on the ray's own line (D × e = 0 and w × D = 0): its nearer end ahead, or 0
     collinear = (den == 0.0) & (w_d == 0.0)
     if collinear.any():
