@@ -29,6 +29,7 @@ def rows(out: Path) -> list[dict]:
 def test_values_are_yaml_and_keys_dotted_paths() -> None:
     assert parse_setting('dt=0.01, 0.02') == Setting('dt', (0.01, 0.02))
     assert parse_setting('dt=1e-2,2E-2') == Setting('dt', (0.01, 0.02))  # YAML 1.1: strings
+    assert parse_setting("robots.0.name='1e3'") == Setting('robots.0.name', ('1e3',))  # YAML's
     assert parse_setting('defaults.plant_model.friction=random,"[0.5, 0.2, 0.7, 0.3]"') == (
         Setting('defaults.plant_model.friction', ('random', [0.5, 0.2, 0.7, 0.3])))
     data = load_scenario(CONFIG / 'wedge.yaml').data

@@ -33,9 +33,12 @@ class Setting:
 
 
 def _value(text: str) -> object:
-    """One --set value: YAML, but a number however written (YAML 1.1 reads 1e-3 as a string)."""
+    """One --set value: YAML, but a number however written (YAML 1.1 reads 1e-3 as a string).
+
+    A value in YAML's quotes stays a string (the outer double quotes are the list's, csv).
+    """
     value = yaml.safe_load(text)
-    if isinstance(value, str):
+    if isinstance(value, str) and text[:1] not in ('"', "'"):
         try:
             return float(value)
         except ValueError:
