@@ -2,6 +2,7 @@
 
 from pathlib import Path
 import signal
+import subprocess
 import sys
 
 import pytest
@@ -106,3 +107,60 @@ def test_a_waiting_node_reminds_after_2_4_8_s_and_then_every_60_s() -> None:
     reminder = Reminder()
     due = [second for second in range(400) if reminder.due(float(second))]
     assert due == [2, 4, 8, 16, 32, 64, 124, 184, 244, 304, 364]
+
+
+# A run's orchestrator: its reaper, then a child that needs 1 s to stop on its parent's death.
+KILLED_AT_ONCE = """
+import sys, time
+from pathlib import Path
+from formation_ros.orchestrator.processes import Reaper, start_child
+reaper = Reaper({domain}, time.time(), None)
+child = start_child('late', [sys.executable, '-c', {child!r}], {{}}, Path({folder!r}),
+                    (reaper.liveness,))
+print(reaper.process.pid, flush=True)
+time.sleep(60.0)
+"""
+STOPS_IN_1_S = """
+import signal, sys, time
+from pathlib import Path
+def stop(signum, frame):
+    time.sleep(1.0)
+    Path({closed!r}).write_text('closed')
+    sys.exit(0)
+signal.signal(signal.SIGTERM, stop)
+signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
+print('ready', flush=True)
+while True:
+    time.sleep(1.0)
+"""
+
+
+def running(pid: int) -> bool:
+    """Whether the process runs (not a zombie that its new parent has yet to reap)."""
+    try:
+        return Path(f'/proc/{pid}/stat').read_text().rsplit(') ', 1)[1][0] != 'Z'
+    except OSError:
+        return False
+
+
+def test_the_reaper_of_a_killed_run_waits_for_a_process_started_just_before_the_kill(
+        tmp_path: Path) -> None:
+    # the reaper notes the run's processes once a second; one started since (and a merge of its
+    # part of the bag) must still be waited for, or the reaper cleans up under it
+    closed = tmp_path / 'closed'
+    with DomainLease() as lease:
+        code = KILLED_AT_ONCE.format(domain=lease.domain_id, folder=str(tmp_path),
+                                     child=STOPS_IN_1_S.format(closed=str(closed)))
+        orchestrator = subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE,
+                                        text=True)
+        try:
+            reaper = int(orchestrator.stdout.readline())
+            wait_for(lambda: 'ready' in (tmp_path / 'late.log').read_text(), START_TIMEOUT,
+                     'the child to start', period=0.01)
+            orchestrator.kill()
+            orchestrator.wait()
+            wait_for(lambda: not running(reaper), 30.0, 'the reaper to end')
+        finally:
+            orchestrator.kill()
+            orchestrator.communicate()
+        assert closed.is_file(), 'the reaper ended before the last process of the run'

@@ -276,7 +276,7 @@ def test_a_killed_orchestrator_leaves_a_readable_bag_with_its_scenario_and_no_sh
     process = start_long_run(iso, run_dir, *layout)
     try:
         process.kill()
-        process.communicate(timeout=30.0)
+        _, printed = process.communicate(timeout=30.0)  # the reaper's too: it holds the pipes
         # its nodes stop with it; its reaper then cleans up after them all, and ends too
         wait_for(lambda: not processes_in_domain(iso.domain), 60.0,
                  'the nodes and the reaper to end')
@@ -284,12 +284,18 @@ def test_a_killed_orchestrator_leaves_a_readable_bag_with_its_scenario_and_no_sh
         stop(process)
     assert not shm_leftovers(shm_segments() - before)
     bag = run_dir / 'bag'
-    assert (bag / 'scenario.yaml').is_file()
+    assert (bag / 'scenario.yaml').is_file(), printed
     # The robot layout's hosts close their parts when their parent dies, and the reaper merges
     # them, the team's (which died with the orchestrator) recovered first; composed, the
     # recorder died with the orchestrator and the reaper recovered its bag. (`formation report`
     # itself reads a recovered bag in test_a_killed_recorder_fails_the_run_and_the_run_...)
-    assert_analysed(bag)
+    try:
+        assert_analysed(bag)
+    except AssertionError as error:  # what the reaper and the hosts said, to tell why
+        logs = '\n'.join(f'{log.name}: {log.read_text(errors="replace")[-2000:]}'
+                         for log in sorted((run_dir / 'logs').glob('*.log')))
+        raise AssertionError(f'{error}\nformation run and its reaper printed:\n{printed}\n'
+                             f'{logs}') from None
     result = iso.formation('bag', 'recover', str(bag), timeout=60.0)
     assert result.returncode == 0 and 'nothing to recover' in result.stdout, result.stdout
 

@@ -163,6 +163,8 @@ def isolated_environment(domain_id: int | None, network: bool,
     if not network:
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT' if own_profile else 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
+    # a crash (SIGSEGV, SIGABRT, ...) leaves the Python traceback of every thread in its log
+    env.setdefault('PYTHONFAULTHANDLER', '1')
     return env
 
 
@@ -206,19 +208,21 @@ def _prepare_child() -> None:
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
-def start_child(name: str, command: Sequence[str], env: dict[str, str], log_dir: Path) -> Child:
+def start_child(name: str, command: Sequence[str], env: dict[str, str], log_dir: Path,
+                keep: Sequence[int] = ()) -> Child:
     """Start a node process.
 
     It gets its own session, so that a terminal's Ctrl-C reaches only the orchestrator, which
     then stops it in order; on Linux it is also sent SIGTERM if the orchestrator itself dies. It
     starts with SIGINT and SIGTERM blocked, for formation_ros' handlers to unblock (see
-    _prepare_child): a `command` must be one of its programs.
+    _prepare_child): a `command` must be one of its programs. It inherits the file descriptors
+    `keep` (the reaper's liveness pipe: Reaper.liveness), and no other.
     """
     log_path = log_dir / f'{name.strip("/").replace("/", "_")}.log'
     log = open(log_path, 'wb')
     process = subprocess.Popen(
         list(command), env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-        start_new_session=True, preexec_fn=_prepare_child)
+        start_new_session=True, preexec_fn=_prepare_child, pass_fds=tuple(keep))
     return Child(name, process, log_path, log)
 
 
@@ -444,18 +448,27 @@ def _signal_group(child: Child, signum: int) -> None:
 
 
 class Reaper:
-    """The run's reaper process (orchestrator.reaper): it cleans up if this process is killed."""
+    """The run's reaper process (orchestrator.reaper): it cleans up if this process is killed.
+
+    Two pipes lead to it. The write end of the first only this process holds: its closing with
+    nothing written says this process was killed. The write end of the second, `liveness`, every
+    process of the run holds (start_child's `keep`): its end of file says they have all exited,
+    however recently started.
+    """
 
     def __init__(self, domain_id: int, since: float, bag: Path | None,
                  namespaces: Sequence[str] = ()) -> None:
         read, self._write = os.pipe()
+        alive, self.liveness = os.pipe()
         command = [sys.executable, '-m', 'formation_ros.orchestrator.reaper', str(read),
-                   str(os.getpid()), str(domain_id), repr(since), str(bag or ''), *namespaces]
+                   str(alive), str(os.getpid()), str(domain_id), repr(since), str(bag or ''),
+                   *namespaces]
         try:
-            self.process = subprocess.Popen(command, stdin=subprocess.DEVNULL, pass_fds=(read,),
-                                            start_new_session=True)
+            self.process = subprocess.Popen(command, stdin=subprocess.DEVNULL,
+                                            pass_fds=(read, alive), start_new_session=True)
         finally:
             os.close(read)
+            os.close(alive)
 
     def done(self, timeout: float = 5.0) -> None:
         """This process has cleaned up: the reaper ends without doing anything."""
@@ -465,6 +478,7 @@ class Reaper:
             os.write(self._write, b'.')
         finally:
             os.close(self._write)
+            os.close(self.liveness)
             self._write = None
         try:
             self.process.wait(timeout)

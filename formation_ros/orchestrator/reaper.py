@@ -1,21 +1,22 @@
 """What a killed `formation run` leaves, cleaned up: its processes' shared memory and its bag.
 
 `formation run` starts this first (`python -m formation_ros.orchestrator.reaper`), in a session
-of its own, with the read end of a pipe whose write end only the orchestrator holds. While the
-orchestrator lives, the reaper notes each second the Fast DDS segments it and its children own
+of its own, with the read ends of two pipes (processes.Reaper): the write end of the first only
+the orchestrator holds; that of the second, every process of the run. While the orchestrator
+lives, the reaper notes each second the Fast DDS segments it and its children own
 (processes.SharedMemoryLedger). At a normal end the orchestrator cleans up itself and then
-writes one byte. When the pipe closes with nothing in it, the orchestrator was killed: the
-reaper waits for the run's processes to end (they are stopped with their parent), removes the
-segments they left, recovers the bag when its recorder did not close it or merges the parts of a
-bag recorded at the hosts (orchestrator/parts), and deletes the run's network namespaces
-(`--netns`).
+writes one byte. When the first pipe closes with nothing in it, the orchestrator was killed: the
+reaper waits for the end of file of the second, i.e. for every process of the run to end (they
+are stopped with their parent; one started a moment before the kill too, which no note has
+seen), removes the segments they left, recovers the bag when its recorder did not close it or
+merges the parts of a bag recorded at the hosts (orchestrator/parts), and deletes the run's
+network namespaces (`--netns`).
 """
 
 import os
 from pathlib import Path
 import select
 import sys
-import time
 from typing import Sequence
 
 from formation_ros.orchestrator.netns import delete as delete_namespaces
@@ -42,35 +43,21 @@ def children_of(parent: int) -> list[int]:
     return found
 
 
-def watch(pipe: int, orchestrator: int) -> tuple[bool, SharedMemoryLedger, set[int]]:
-    """Note the run's segments until the pipe closes: (cleaned up, the ledger, PIDs seen)."""
-    ledger, seen = SharedMemoryLedger(), {orchestrator}
+def watch(pipe: int, orchestrator: int) -> tuple[bool, SharedMemoryLedger]:
+    """Note the run's segments until the pipe closes: (cleaned up, the ledger)."""
+    ledger = SharedMemoryLedger()
     while True:
         readable, _, _ = select.select([pipe], [], [], NOTE_PERIOD)
         if readable:
-            return os.read(pipe, 1) == CLEANED, ledger, seen
-        pids = [orchestrator] + [pid for pid in children_of(orchestrator) if pid != os.getpid()]
-        seen.update(pids)
-        ledger.note(pids)
+            return os.read(pipe, 1) == CLEANED, ledger
+        ledger.note([orchestrator] + [pid for pid in children_of(orchestrator)
+                                      if pid != os.getpid()])
 
 
-def wait_until_gone(pids: set[int], timeout: float) -> None:
-    """Block until every one of the processes has exited, or the timeout (pidfds, no polling)."""
-    handles = []
-    for pid in pids:
-        try:
-            handles.append(os.pidfd_open(pid))
-        except OSError:  # gone already
-            continue
-    deadline = time.monotonic() + timeout
-    try:
-        waiting = list(handles)
-        while waiting and (left := deadline - time.monotonic()) > 0:
-            ended, _, _ = select.select(waiting, [], [], left)
-            waiting = [handle for handle in waiting if handle not in ended]
-    finally:
-        for handle in handles:
-            os.close(handle)
+def wait_until_gone(liveness: int, timeout: float) -> bool:
+    """Block until every holder of the pipe's write end has exited, or the timeout; True if so."""
+    readable, _, _ = select.select([liveness], [], [], timeout)
+    return bool(readable) and not os.read(liveness, 1)  # nothing is ever written: end of file
 
 
 def recover(bag: Path) -> None:
@@ -89,22 +76,24 @@ def recover(bag: Path) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """PIPE_FD ORCHESTRATOR_PID DOMAIN_ID SINCE BAG|'' [NETNS ...]: watch; clean up a kill."""
+    """PIPE_FD LIVENESS_FD ORCHESTRATOR_PID DOMAIN_ID SINCE BAG|'' [NETNS ...]: clean up a kill."""
     args = sys.argv[1:] if argv is None else list(argv)
-    pipe, orchestrator, domain, since = int(args[0]), int(args[1]), int(args[2]), float(args[3])
-    cleaned, ledger, seen = watch(pipe, orchestrator)
+    pipe, liveness, orchestrator = int(args[0]), int(args[1]), int(args[2])
+    domain, since, bag = int(args[3]), float(args[4]), args[5]
+    cleaned, ledger = watch(pipe, orchestrator)
     if cleaned:
         return 0
-    wait_until_gone(seen, GONE_TIMEOUT)
+    if not wait_until_gone(liveness, GONE_TIMEOUT):
+        print(f'formation reaper: processes of the killed run still ran after {GONE_TIMEOUT:g} '
+              's; cleaning up what they left so far', file=sys.stderr)
     ledger.note_touched_since(since)
     remove_stale_shared_memory(domain, since, ledger)
-    if len(args) > 4 and args[4] and Path(args[4]).is_dir():
-        recover(Path(args[4]))
-    elif len(args) > 4 and args[4]:
+    if bag and Path(bag).is_dir():
+        recover(Path(bag))
+    elif bag:
         from formation_ros.orchestrator.parts import merge_left_parts  # imports rclpy
-        merge_left_parts(Path(args[4]))
-    if len(args) > 5:
-        delete_namespaces(args[5:])
+        merge_left_parts(Path(bag))
+    delete_namespaces(args[6:])
     return 0
 
 

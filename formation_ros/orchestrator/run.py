@@ -186,7 +186,8 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                 continue
             if robot in hosts:
                 command = team.command(robot, command)
-            children.append(start_child(name, command, hosts.get(robot, env), run_dir / 'logs'))
+            children.append(start_child(name, command, hosts.get(robot, env), run_dir / 'logs',
+                                        (reaper.liveness,)))
         pids = [os.getpid()] + [child.process.pid for child in children]
         wall_time, cpu_time = _loop(driver, lambda: process.spin_once(executor, _CHECK_PERIOD),
                                     children, stop, options.progress, scenario,
