@@ -298,6 +298,9 @@ def test_a_killed_orchestrator_leaves_a_readable_bag_with_its_scenario_and_no_sh
                              f'{logs}') from None
     result = iso.formation('bag', 'recover', str(bag), timeout=60.0)
     assert result.returncode == 0 and 'nothing to recover' in result.stdout, result.stdout
+    if '--composed' not in layout:  # the parts, the team's recovered, merged and deleted
+        assert 'parts were merged into' in printed and 'kept as' not in printed, printed
+        assert not (run_dir / 'bag.parts').exists()
 
 
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])

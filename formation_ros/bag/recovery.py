@@ -51,10 +51,12 @@ class Recovery:
     end: int  # [ns] log time of the last one
     kept: Path  # the recorder's file, as it was left
 
-    def describe(self) -> str:
+    def describe(self, kept: bool = True) -> str:
+        """What was recovered; where the recorder's file is kept, unless `kept` is False."""
         span = f', {seconds(self.end - self.start):.3f} s of log time' if self.messages else ''
-        return (f'{self.bag}: recovered {self.messages} messages on {self.topics} topics{span}; '
-                f"the recorder's file is kept as {self.kept.name}")
+        where = f"; the recorder's file is kept as {self.kept.name}" if kept else ''
+        return (f'{self.bag}: recovered {self.messages} messages on {self.topics} topics'
+                f'{span}{where}')
 
 
 def needs_recovery(bag: Path) -> bool:

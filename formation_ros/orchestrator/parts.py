@@ -97,8 +97,8 @@ def merge_run_bag(scenario: Scenario, parts: list[Path], bag: Path, reached: flo
         folder.rmdir()
     at = f' (the run had reached t = {reached:.3f} s)' if reached is not None else ''
     for recovery in merged.recovered:
-        print(f'{who}: a recorder did not close its part of the bag; {recovery.describe()}{at}',
-              file=sys.stderr)
+        print(f'{who}: a recorder did not close its part of the bag; '  # merged, then deleted
+              f'{recovery.describe(kept=False)}{at}', file=sys.stderr)
     return True
 
 
