@@ -1037,3 +1037,16 @@ class ScanSensor:
             scan = self._clear.with_ranges(rounded[i], (usable[i], valid[i], int(nearest[i])))
             sensed[r] = (scan, index[i] if with_index else None)
         return sensed
+
+    def sense_among(self, shapes: Sequence[Shape], bodies: Mapping[str, Circle],
+                    states: Sequence[RobotState], front_offsets: Sequence[float],
+                    robots: Sequence[str], stamp_ns: int = 0, with_index: bool = True
+                    ) -> list[tuple[Scan, np.ndarray | None]]:
+        """`sense_team` with the robots' `bodies` (robot_circles) as obstacles, each not its own.
+
+        Each robot named in `bodies` leaves its own body out; the shape indices count the bodies
+        after `shapes`, in their order.
+        """
+        own = {name: len(shapes) + k for k, name in enumerate(bodies)}
+        return self.sense_team([*shapes, *bodies.values()], states, front_offsets, robots,
+                               stamp_ns, [own.get(name) for name in robots], with_index)

@@ -215,13 +215,9 @@ class TeamSimulation:
         names = [member.name for member in lidars]
         poses = [states[name] for name in names]
         offsets = [member.controller.model.front_offset for member in lidars]
-        if not bodies:
-            return self.sensor.sense_team(shapes, poses, offsets, names, stamp,
-                                          with_index=with_index)
-        circles = robot_circles(states, self.bodies)
-        own = {name: len(shapes) + k for k, name in enumerate(circles)}  # each its own left out
-        return self.sensor.sense_team(shapes + list(circles.values()), poses, offsets, names,
-                                      stamp, [own.get(name) for name in names], with_index)
+        circles = robot_circles(states, self.bodies) if bodies else {}
+        return self.sensor.sense_among(shapes, circles, poses, offsets, names, stamp,
+                                       with_index)
 
     def _leader_command(self, outputs: dict[str, Output], member: TeamMember) -> LeaderCommand:
         """What `member` reads of its leader's command of this instant."""

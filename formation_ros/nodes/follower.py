@@ -36,6 +36,7 @@ from formation_ros.nodes.barrier import finish_setup
 from formation_ros.nodes.common import now_ns, run_node
 from formation_ros.nodes.controller import (ControllerNode, read_state, relayable,
                                             UnusableInput, WARN_PERIOD)
+from formation_ros.nodes.lidars import SensedScan
 from formation_ros.nodes.qos import qos_of, scan_qos
 from formation_ros.nodes.sensing import declare_link
 from formation_ros.params import (build, declare_avoidance, declare_float, declare_floats,
@@ -47,6 +48,7 @@ from formation_ros.wire import (decode_accel, decode_joint_state, decode_laser_s
                                 LaserScanValues, stamp_ns, WireError)
 
 LIVE = ('separation', 'bearing', 'avoidance.s_d')  # what a running follower lets be set
+ScanInput = LaserScanValues | SensedScan  # decoded, or a lidar of this process's own
 
 
 def in_range(name: str, value: object) -> float:
@@ -167,7 +169,7 @@ class FollowerNode(ControllerNode):
                                   lambda data: self.on_leader(data, 2), qos_of(command))
         if avoidance:
             intra.create_subscription(self, LaserScan, SCAN.name, self.on_scan,
-                                      scan_qos(self.lockstep))
+                                      scan_qos(self.lockstep), local_callback=self.take_scan)
         self.scan_time: int | None = None  # [ns]
         timeout = None if self.lockstep else self.leader_timeout
         self.scan_topic = self.resolve_topic_name('scan')
@@ -242,6 +244,10 @@ class FollowerNode(ControllerNode):
             self.get_logger().error(f'{self.scan_topic}: not a LaserScan ({error}): ignored',
                                     throttle_duration_sec=WARN_PERIOD)
             return
+        self.take_scan(scan)
+
+    def take_scan(self, scan: ScanInput) -> None:
+        """A scan, decoded or as a lidar of this process casts it (lidars.SensedScan)."""
         self.diag.received(self.scan_topic, scan.stamp_ns if self.lockstep else now_ns(self))
         if not self.lockstep:
             self.latest[2], self.scan_time = scan, now_ns(self)
@@ -249,7 +255,7 @@ class FollowerNode(ControllerNode):
         if self.sent_stamp is None or scan.stamp_ns > self.sent_stamp:
             self.join(scan.stamp_ns, 3, scan)
 
-    def fresh_scan(self) -> LaserScanValues | None:
+    def fresh_scan(self) -> ScanInput | None:
         """realtime: the latest scan, unless older than leader_timeout (then nothing is seen)."""
         if self.scan_time is None:
             return None
@@ -279,7 +285,7 @@ class FollowerNode(ControllerNode):
                                    self.controller.leader_model)
 
     def control(self, stamp: int, odom: bytes, leader_state: bytes, leader_torque: bytes,
-                scan_msg: LaserScanValues | None = None) -> None:
+                scan_msg: ScanInput | None = None) -> None:
         """Control one instant from the raw odometry and leader messages (through the link)."""
         if self.link is not None:
             leader_state, leader_torque = self.link.deliver(stamp // self.dt_ns,

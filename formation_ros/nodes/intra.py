@@ -16,6 +16,13 @@ between two nodes of one process costs ~10 µs of CPU (publish, take, executor d
 Which is which is decided by `connect()` once every node of the process exists, before spinning.
 Messages are delivered in publication order by `spin_once`, between executor callbacks, never
 inside a publish. Local delivery keeps every message (no queue depth to overflow).
+
+A publisher may hand its local subscribers the object it made the message from with the bytes
+(`publish(data, local=...)`): a subscription made with a `local_callback` gets that object instead
+of the bytes (e.g. the simulated lidar's core Scan, which the follower would decode from them);
+over DDS it gets the bytes. Work that waits for the end of a batch of deliveries (the lidars of a
+process cast as one, nodes.lidars) runs in the process's `after_batch` callbacks: after
+`deliver_pending` has delivered something and after each turn of the executor.
 """
 
 from collections import deque
@@ -44,9 +51,13 @@ class _Subscription:
     callback: Callable[[object], None]
     qos: QoSProfile
     raw: bool
+    local_callback: Callable[[object], None] | None = None  # takes a local publisher's object
 
-    def deliver(self, data: bytes) -> None:
-        self.callback(data if self.raw else deserialize_message(data, self.msg_class))
+    def deliver(self, data: bytes, local: object = None) -> None:
+        if local is not None and self.local_callback is not None:
+            self.local_callback(local)
+        else:
+            self.callback(data if self.raw else deserialize_message(data, self.msg_class))
 
 
 class _SharedSubscription:
@@ -76,8 +87,9 @@ class IntraProcess:
         self.remote: dict[str, list[_SharedSubscription]] = {}  # topics published elsewhere
         self.pending: list[_Subscription] = []
         self.connected = False
-        self.queue: deque[tuple[list[_Subscription], bytes]] = deque()
+        self.queue: deque[tuple[list[_Subscription], bytes, object]] = deque()
         self.polled = 0.0  # monotonic time of the executor's last turn
+        self.after_batch: list[Callable[[], None]] = []  # run once a batch is delivered
 
     def add_publisher(self, topic: str, msg_class: type) -> None:
         known = self.publishers.setdefault(topic, msg_class)
@@ -132,10 +144,17 @@ class IntraProcess:
         """
         count = len(self.queue)
         for _ in range(count):
-            subscriptions, data = self.queue.popleft()
+            subscriptions, data, local = self.queue.popleft()
             for subscription in subscriptions:
-                subscription.deliver(data)
+                subscription.deliver(data, local)
+        if count:
+            self.batch_done()
         return count > 0
+
+    def batch_done(self) -> None:
+        """Run the `after_batch` callbacks (what they publish is delivered by the next turn)."""
+        for callback in self.after_batch:
+            callback()
 
     def spin_once(self, executor: Executor, timeout_sec: float) -> None:
         """Deliver what is queued, else wait up to timeout_sec for the executor's next event.
@@ -149,6 +168,7 @@ class IntraProcess:
                 return
             timeout_sec = 0.0
         executor.spin_once(timeout_sec=timeout_sec)
+        self.batch_done()
         self.polled = time.monotonic()
 
 
@@ -168,11 +188,12 @@ class IntraPublisher:
         self.keeps_history = (publisher.qos_profile.durability
                               == DurabilityPolicy.TRANSIENT_LOCAL)
 
-    def publish(self, msg: object) -> None:
+    def publish(self, msg: object, local: object = None) -> None:
+        """Publish `msg` (bytes or a message); `local`: the object for local_callbacks."""
         subscriptions = self.process.local.get(self.topic_name)
         if subscriptions:
             data = msg if isinstance(msg, bytes) else serialize_message(msg)
-            self.process.queue.append((subscriptions, data))
+            self.process.queue.append((subscriptions, data, local))
             msg = data
         if self.keeps_history or self.publisher.get_subscription_count():
             self.publisher.publish(msg)
@@ -184,6 +205,14 @@ class IntraPublisher:
 
 
 AnyPublisher = Publisher | IntraPublisher
+
+
+def publish(publisher: AnyPublisher, msg: object, local: object = None) -> None:
+    """Publish `msg`, handing `local` to the local callbacks that take it (an IntraPublisher)."""
+    if isinstance(publisher, IntraPublisher):
+        publisher.publish(msg, local)
+    else:
+        publisher.publish(msg)
 
 
 def enable(context: Context) -> IntraProcess:
@@ -214,11 +243,15 @@ def dds_subscriptions(node: Node) -> list[Subscription]:
 
 def create_subscription(node: Node, msg_class: type, topic: str,
                         callback: Callable[[object], None], qos: QoSProfile,
-                        raw: bool = True) -> None:
-    """A subscription (raw by default), local when this process publishes the topic."""
+                        raw: bool = True,
+                        local_callback: Callable[[object], None] | None = None) -> None:
+    """A subscription (raw by default), local when this process publishes the topic.
+
+    local_callback: takes instead the object a local publisher hands with the message, if any.
+    """
     process = of(node)
     if process is None:
         node.create_subscription(msg_class, topic, callback, qos, raw=raw)
         return
     process.add_subscription(_Subscription(node, msg_class, node.resolve_topic_name(topic),
-                                           callback, qos, raw))
+                                           callback, qos, raw, local_callback))

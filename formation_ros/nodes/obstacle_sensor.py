@@ -9,20 +9,24 @@ their odometry of the same instant; obstacles.robot_shapes); other robots are no
 otherwise. A real lidar publishing LaserScan on `scan` replaces this node: controllers use only
 `scan`. Odometry in a robot's own frame is turned into world with `odom_origin` (its own) and
 `odom_origins` (the robots it sees), nodes.sensing.
+In a process of several nodes (in-process delivery, nodes.intra) the sensors cast as one team at
+the end of each batch of deliveries (nodes.lidars), the same scans; their subscribers in the
+process may take the core Scan with the bytes (lidars.SensedScan).
 """
 
 from functools import partial
-import math
 from typing import Sequence
 
 from nav_msgs.msg import Odometry
+import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import LaserScan
 from visualization_msgs.msg import MarkerArray
 
 from formation_ros.core.geometry import RobotState, world_from_odom
-from formation_ros.core.obstacles import robot_shapes, RobotBody, Scan, ScanSensor, Shape
-from formation_ros.nodes import intra
+from formation_ros.core.obstacles import (as_laser_scan, Circle, robot_circles, RobotBody, Scan,
+                                          ScanSensor, Shape)
+from formation_ros.nodes import intra, lidars
 from formation_ros.nodes.barrier import finish_setup
 from formation_ros.nodes.common import declare_common, now_ns, robot_name, run_node, set_sim_time
 from formation_ros.nodes.controller import WARN_PERIOD
@@ -63,12 +67,13 @@ class ObstacleSensorNode(Node):
         self.others = self.declare_seen_robots()
         self.encoder = LaserScanEncoder(f'{self.robot}/front_point' if self.robot
                                         else 'front_point')
-        self.sent = b''  # lockstep: the scan of the last instant published
+        self.sent: bytes | None = b''  # lockstep: the scan of sent_stamp (None: being cast)
         self.scan_pub = intra.create_publisher(self, LaserScan, SCAN.name, qos_of(SCAN))
         self.pending: dict[int, list] = {}  # lockstep: stamp -> [odom, obstacles, others]
         self.obstacles: list[Shape] | None = None  # realtime: the latest
         self.latest_others: dict[str, RobotState] = {}  # realtime
         self.sent_stamp: int | None = None
+        self.lidars = lidars.of(self)  # None: cast at once
         self.diag = NodeDiagnostics(self, self.lockstep)
         self.odom_topic = self.resolve_topic_name(ODOM.name)
         for topic in (self.odom_topic, OBSTACLES.name):
@@ -91,6 +96,7 @@ class ObstacleSensorNode(Node):
         radius = declare_float(self, 'body_radius', RobotBody.radius, 'see_robots: body radius '
                                'around base_link -> front point [m].')
         self.origins = declare_odom_origins(self, robots)
+        self.body_radius = radius
         if not see:
             return {}
         if len(offsets) != len(robots):
@@ -136,7 +142,7 @@ class ObstacleSensorNode(Node):
     def join(self, stamp: int, slot: int, msg: object) -> None:
         """lockstep: cast the scan of t_k once its odometry and obstacles are both in."""
         if self.sent_stamp is not None and stamp <= self.sent_stamp:
-            if stamp == self.sent_stamp and slot == 0:
+            if stamp == self.sent_stamp and slot == 0 and self.sent is not None:
                 self.scan_pub.publish(self.sent)  # the orchestrator re-sent this instant
             return
         inputs = self.pending.setdefault(stamp, [None, None, {}])
@@ -153,18 +159,36 @@ class ObstacleSensorNode(Node):
 
     def cast(self, stamp: int, state: RobotState, obstacles: list[Shape],
              others: dict[str, RobotState]) -> None:
-        if state.is_finite():
-            shapes = obstacles + robot_shapes(others, self.others, self.robot)
-            scan, _ = self.sensor.sense(shapes, state, self.front_offset, self.robot, stamp)
-        else:
+        """The scan of `stamp`: cast with the process's other lidars (lidars.Lidars) or at once."""
+        self.sent_stamp = stamp
+        if not state.is_finite():
             self.get_logger().warning('odometry is not finite: every beam of this scan is NaN '
                                       '(invalid)', throttle_duration_sec=WARN_PERIOD)
-            scan = Scan(self.sensor.angle_min, self.sensor.angle_increment,
-                        (math.nan,) * self.sensor.beams, self.sensor.range_min,
-                        self.sensor.range_max)
+            self.publish_scan(stamp, as_laser_scan(
+                self.sensor.angle_min, self.sensor.angle_increment,
+                np.full(self.sensor.beams, np.nan), self.sensor.range_min, self.sensor.range_max))
+            return
+        request = lidars.CastRequest(self.sensor, stamp, self.robot, state, self.front_offset,
+                                     tuple(obstacles), self.bodies(state, others),
+                                     self.publish_scan)
+        if self.lidars is None:
+            self.publish_scan(stamp, *lidars.cast([request]))
+        else:
+            self.sent = None
+            self.lidars.request(request)
+
+    def bodies(self, state: RobotState, others: dict[str, RobotState]
+               ) -> tuple[tuple[str, Circle], ...]:
+        """see_robots: the bodies of the robots seen and its own (left out of its own scan)."""
+        if not self.others:
+            return ()
+        own = RobotBody(self.front_offset, self.body_radius)
+        return tuple(robot_circles({**others, self.robot: state},
+                                   {**self.others, self.robot: own}).items())
+
+    def publish_scan(self, stamp: int, scan: Scan) -> None:
         self.sent = self.encoder.encode(scan, stamp)
-        self.scan_pub.publish(self.sent)
-        self.sent_stamp = stamp
+        intra.publish(self.scan_pub, self.sent, lidars.SensedScan(stamp, scan))
         self.diag.instant(stamp)
 
 
