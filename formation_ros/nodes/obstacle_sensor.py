@@ -15,17 +15,17 @@ process may take the core Scan with the bytes (lidars.SensedScan).
 """
 
 from functools import partial
+import math
 from typing import Sequence
 
 from nav_msgs.msg import Odometry
-import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import LaserScan
 from visualization_msgs.msg import MarkerArray
 
 from formation_ros.core.geometry import RobotState, world_from_odom
-from formation_ros.core.obstacles import (as_laser_scan, Circle, robot_circles, RobotBody, Scan,
-                                          ScanSensor, Shape)
+from formation_ros.core.obstacles import (Circle, robot_circles, RobotBody, Scan, ScanSensor,
+                                          Shape)
 from formation_ros.nodes import intra, lidars
 from formation_ros.nodes.barrier import finish_setup
 from formation_ros.nodes.common import declare_common, now_ns, robot_name, run_node, set_sim_time
@@ -164,9 +164,10 @@ class ObstacleSensorNode(Node):
         if not state.is_finite():
             self.get_logger().warning('odometry is not finite: every beam of this scan is NaN '
                                       '(invalid)', throttle_duration_sec=WARN_PERIOD)
-            self.publish_scan(stamp, as_laser_scan(
-                self.sensor.angle_min, self.sensor.angle_increment,
-                np.full(self.sensor.beams, np.nan), self.sensor.range_min, self.sensor.range_max))
+            sensor = self.sensor
+            self.publish_scan(stamp, Scan(sensor.angle_min, sensor.angle_increment,
+                                          (math.nan,) * sensor.beams, sensor.range_min,
+                                          sensor.range_max), cast=False)
             return
         request = lidars.CastRequest(self.sensor, stamp, self.robot, state, self.front_offset,
                                      tuple(obstacles), self.bodies(state, others),
@@ -186,9 +187,13 @@ class ObstacleSensorNode(Node):
         return tuple(robot_circles({**others, self.robot: state},
                                    {**self.others, self.robot: own}).items())
 
-    def publish_scan(self, stamp: int, scan: Scan) -> None:
+    def publish_scan(self, stamp: int, scan: Scan, cast: bool = True) -> None:
+        """Publish the scan, a cast one with itself for the process's subscribers that take it.
+
+        (A cast scan's fields are float32: it is the scan its bytes decode to.)
+        """
         self.sent = self.encoder.encode(scan, stamp)
-        intra.publish(self.scan_pub, self.sent, lidars.SensedScan(stamp, scan))
+        intra.publish(self.scan_pub, self.sent, lidars.SensedScan(stamp, scan) if cast else None)
         self.diag.instant(stamp)
 
 
