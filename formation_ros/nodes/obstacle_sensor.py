@@ -5,7 +5,7 @@ are not obstacles) from the robot's front point at each odometry sample, and pub
 sensor_msgs/LaserScan stamped like that sample (REP 117 ranges: +inf nothing within range_max,
 -inf nearer than range_min). lockstep: the scan of t_k is cast once both odom and obstacles of t_k
 are in. With `see_robots` it also sees the other robots listed in `robots` (their bodies, from
-their odometry of the same instant; obstacles.robot_shapes); other robots are not obstacles
+their odometry of the same instant; obstacles.robot_circles); other robots are not obstacles
 otherwise. A real lidar publishing LaserScan on `scan` replaces this node: controllers use only
 `scan`. Odometry in a robot's own frame is turned into world with `odom_origin` (its own) and
 `odom_origins` (the robots it sees), nodes.sensing.
