@@ -32,14 +32,16 @@ T0 = 1_000_000_000_000  # [ns]
 DT = 50_000_000  # [ns]
 SHAPES = [Circle((1.2, 0.4), 0.3), Segment((-1.0, 1.5), (2.0, 1.6)),
           Polygon(((0.5, -1.5), (1.5, -1.4), (1.0, -0.8)))]
-ROBOTS = ('robot1', 'robot2', 'robot3', 'robot4')
-SENSORS = {  # robot1 and robot2 alike (noisy), robot3 and robot4 see every other robot
-    'robot1': {'noise_std': 0.02, 'seed': 3},
+ROBOTS = ('robot1', 'robot2', 'robot3', 'robot4', 'robot5')
+NEAR = {'beams': 90, 'range_min': 0.3, 'range_max': 4.0}
+SENSORS = {  # robot1 and robot2 alike (noisy); robot3 and robot4 see every other robot, robot5
+    'robot1': {'noise_std': 0.02, 'seed': 3},  # the same lidar sees none
     'robot2': {'noise_std': 0.02, 'seed': 3},
-    'robot3': {'beams': 90, 'range_min': 0.3, 'range_max': 4.0, 'see_robots': True,
-               'robots': ['robot1', 'robot2', 'robot4'], 'front_offsets': [0.45] * 3},
-    'robot4': {'beams': 90, 'range_min': 0.3, 'range_max': 4.0, 'see_robots': True,
-               'robots': ['robot1', 'robot2', 'robot3'], 'front_offsets': [0.45] * 3},
+    'robot3': {**NEAR, 'see_robots': True, 'robots': ['robot1', 'robot2', 'robot4', 'robot5'],
+               'front_offsets': [0.45] * 4},
+    'robot4': {**NEAR, 'see_robots': True, 'robots': ['robot1', 'robot2', 'robot3', 'robot5'],
+               'front_offsets': [0.45] * 4},
+    'robot5': NEAR,
 }
 SENSOR_FIELDS = ('fov', 'beams', 'range_min', 'range_max', 'noise_std', 'seed')
 
@@ -49,7 +51,8 @@ def poses(k: int) -> dict[str, RobotState]:
     states = {'robot1': RobotState(0.1 * k, 0.0, 0.1, 1.0, 0.0),
               'robot2': RobotState(-1.0, -0.6 + 0.05 * k, 0.3, 1.0, 0.0),
               'robot3': RobotState(-0.5, 0.9, 0.0, 1.0, 0.0),
-              'robot4': RobotState(0.45, 0.9 + 0.01 * k, 0.2, 1.0, 0.0)}
+              'robot4': RobotState(0.45, 0.9 + 0.01 * k, 0.2, 1.0, 0.0),
+              'robot5': RobotState(2.6, 0.9, 3.0, 1.0, 0.0)}
     if k == 2:
         states['robot2'] = RobotState(math.nan, 0.0, 0.0, 0.0, 0.0)
     return states
@@ -141,10 +144,11 @@ def test_a_process_casts_its_lidars_together_and_each_gets_the_scan_it_cast_alon
     team = Team(graph, monkeypatch)
     for k in (1, 2):
         odometry, obstacles = team.instant(k)
-        # one cast of the alike lidars, one of those that see the robots (robot2's odometry
-        # of instant 2 is not finite: its NaN scan is not cast)
-        assert team.casts == ([['robot1', 'robot2'], ['robot3', 'robot4']] if k == 1
-                              else [['robot1'], ['robot3', 'robot4']]), k
+        # one cast of the alike lidars, one of those that see the robots, robot5's alone (its
+        # lidar is theirs, its world not); robot2's odometry of instant 2 is not finite: its
+        # NaN scan is not cast
+        assert team.casts == [['robot1', 'robot2'] if k == 1 else ['robot1'],
+                              ['robot3', 'robot4'], ['robot5']], k
         for robot in ROBOTS:
             assert team.scans[robot] == [alone(robot, T0 + k * DT, odometry, obstacles)], (
                 k, robot)
