@@ -608,6 +608,20 @@ def test_obstacles_give_every_robot_a_lidar_unless_it_opts_out() -> None:
     assert members['robot3'].controller.avoidance is None  # no lidar, nothing to avoid with
 
 
+@pytest.mark.parametrize(('start', 'read'), [(0.0, []), (2.0, []),
+                                             ('detection', ['robot1', 'robot2'])],
+                         ids=['static', 'timed', 'on-detection'])
+def test_the_obstacles_node_reads_the_lidar_robots_odometry_only_for_a_detection(
+        tmp_path: Path, start: object, read: list[str]) -> None:
+    # the obstacles of an instant depend on its time alone unless one starts on a detection
+    moving = {**ROCK, 'velocity': [0.0, 0.1], 'start': start}
+    scenario = parse((('obstacles',), [ROCK, moving]), (('robots', 2, 'lidar'), False))
+    [world] = [node for node in graph_nodes(scenario, tmp_path) if node.executable == 'obstacles']
+    assert world.parameters['robots'] == read
+    assert len(world.parameters['front_offsets']) == len(read)
+    assert [robot.name for robot in scenario.detecting_robots()] == read
+
+
 @pytest.mark.parametrize(('changes', 'match'), [
     ((('robots', 1, 'avoidance'), {'law': 'swerve'}), r'^robots\[1\]\.avoidance\.law: '),
     ((('robots', 1, 'avoidance'), {'s_d': -1.0}), r'^robots\[1\]\.avoidance\.s_d: '),

@@ -5,8 +5,10 @@ from them (Paper 1 Figs. 15-20). Positions are a function of sim time and of the
 times, which this node works out from every sensing robot's odometry with the same ray casting as
 the obstacle_sensor nodes (core.obstacles.ScanSensor), so the motion is deterministic in lockstep.
 An obstacle detected at t_k starts moving after t_k, so the obstacles of t_k depend only on the
-detections of earlier instants: lockstep publishes t_k on /clock t_k once every sensing robot's
-odometry of t_k-1 is in. realtime publishes on a timer, with time counted from its first tick.
+detections of earlier instants: lockstep publishes t_k on /clock t_k once the odometry of t_k-1
+of every robot of `robots` is in (at once without any: the orchestrator lists the lidar robots
+only when an obstacle waits for a detection). realtime publishes on a timer, with time counted
+from its first tick.
 The message (visualization_msgs/MarkerArray) is what Foxglove or RViz draw, and what the sensors
 ray-cast against.
 """

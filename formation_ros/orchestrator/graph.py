@@ -250,13 +250,13 @@ def obstacle_nodes(scenario: Scenario, directory: Path) -> list[NodeSpec]:
         return []
     obstacles_file = directory / 'obstacles.yaml'
     obstacles_file.write_text(yaml.safe_dump({'obstacles': scenario.data['obstacles']}))
-    robots = scenario.lidar_robots()
+    robots, detecting = scenario.lidar_robots(), scenario.detecting_robots()
     world = NodeSpec(TEAM, 'obstacles', {
         **clock_parameters(scenario), 'obstacles_file': str(obstacles_file),
-        'robots': [robot.name for robot in robots],
-        'front_offsets': [float(robot.model.front_offset) for robot in robots],
+        'robots': [robot.name for robot in detecting],
+        'front_offsets': [float(robot.model.front_offset) for robot in detecting],
         'dt': float(scenario.dt), **sensor_parameters(scenario.sensor, 'sensor.'),
-        **origins_parameters(robots)})
+        **origins_parameters(detecting)})
     return [world] + [NodeSpec(robot.name, 'obstacle_sensor', {
         **clock_parameters(scenario), 'front_offset': float(robot.model.front_offset),
         **sensor_parameters(scenario.sensor), **seen_robots(scenario, robot),

@@ -733,6 +733,15 @@ class Scenario:
         """The robots that carry a lidar: none without obstacles."""
         return tuple(robot for robot in self.robots if robot.lidar) if self.obstacles else ()
 
+    def detecting_robots(self) -> tuple[RobotSpec, ...]:
+        """The robots whose detections start an obstacle: the lidar robots, if one waits.
+
+        Those whose odometry the obstacles node reads; with every obstacle static or on a timed
+        start, the obstacles of an instant depend on its time only, and it reads none.
+        """
+        waits = any(obstacle.motion.start == DETECTION for obstacle in self.obstacles)
+        return self.lidar_robots() if waits else ()
+
     def bodies(self) -> dict[str, RobotBody]:
         """Every robot's body, in file order (front offset of its controller model)."""
         return {robot.name: RobotBody(robot.model.front_offset, self.body_radius)
