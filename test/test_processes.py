@@ -1,5 +1,6 @@
 """Stopping a run's processes: the escalation, waits that grow with their number, kills named."""
 
+import os
 from pathlib import Path
 import signal
 import subprocess
@@ -9,7 +10,8 @@ import pytest
 
 from formation_ros.nodes.barrier import Reminder
 from formation_ros.orchestrator.processes import (Child, Grace, isolated_environment,
-                                                  start_child, stop_children)
+                                                  start_child, stop_children,
+                                                  unused_segment_files)
 from run_support import DomainLease, wait_for
 
 # A child that needs `delay` seconds to stop after SIGINT; `deaf` ignores SIGINT and SIGTERM.
@@ -164,3 +166,22 @@ def test_the_reaper_of_a_killed_run_waits_for_a_process_started_just_before_the_
             orchestrator.kill()
             orchestrator.communicate()
         assert closed.is_file(), 'the reaper ended before the last process of the run'
+
+
+def test_a_segment_file_another_process_holds_is_not_counted_as_left_behind() -> None:
+    # what docs/faults.md counts as left in /dev/shm: not another run's, which are in use
+    held, free = (Path('/dev/shm') / f'fastrtps_formation_test_{os.getpid()}_{name}'
+                  for name in ('held', 'free'))
+    for path in (held, free):
+        path.write_bytes(b'')
+    holder = subprocess.Popen([sys.executable, '-c', f'f = open({str(held)!r}); '
+                               'print("ready", flush=True); import time; time.sleep(60)'],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == 'ready\n'
+        assert unused_segment_files({held.name, free.name}) == {free.name}
+    finally:
+        holder.kill()
+        holder.communicate()
+        for path in (held, free):
+            path.unlink()

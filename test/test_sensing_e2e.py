@@ -77,7 +77,8 @@ def test_own_odom_frames_and_imperfect_sensing_run_as_in_the_core(iso: Isolated)
 
 
 def test_every_node_that_reads_a_robots_odometry_gets_its_origin(tmp_path: Path) -> None:
-    data = yaml.safe_load((CONFIG / 'wedge_obstacles.yaml').read_text())
+    # its obstacles start on a detection: the obstacles node reads every lidar robot's odometry
+    data = yaml.safe_load((CONFIG / 'wedge_moving_obstacles.yaml').read_text())
     data['sensor'] = {'see_robots': True}
     data['robots'][2]['odom_origin'] = {'x': 1.0, 'y': -2.0, 'yaw_deg': 90.0}
     data['robots'][2]['odometry'] = {'noise': {'x': 0.01}, 'seed': 3}

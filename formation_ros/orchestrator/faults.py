@@ -24,6 +24,7 @@ from typing import Callable, Sequence, TypeVar
 
 import yaml
 
+from formation_ros.orchestrator.processes import unused_segment_files
 from formation_ros.resources import config_file
 
 _BIN = Path(sys.executable).parent
@@ -214,7 +215,7 @@ def run_with_fault(fault: Fault, domain: int, scratch: Path) -> Outcome:
         errors.seek(0)
         said = next((line.strip() for line in errors if line.startswith('formation')), '')
     said = (said + _dropped(run_dir / 'summary.json')).strip()
-    leaked = shm_files() - shm_before
+    leaked = unused_segment_files(shm_files() - shm_before)  # another run's are in use
     left_behind = ', '.join(filter(None, [f'{len(left)} processes' if left else '',
                                           f'{len(leaked)} shm files' if leaked else '']))
     return Outcome(fault, run.returncode if code else None,

@@ -9,7 +9,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Callable, IO, Iterator, Sequence
+from typing import Callable, IO, Iterable, Iterator, Sequence
 
 _PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
 
@@ -358,6 +358,12 @@ def _segments_in_use() -> set[str]:
                         if segment is not None and segment.startswith('fastrtps_port')}
         used |= segments
     return {segment for segment in used if segment is not None}
+
+
+def unused_segment_files(names: Iterable[str]) -> set[str]:
+    """Those of the /dev/shm file names whose Fast DDS segment no live process uses."""
+    in_use = _segments_in_use()
+    return {name for name in names if _segment(name) not in in_use}
 
 
 def _in_domain(name: str, domain_id: int) -> bool:
