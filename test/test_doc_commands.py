@@ -58,6 +58,7 @@ WINDOW_BENCH = block_after(BENCHMARKS, '## The lockstep window')
 CORE_RATIO = block_after(BENCHMARKS, "## The obstacle wedge's core step")
 CORE_RATIO_BENCH = block_after(BENCHMARKS, "`formation bench`'s own rows of the same two")
 LIDARS_CPU = block_after(BENCHMARKS, 'In a process of several nodes the lidars cast as one team')
+WORLD_ODOMETRY_BENCH = block_after(BENCHMARKS, 'of each version:')
 EQUATION = block_after(THEORY, '## The model (eq 6 → eq 10)')
 LAYERS_COMMAND = block_after(ARCHITECTURE, 'Regenerate the page')
 LAYERS_DRAWING = block_after(ARCHITECTURE, '## The layers, top to bottom')
@@ -106,6 +107,8 @@ ELSEWHERE = {
                       'runs formation bench on the wedge, with --layouts and --duration',
     LIDARS_CPU: 'minutes of CPU timing, each version from its own checkout: test_examples.py '
                 'runs both configs composed, test_lidars.py the team cast against each alone',
+    WORLD_ODOMETRY_BENCH: 'minutes of benchmark, each version from its own checkout: '
+                          'test_bench.py runs formation bench with --layouts and --duration',
     WINDOW_BENCH: 'minutes of benchmark: test_bench.py runs formation bench with '
                   '--lockstep-window 2, and test_record_at.py compares the bag of a robot layout '
                   "run with 3 instants in flight with the composed run's",
