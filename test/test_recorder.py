@@ -7,11 +7,13 @@ import re
 import signal
 import subprocess
 
+from mcap.records import Channel, Message
 import pytest
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
 
 from formation_ros.bag import definitions
+from formation_ros.bag.recovery import complete_records
 from formation_ros.core.model import TorqueCommand
 from formation_ros.core.team import TeamSimulation
 from formation_ros.nodes.diagnostics import at_limit, DIAGNOSTICS_TOPIC
@@ -214,6 +216,9 @@ def test_a_killed_robot_host_leaves_its_part_of_the_bag_recovered_and_merged(
     run_dir = iso.tmp / 'run'
     process = start_long_run(iso, run_dir, '--layout', 'robot')  # records at the hosts
     try:
+        # the parts fill the bag's 200 kB together; robot2's own may not hold a chunk yet
+        part = run_dir / 'bag.parts' / 'robot2_recorder'
+        wait_for(lambda: len(chunked_topics(part)) == 5, 60.0, "robot2's part to hold a chunk")
         os.kill(iso.node_pid('/robot2', 'host'), signal.SIGKILL)
         result = finish(process, 30.0)
     finally:
@@ -227,6 +232,18 @@ def test_a_killed_robot_host_leaves_its_part_of_the_bag_recovered_and_merged(
     assert 10 < counts['/robot2/odom'] <= counts['/robot1/odom']
     assert counts['/robot2/formation/state'] > 10 and counts['/tf'] > 5 * 10
     assert not (run_dir / 'bag.parts').exists()
+
+
+def chunked_topics(part: Path) -> set[str]:
+    """The topics of the messages a part's MCAP file holds in complete chunks so far."""
+    channels, found = {}, set()
+    for mcap in part.glob('*.mcap'):
+        for record in complete_records(mcap):
+            if isinstance(record, Channel):
+                channels[record.id] = record.topic
+            elif isinstance(record, Message):
+                found.add(channels[record.channel_id])
+    return found
 
 
 def assert_reported(iso: Isolated, bag: Path) -> None:
