@@ -9,10 +9,18 @@ and runs the program. From then on the first SIGINT or SIGTERM
   what it holds (a node: between two steps of its set-up, or two callbacks);
 and a second one ends the process at once, releasing nothing.
 
+SIGHUP (PARENT_DIED) is what the orchestrator's processes get when it dies (processes.
+start_child): it asks for a stop as the first SIGINT or SIGTERM does, but never ends a stop
+under way. The kernel sends a process's parent-death signal each time the process passes from
+a dying thread of its parent to another one: a multi-threaded orchestrator killed at once sends
+it up to once per thread (measured: 1-3 times), and taken as a second signal it ended a robot
+host before it closed its part of the bag.
+
 Only the interpreter's own start-up (~60 ms before the first line here) keeps the default
-dispositions (SIGINT: KeyboardInterrupt; SIGTERM: killed). The orchestrator starts its processes
-with both signals blocked (processes.start_child), which install() unblocks: a signal sent to
-them that early waits for these handlers. This module imports only the standard library.
+dispositions (SIGINT: KeyboardInterrupt; SIGTERM, SIGHUP: killed). The orchestrator starts its
+processes with the three signals blocked (processes.start_child), which install() unblocks: a
+signal sent to them that early waits for these handlers. This module imports only the standard
+library.
 """
 
 import gc
@@ -24,6 +32,7 @@ import threading
 from typing import Callable
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+PARENT_DIED = signal.SIGHUP  # the orchestrator's death (processes.start_child): maybe repeated
 NODE_EXIT_CODE = 0  # a node that stops on a signal has done what it was asked
 INTERRUPTED_EXIT_CODE = 130  # `formation` (SPEC): interrupted
 _asked: list[int] = []  # the signals received, once a stop can be asked for
@@ -41,13 +50,13 @@ def _exit_now() -> None:
 
 
 def _handle(signum: int, _frame: object) -> None:
-    if _asked or not _state['holding']:
+    if not _state['holding'] or (_asked and signum != PARENT_DIED):
         _exit_now()
     _asked.append(signum)
 
 
 def install(exit_code: int = NODE_EXIT_CODE) -> None:
-    """Handle SIGINT and SIGTERM as described above, then unblock them.
+    """Handle SIGINT, SIGTERM and SIGHUP as described above, then unblock them.
 
     `exit_code` is the code of a process ended at once. Python handles signals in the main thread
     only: elsewhere this does nothing.
@@ -55,9 +64,9 @@ def install(exit_code: int = NODE_EXIT_CODE) -> None:
     if threading.current_thread() is not threading.main_thread():
         return
     _state['exit_code'] = exit_code
-    for signum in STOP_SIGNALS:
+    for signum in (*STOP_SIGNALS, PARENT_DIED):
         signal.signal(signum, _handle)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, (*STOP_SIGNALS, PARENT_DIED))
 
 
 def hold() -> Callable[[], bool]:

@@ -5,6 +5,7 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -129,8 +130,8 @@ def stop(signum, frame):
     time.sleep(1.0)
     Path({closed!r}).write_text('closed')
     sys.exit(0)
-signal.signal(signal.SIGTERM, stop)
-signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
+signal.signal(signal.SIGHUP, stop)  # its parent's death (processes.start_child)
+signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGHUP,))
 print('ready', flush=True)
 while True:
     time.sleep(1.0)
@@ -185,3 +186,79 @@ def test_a_segment_file_another_process_holds_is_not_counted_as_left_behind() ->
         holder.communicate()
         for path in (held, free):
             path.unlink()
+
+
+# A formation_ros program that holds something: once asked to stop it takes 1 s to release it.
+RELEASES_IN_1_S = """
+import sys, time
+from pathlib import Path
+from formation_ros import entry
+entry.install()
+stop = entry.hold()
+print('ready', flush=True)
+while not stop():
+    time.sleep(0.01)
+time.sleep(1.0)
+Path({released!r}).write_text('released')
+"""
+# Its parent, with threads as the orchestrator has (rclpy's, Fast DDS'), killed at once.
+THREADED_PARENT = """
+import sys, threading, time
+from pathlib import Path
+from formation_ros.orchestrator.processes import start_child
+for _ in range(16):
+    threading.Thread(target=time.sleep, args=(60.0,), daemon=True).start()
+child = start_child('child', [sys.executable, '-c', {child!r}], {{}}, Path({folder!r}))
+print(child.process.pid, flush=True)
+time.sleep(60.0)
+"""
+
+
+def test_a_repeated_parent_death_signal_does_not_cut_a_stop_short(tmp_path: Path) -> None:
+    # the kernel sends it each time the child passes between dying threads of its parent
+    released = tmp_path / 'released'
+    child = subprocess.Popen([sys.executable, '-c', RELEASES_IN_1_S.format(
+        released=str(released))], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline() == 'ready\n'
+        for _ in range(3):
+            child.send_signal(signal.SIGHUP)
+        assert child.wait(timeout=START_TIMEOUT) == 0 and released.is_file()
+    finally:
+        child.kill()
+        child.communicate()
+
+
+def test_a_second_stop_signal_after_the_parents_death_still_ends_at_once(tmp_path: Path) -> None:
+    released = tmp_path / 'released'
+    child = subprocess.Popen([sys.executable, '-c', RELEASES_IN_1_S.format(
+        released=str(released))], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline() == 'ready\n'
+        child.send_signal(signal.SIGHUP)
+        time.sleep(0.2)  # the stop under way
+        child.send_signal(signal.SIGTERM)
+        assert child.wait(timeout=START_TIMEOUT) == 0 and not released.exists()
+    finally:
+        child.kill()
+        child.communicate()
+
+
+@pytest.mark.parametrize('round_', range(3))
+def test_a_node_releases_what_it_holds_when_its_threaded_parent_is_killed(
+        tmp_path: Path, round_: int) -> None:
+    released = tmp_path / 'released'
+    code = THREADED_PARENT.format(folder=str(tmp_path),
+                                  child=RELEASES_IN_1_S.format(released=str(released)))
+    parent = subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    try:
+        wait_for(lambda: 'ready' in (tmp_path / 'child.log').read_text(), START_TIMEOUT,
+                 'the child to start', period=0.01)
+        parent.kill()
+        wait_for(released.is_file, START_TIMEOUT, 'the child to release what it holds')
+    finally:
+        parent.kill()
+        parent.communicate()
+        if running(child):
+            os.kill(child, signal.SIGKILL)

@@ -308,7 +308,7 @@ def test_a_killed_orchestrator_leaves_a_readable_bag_with_its_scenario_and_no_sh
     # itself reads a recovered bag in test_a_killed_recorder_fails_the_run_and_the_run_...)
     try:
         assert_analysed(bag)
-    except AssertionError as error:  # what the reaper and the hosts said, to tell why
+    except Exception as error:  # what the reaper and the hosts said, to tell why
         logs = '\n'.join(f'{log.name}: {log.read_text(errors="replace")[-2000:]}'
                          for log in sorted((run_dir / 'logs').glob('*.log')))
         raise AssertionError(f'{error}\nformation run and its reaper printed:\n{printed}\n'

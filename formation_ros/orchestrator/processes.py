@@ -197,15 +197,16 @@ class Child:
 
 
 def _prepare_child() -> None:
-    """In the child before exec: block SIGINT and SIGTERM; receive SIGTERM when we die (Linux).
+    """In the child before exec: block SIGINT, SIGTERM and SIGHUP; get SIGHUP when we die (Linux).
 
     The blocked signals wait for the node's own handlers, which unblock them (formation_ros.entry):
-    a stop sent during the interpreter's start-up is neither lost nor a traceback.
+    a stop sent during the interpreter's start-up is neither lost nor a traceback. The parent's
+    death comes as entry.PARENT_DIED, which may come more than once.
     """
-    signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))
+    signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM, signal.SIGHUP))
     if sys.platform == 'linux':
         libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGHUP)
 
 
 def start_child(name: str, command: Sequence[str], env: dict[str, str], log_dir: Path,
@@ -213,8 +214,8 @@ def start_child(name: str, command: Sequence[str], env: dict[str, str], log_dir:
     """Start a node process.
 
     It gets its own session, so that a terminal's Ctrl-C reaches only the orchestrator, which
-    then stops it in order; on Linux it is also sent SIGTERM if the orchestrator itself dies. It
-    starts with SIGINT and SIGTERM blocked, for formation_ros' handlers to unblock (see
+    then stops it in order; on Linux it is also sent SIGHUP if the orchestrator itself dies. It
+    starts with SIGINT, SIGTERM and SIGHUP blocked, for formation_ros' handlers to unblock (see
     _prepare_child): a `command` must be one of its programs. It inherits the file descriptors
     `keep` (the reaper's liveness pipe: Reaper.liveness), and no other.
     """
