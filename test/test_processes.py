@@ -214,31 +214,22 @@ time.sleep(60.0)
 """
 
 
-def test_a_repeated_parent_death_signal_does_not_cut_a_stop_short(tmp_path: Path) -> None:
-    # the kernel sends it each time the child passes between dying threads of its parent
+@pytest.mark.parametrize(('signums', 'releases'), [
+    ([signal.SIGHUP] * 3, True), ([signal.SIGHUP, signal.SIGTERM], False)],
+    ids=['parent-death-repeated', 'then-SIGTERM'])
+def test_a_repeated_parent_death_signal_does_not_cut_a_stop_short(
+        tmp_path: Path, signums: list[int], releases: bool) -> None:
+    # the kernel sends it each time the child passes between dying threads of its parent;
+    # a SIGINT or SIGTERM after it still ends the process at once, as a second signal does
     released = tmp_path / 'released'
     child = subprocess.Popen([sys.executable, '-c', RELEASES_IN_1_S.format(
         released=str(released))], stdout=subprocess.PIPE, text=True)
     try:
         assert child.stdout.readline() == 'ready\n'
-        for _ in range(3):
-            child.send_signal(signal.SIGHUP)
-        assert child.wait(timeout=START_TIMEOUT) == 0 and released.is_file()
-    finally:
-        child.kill()
-        child.communicate()
-
-
-def test_a_second_stop_signal_after_the_parents_death_still_ends_at_once(tmp_path: Path) -> None:
-    released = tmp_path / 'released'
-    child = subprocess.Popen([sys.executable, '-c', RELEASES_IN_1_S.format(
-        released=str(released))], stdout=subprocess.PIPE, text=True)
-    try:
-        assert child.stdout.readline() == 'ready\n'
-        child.send_signal(signal.SIGHUP)
-        time.sleep(0.2)  # the stop under way
-        child.send_signal(signal.SIGTERM)
-        assert child.wait(timeout=START_TIMEOUT) == 0 and not released.exists()
+        for signum in signums:  # while it releases what it holds (1 s)
+            child.send_signal(signum)
+            time.sleep(0.2)
+        assert child.wait(timeout=START_TIMEOUT) == 0 and released.is_file() == releases
     finally:
         child.kill()
         child.communicate()
