@@ -57,9 +57,9 @@ def test_the_velocity_base_keeps_its_limits_reports_in_its_odom_frame_and_times_
     graph.wait_matched()
     deadline = time.monotonic() + 1.0
     while time.monotonic() < deadline:  # 4 m/s and 3 rad/s asked for, at 20 Hz
-        command.publish(twist(4.0, 3.0, time.time_ns()))
+        last_sent = time.time_ns()
+        command.publish(twist(4.0, 3.0, last_sent))
         graph.spin_for(0.05)
-    last_sent = time.time_ns()
     graph.spin_until(lambda: odom and odom[-1].twist.twist.linear.x == 0.0, REPLY_TIMEOUT,
                      'the base to stop after cmd_vel_timeout')
     samples = [(ns_from_time(msg.header.stamp), msg.twist.twist.linear.x,
@@ -75,7 +75,8 @@ def test_the_velocity_base_keeps_its_limits_reports_in_its_odom_frame_and_times_
         assert abs(v1 - v0) <= 2.0 * dt * (1 + 1e-6) + 1e-12
         assert abs(w1 - w0) <= 4.0 * dt * (1 + 1e-6) + 1e-12
     braking = next(t for t, v, _ in samples if t > moving[-1][0] and v < moving[-1][1])
-    assert braking - last_sent >= timeout * 1e9 - 0.05e9  # not before the timeout (one tick)
+    # not before the timeout from the last command sent (a 10 ms tick, and the clocks' reads)
+    assert braking - last_sent >= timeout * 1e9 - 0.02e9
 
 
 @pytest.mark.parametrize('stamped', [True, False], ids=['zero_stamp', 'plain_twist'])

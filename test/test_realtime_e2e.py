@@ -2,6 +2,7 @@
 
 import os
 from pathlib import Path
+import re
 import signal
 import time
 
@@ -87,7 +88,9 @@ def test_a_stalled_follower_acts_on_its_newest_odometry_only(iso: Isolated) -> N
     backlog = [stamp for stamp, _ in received(run_dir / 'bag', '/robot2/odom')
                if stopped <= stamp <= resumed]
     assert len(backlog) >= 10 and dropped['robot2'] >= len(backlog) // 2, (len(backlog), dropped)
-    assert f'{dropped["robot2"]} stale odometry samples dropped in all' in log_text(log)
+    # the node's own count at its exit, which may have dropped more since the run's summary
+    final = re.search(r'(\d+) stale odometry samples dropped in all', log_text(log))
+    assert final and 0 <= int(final[1]) - dropped['robot2'] <= 5, (final, dropped)
     assert f'stale odometry samples dropped: robot1 {dropped["robot1"]}, ' in result.stdout
 
 
