@@ -120,7 +120,7 @@ from formation_ros.orchestrator.processes import Reaper, start_child
 reaper = Reaper({domain}, time.time(), None)
 child = start_child('late', [sys.executable, '-c', {child!r}], {{}}, Path({folder!r}),
                     (reaper.liveness,))
-print(reaper.process.pid, flush=True)
+print(reaper.process.pid, child.process.pid, flush=True)
 time.sleep(60.0)
 """
 STOPS_IN_1_S = """
@@ -156,8 +156,8 @@ def test_the_reaper_of_a_killed_run_waits_for_a_process_started_just_before_the_
                                      child=STOPS_IN_1_S.format(closed=str(closed)))
         orchestrator = subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE,
                                         text=True)
+        reaper, child = map(int, orchestrator.stdout.readline().split())
         try:
-            reaper = int(orchestrator.stdout.readline())
             wait_for(lambda: 'ready' in (tmp_path / 'late.log').read_text(), START_TIMEOUT,
                      'the child to start', period=0.01)
             orchestrator.kill()
@@ -166,6 +166,9 @@ def test_the_reaper_of_a_killed_run_waits_for_a_process_started_just_before_the_
         finally:
             orchestrator.kill()
             orchestrator.communicate()
+            for pid in (child, reaper):  # left by a failure
+                if running(pid):
+                    os.kill(pid, signal.SIGKILL)
         assert closed.is_file(), 'the reaper ended before the last process of the run'
 
 
