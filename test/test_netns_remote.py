@@ -8,6 +8,7 @@ robot's namespace (root; skipped otherwise). A host never started is checked on 
 import json
 from pathlib import Path
 import shlex
+import signal
 import subprocess
 
 import pytest
@@ -87,6 +88,32 @@ def test_netns_hosts_started_in_their_namespaces_end_bit_identical_to_composed(
         assert link['sent_bytes_per_s'] > 1000, (robot, link)
         assert f'FASTRTPS_DEFAULT_PROFILES_FILE={(run_dir / "netns" / f"{robot}.xml").resolve()}' \
             in commands[robot], commands[robot]
+
+
+def test_netns_hosts_elsewhere_in_realtime_forms_and_each_host_stops_on_ctrl_c(
+        iso: Isolated) -> None:
+    scenario = iso.scenario('column.yaml', duration=3.0, clock='realtime')
+    run_dir = iso.tmp / 'remote'
+    base, output = base_station(iso, scenario, run_dir)
+    hosts: list[subprocess.Popen] = []
+    try:
+        hosts = start_hosts(iso, output, ROBOTS, {})
+        assert finish(base, 90.0).returncode == 0, output.read_text()[-2000:]
+        for host in hosts:  # not the base station's processes: each stopped as a user would
+            host.send_signal(signal.SIGINT)
+        codes = [finish(host, 30.0).returncode for host in hosts]
+    finally:
+        stop(base)
+        for host in hosts:
+            stop(host)
+    assert codes == [0] * len(ROBOTS), [path.read_text()[-1500:]
+                                        for path in sorted(iso.tmp.glob('*.host.log'))]
+    result = summary(run_dir)
+    assert result['clock'] == 'realtime'
+    assert result['metrics']['verdict']['within_tolerance'], result['metrics']
+    followers = result['metrics']['followers']
+    assert sorted(followers) == ROBOTS[1:]
+    assert all(follower['separation_m']['samples'] > 100 for follower in followers.values())
 
 
 def test_netns_hosts_elsewhere_a_host_never_started_fails_the_run_naming_it(
