@@ -13,6 +13,7 @@ from formation_ros.orchestrator import bench
 from formation_ros.orchestrator.bench import generated_team, median_measured, with_steal
 from formation_ros.orchestrator.cli import main
 from formation_ros.orchestrator.options import BENCH_LAYOUTS
+from formation_ros.orchestrator.processes import process_limit
 from formation_ros.scenario.model import load_scenario, Scenario
 from run_support import CONFIG, Isolated, isolated_environment
 
@@ -143,3 +144,15 @@ def test_a_bench_it_cannot_run_exits_2_naming_the_option(
     with pytest.raises(SystemExit) as exited:
         main(['bench', *options])
     assert exited.value.code == 2 and named in capsys.readouterr().err
+
+
+def test_a_team_the_robot_layout_cannot_start_is_refused_before_any_layout_runs(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    limit, _ = process_limit()
+    code = main(['bench', '--robots', '3', str(limit + 1), '--layouts', 'core', 'composed',
+                 'robot', '--repeats', '1', '--duration', '0.05', '--out', str(tmp_path / 'out')])
+    said = capsys.readouterr()
+    assert code == 2
+    assert f'{limit + 1} processes (--layout robot)' in said.err
+    assert '--ignore-process-limit' in said.err
+    assert said.out == '' and not (tmp_path / 'out').exists()  # not even the core ran

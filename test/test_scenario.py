@@ -25,9 +25,9 @@ from formation_ros.core.nn import Case1, NNParams, NNTorque
 from formation_ros.core.team import TeamSimulation
 from formation_ros.core.timing import seconds
 from formation_ros.orchestrator.graph import graph_nodes, reference_parameters
-from formation_ros.scenario.model import (load_scenario, parse_scenario, random_friction,
-                                          RobotSpec, SAFE_CHAIN_DEPTH, Scenario,
-                                          ScenarioError)
+from formation_ros.scenario.model import (_check_cycles, load_scenario, parse_scenario,
+                                          random_friction, RobotSpec, SAFE_CHAIN_DEPTH,
+                                          Scenario, ScenarioError)
 from formation_ros.scenario.ranges import PARAMETERS, Range
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
@@ -946,3 +946,33 @@ def test_events_give_each_follower_whole_slots_in_time_order() -> None:
     assert scenario.robot('robot3').events == (
         SlotEvent(0.5, Slot(2.5, math.radians(-120.0)), 1.5),)  # its own s_d
     assert scenario.robot('robot1').events == () and parse().robot('robot2').events == ()
+
+
+class CountedRobot:
+    """A robot of `_check_cycles` that counts the reads of its leader."""
+
+    def __init__(self, name: str, leader: str | None, reads: list[int]) -> None:
+        self.name, self._leader, self._reads = name, leader, reads
+
+    @property
+    def leader(self) -> str | None:
+        self._reads[0] += 1
+        return self._leader
+
+
+def test_leader_chains_are_walked_once_however_long_the_team():
+    reads = [0]
+    n = 400  # one chain, listed from its tail: each robot's walk would go over those ahead
+    robots = [CountedRobot(f'r{k}', f'r{k - 1}' if k else None, reads)
+              for k in reversed(range(n))]
+    _check_cycles(robots)
+    assert reads[0] <= 2 * n  # not ~n²/2
+
+
+def test_the_first_robot_on_a_cycle_is_named_after_robots_that_lead_into_it():
+    reads = [0]
+    leaders = {'t1': 't2', 't2': 'c1', 'c2': 'c3', 'c1': 'c2', 'c3': 'c1', 'x': None}
+    robots = [CountedRobot(name, leader, reads) for name, leader in leaders.items()]
+    cycle = r'^robots\[2\]\.leader: leader cycle c2 -> c3 -> c1 -> c2$'
+    with pytest.raises(ScenarioError, match=cycle):
+        _check_cycles(robots)

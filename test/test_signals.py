@@ -145,7 +145,7 @@ def test_a_team_with_more_processes_than_the_machine_can_start_is_refused(iso: I
     assert f'{2 * limit + 1} processes (--layout node)' in result.stderr
     assert 'per core' in result.stderr or 'memory' in result.stderr
     assert '--ignore-process-limit' in result.stderr
-    assert not any((run_dir / 'logs').iterdir()) and processes_in_domain(iso.domain) == []
+    assert not run_dir.exists() and processes_in_domain(iso.domain) == []
 
 
 def test_a_signal_while_the_processes_start_stops_the_spawning_at_once(iso: Isolated):

@@ -11,8 +11,11 @@ import sys
 
 import distributed
 import pytest
+import yaml
 
+from formation_ros.orchestrator.bench import generated_team
 from formation_ros.orchestrator.cli import main
+from formation_ros.orchestrator.processes import process_limit
 from formation_ros.orchestrator.sweep_grid import (lookup, parse_setting, random_keys, Setting,
                                                    SweepError, with_seed, with_value)
 from formation_ros.scenario.model import load_scenario
@@ -90,6 +93,20 @@ def test_a_sweep_it_cannot_run_exits_2_before_any_run(
     assert main(['sweep', WEDGE, '--set', 'dt=0.01', *options, '--out', str(tmp_path / 'out'),
                  '--quiet']) == 2
     assert named in capsys.readouterr().err
+    assert not (tmp_path / 'out').exists()
+
+
+def test_a_team_the_layout_cannot_start_is_refused_before_any_run(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    limit, _ = process_limit()
+    team = generated_team(load_scenario(CONFIG / 'wedge.yaml'), limit + 1)
+    scenario = tmp_path / 'team.yaml'
+    scenario.write_text(yaml.safe_dump(team.data))
+    assert main(['sweep', str(scenario), '--set', 'dt=0.01', '--layout', 'robot', '--out',
+                 str(tmp_path / 'out'), '--quiet']) == 2
+    said = capsys.readouterr().err
+    assert f'{limit + 1} processes (--layout robot)' in said and 'a smaller team' in said
+    assert '--ignore-process-limit' not in said  # not an option of the sweep
     assert not (tmp_path / 'out').exists()
 
 

@@ -42,6 +42,7 @@ from formation_ros.core.formation import Slot, target_point
 from formation_ros.core.geometry import RobotState
 from formation_ros.drawing import Drawing, drawn_topics, RobotView, SceneParams, TfDeriver
 from formation_ros.orchestrator import layouts
+from formation_ros.orchestrator.graph import check_process_limit
 from formation_ros.orchestrator.options import BENCH_LAYOUTS, Timeouts
 from formation_ros.orchestrator.results import RunFailure, RunOptions, RunResult, RunSetupError
 from formation_ros.report.timing import realtime_timing
@@ -179,6 +180,7 @@ class GraphChoices:
 
     record_at: str | None = None  # the robot and node layouts' (composed: the base always)
     window: int | None = None  # lockstep: instants in flight (default: the layout's)
+    ignore_process_limit: bool = False  # start runs with more processes than process_limit()
 
 
 def run_logged(scenario: Scenario, layout: str, run_dir: Path,
@@ -186,7 +188,8 @@ def run_logged(scenario: Scenario, layout: str, run_dir: Path,
     """A bench run of the graph, its log lines in <run_dir>/logs/orchestrator.log."""
     return layouts.run_logged(scenario, RunOptions(
         layout=layout, run_dir=run_dir, progress=False, timeouts=TIMEOUTS,
-        record_at=None if layout == 'composed' else choices.record_at, window=choices.window))
+        record_at=None if layout == 'composed' else choices.record_at, window=choices.window,
+        ignore_process_limit=choices.ignore_process_limit))
 
 
 def time_graph(scenario: Scenario, layout: str, run_dir: Path,
@@ -415,7 +418,12 @@ def bench_command(args: argparse.Namespace) -> int:
     base = load_scenario(path).with_overrides(duration=args.duration, clock='lockstep')
     teams = [generated_team(base, n) for n in args.robots] if args.robots else [base]
     layouts = [layout for layout in BENCH_LAYOUTS if layout in args.layouts]
-    choices = GraphChoices(args.record_at, args.lockstep_window)
+    if not args.ignore_process_limit:  # before any run, not after the first layouts'
+        for scenario in teams:
+            for layout in layouts:
+                if layout != 'core':
+                    check_process_limit(scenario, layout)
+    choices = GraphChoices(args.record_at, args.lockstep_window, args.ignore_process_limit)
     with run_directories(args.out) as scratch:
         if args.realtime:
             rows = [row for scenario in teams for row in realtime_rows(

@@ -128,6 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument('--record-at', choices=RECORD_AT,
                        help="where the robot and node layouts record (default: run's default)")
     bench.add_argument('--lockstep-window', type=window, metavar='W', help=WINDOW_HELP)
+    bench.add_argument('--ignore-process-limit', action='store_true',
+                       help='run the robot and node layouts even when their processes are more '
+                            'than this machine can start (otherwise exit 2 before any run)')
     bench.add_argument('--json', type=Path, help='also write the figures as JSON here')
     bench.add_argument('--out', type=Path, help="keep each run's directory (its summary, "
                        "bag and every node's log) here (default: a temporary directory)")

@@ -2,6 +2,7 @@
 
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
+import tempfile
 from typing import Sequence
 
 import yaml
@@ -16,6 +17,8 @@ from formation_ros.core.nn import NNParams
 from formation_ros.core.obstacles import ScanSensor
 from formation_ros.core.sensing import LinkSpec, OdometrySpec
 from formation_ros.orchestrator.options import LiveOptions
+from formation_ros.orchestrator.processes import process_limit
+from formation_ros.orchestrator.results import RunSetupError
 from formation_ros.scenario.model import ReferenceSpec, RobotSpec, Scenario
 from formation_ros.topics import (CMD_VEL, DIAGNOSTICS, FORMATION_ACCEL, JOINT_STATES,
                                   NN_WEIGHTS, OBSTACLES, ODOM, RECORDED_ROBOT_TOPICS, SCAN, STALE,
@@ -378,3 +381,47 @@ def node_arguments(node: NodeSpec, params_file: Path) -> list[str]:
     renamed = ['-r', f'__node:={node.name}'] if node.name else []
     return ['--ros-args', '-r', f'__ns:={node.namespace}', *renamed, '--params-file',
             str(params_file)]
+
+
+def process_count(layout: str, nodes: list[NodeSpec]) -> int:
+    """How many processes a run starts besides this one."""
+    outside = [node for node in nodes if not in_this_process(layout, node)]
+    return len({node.beside or node.fqn if layout == 'node' else node.namespace
+                for node in outside})
+
+
+def started_processes(scenario: Scenario, layout: str, recorded: bool = True) -> int:
+    """How many processes a run of the scenario in `layout` starts besides this one."""
+    if layout == 'composed':
+        return 0
+    with tempfile.TemporaryDirectory() as scratch:  # for the files nodes read
+        bag = Path(scratch) / 'bag' if recorded else None
+        return process_count(layout, graph_nodes(scenario, Path(scratch), bag))
+
+
+def too_many_processes(scenario: Scenario, layout: str, recorded: bool = True) -> str | None:
+    """Why a run would start more processes than this machine can, None when it would not."""
+    count = started_processes(scenario, layout, recorded)
+    limit, reason = process_limit()
+    if count <= limit:
+        return None
+    return (f'{count} processes (--layout {layout}) are more than this machine can start: '
+            f'{reason}; choose a layout with fewer processes (robot, composed) or a smaller team')
+
+
+def check_process_limit(scenario: Scenario, layout: str, recorded: bool = True) -> None:
+    """Refuse a run that would start more processes than this machine can (RunSetupError)."""
+    refused = too_many_processes(scenario, layout, recorded)
+    if refused is not None:
+        raise RunSetupError(f'{refused}, or give --ignore-process-limit to start them anyway')
+
+
+def in_this_process(layout: str, node: NodeSpec) -> bool:
+    """Whether the node runs in the orchestrator's process.
+
+    Every node does when composed; the team's (recorder, obstacles) do in the robot layout, where
+    this process is the base station; the team's recorder does when the robots' processes record
+    their own topics (its `topics` are then this process's and /diagnostics: graph.py).
+    """
+    return layout == 'composed' or (layout == 'robot' and node.group == TEAM) or (
+        node.beside == BASE_STATION)

@@ -29,9 +29,10 @@ from formation_ros.bag.recovery import needs_recovery, recover_bag, RecoveryErro
 from formation_ros.nodes import intra
 from formation_ros.nodes.common import import_type_support_without_generator, make_executor
 from formation_ros.orchestrator.driver import Driver
-from formation_ros.orchestrator.graph import (BASE_STATION, clock_readers, graph_nodes,
-                                              node_arguments, NodeSpec, recorder_parts,
-                                              recording_at_hosts, TEAM, write_params_file)
+from formation_ros.orchestrator.graph import (check_process_limit, clock_readers, graph_nodes,
+                                              in_this_process, node_arguments, NodeSpec,
+                                              recorder_parts, recording_at_hosts,
+                                              write_params_file)
 from formation_ros.orchestrator.host import host_command, HostedNode, write_host_file
 from formation_ros.orchestrator.netns import create as create_namespaces
 from formation_ros.orchestrator.netns import delete as delete_namespaces
@@ -42,7 +43,7 @@ from formation_ros.orchestrator.options import DEFAULT_WINDOW, LAYOUTS, LiveOpti
 from formation_ros.orchestrator.parts import (keep_scenario_with_parts, merge_run_bag,
                                               parts_directory, record_at)
 from formation_ros.orchestrator.processes import (Child, cpu_seconds, executable_command,
-                                                  isolated_environment, process_limit,
+                                                  isolated_environment,
                                                   profile_environment, Reaper,
                                                   remove_stale_shared_memory, resident_bytes,
                                                   SharedMemoryLedger, start_child, stop_children)
@@ -110,6 +111,8 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                           options.live is not None, options.hosts_elsewhere, options.netns)
     except ValueError as error:
         raise RunSetupError(str(error)) from None
+    if not options.ignore_process_limit:
+        check_process_limit(scenario, options.layout, options.record)
     called = time.monotonic()
     team = _netns_team(options, scenario)
     run_dir = Path(options.run_dir or default_run_dir(scenario))
@@ -130,8 +133,6 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         nodes = recording_at_hosts(scenario, nodes, options.layout, parts_directory(bag))
         parts = recorder_parts(nodes)
         keep_scenario_with_parts(bag, scenario)
-    if not options.ignore_process_limit:
-        _check_process_count(options.layout, nodes)
     hosted = [HostedNode(node.fqn, node.executable,
                          node_arguments(node, write_params_file(node, run_dir / 'params')))
               for node in nodes]
@@ -166,7 +167,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                         options.timeouts, recorder=bag is not None, context=context,
                         window=options.window or DEFAULT_WINDOW)
         own_nodes.append(driver)
-        here = [_in_this_process(options.layout, node) for node in nodes]
+        here = [in_this_process(options.layout, node) for node in nodes]
         _compose([item for item, local in zip(hosted, here) if local], context, own_nodes,
                  stop.check)
         process.connect()
@@ -324,35 +325,6 @@ def _compose(hosted: list[HostedNode], context: rclpy.context.Context, made: lis
             made.append(node.factory(context)())
         except Exception as error:
             raise RunFailure(f'{node.name}: {error}') from error
-
-
-def process_count(layout: str, nodes: list[NodeSpec]) -> int:
-    """How many processes a run starts besides this one."""
-    outside = [node for node in nodes if not _in_this_process(layout, node)]
-    return len({node.beside or node.fqn if layout == 'node' else node.namespace
-                for node in outside})
-
-
-def _check_process_count(layout: str, nodes: list[NodeSpec]) -> None:
-    """Refuse a run that would start more processes than this machine can (RunSetupError)."""
-    count = process_count(layout, nodes)
-    limit, reason = process_limit()
-    if count > limit:
-        raise RunSetupError(
-            f'{count} processes (--layout {layout}) are more than this machine can start: '
-            f'{reason}; choose a layout with fewer processes (robot, composed), a smaller '
-            'team, or --ignore-process-limit to start them anyway')
-
-
-def _in_this_process(layout: str, node: NodeSpec) -> bool:
-    """Whether the node runs in the orchestrator's process.
-
-    Every node does when composed; the team's (recorder, obstacles) do in the robot layout, where
-    this process is the base station; the team's recorder does when the robots' processes record
-    their own topics (its `topics` are then this process's and /diagnostics: graph.py).
-    """
-    return layout == 'composed' or (layout == 'robot' and node.group == TEAM) or (
-        node.beside == BASE_STATION)
 
 
 def _process_commands(layout: str, nodes: list[tuple[NodeSpec, HostedNode]],

@@ -51,6 +51,7 @@ import threading
 import time
 from typing import Callable, Sequence
 
+from formation_ros.orchestrator.graph import too_many_processes
 from formation_ros.orchestrator.layouts import run_layout, run_logged
 from formation_ros.orchestrator.options import MAX_DOMAIN_ID, RUN_LAYOUTS
 from formation_ros.orchestrator.processes import process_limit
@@ -424,6 +425,10 @@ def sweep(base: Scenario, settings: Sequence[Setting], seeds: int = 1, jobs: int
         raise SweepError(f'--jobs: at most {limit} here ({reason}), got {jobs}')
     if layout not in RUN_LAYOUTS:
         raise SweepError(f'--layout: unknown {layout!r}; expected one of {RUN_LAYOUTS}')
+    refused = (too_many_processes(base, layout, record or bool(base.obstacles))
+               if layout != 'core' else None)
+    if refused is not None:  # each run would be refused: the sweep is, before any
+        raise SweepError(refused)
     if not settings:
         raise SweepError('--set: give at least one KEY=V1,V2,...')
     keys = [setting.key for setting in settings]

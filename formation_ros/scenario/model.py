@@ -668,22 +668,24 @@ def _check_leaders(robots: Sequence[RobotSpec]) -> None:
             _fail(path, f'unknown robot {robot.leader!r} (known: {_names(robots)})')
 
 
-def _leader_cycle(robot: RobotSpec, by_name: Mapping[str, RobotSpec]) -> tuple[str, ...]:
-    """The names round the leader cycle through `robot` from it, () when it is on none."""
-    chain = [robot.name]
-    leader = robot.leader
-    while leader is not None and leader not in chain:
-        chain.append(leader)
-        leader = by_name[leader].leader
-    return (*chain, leader) if leader == robot.name else ()
-
-
 def _check_cycles(robots: Sequence[RobotSpec]) -> None:
+    """Refuse the first robot (file order) on a leader cycle, naming the cycle from it.
+
+    Each leader chain is walked once: a robot whose chain ends at a formation leader, or runs
+    into a cycle it is not on, is not walked again.
+    """
     by_name = {robot.name: robot for robot in robots}
+    settled: set[str] = set()  # robots known not to be on a cycle
     for index, robot in enumerate(robots):
-        cycle = _leader_cycle(robot, by_name)
-        if cycle:
-            _fail(f'robots[{index}].leader', f'leader cycle {" -> ".join(cycle)}')
+        chain: dict[str, None] = {}  # the robots walked from this one, in order
+        name = robot.name
+        while name is not None and name not in settled and name not in chain:
+            chain[name] = None
+            name = by_name[name].leader
+        if name == robot.name and chain:  # back to itself
+            _fail(f'robots[{index}].leader', f'leader cycle {" -> ".join((*chain, name))}')
+        walked = list(chain)  # into a cycle further on: the robots before it are off it
+        settled.update(walked[:walked.index(name)] if name in chain else walked)
 
 
 def _expanded(data: Mapping[str, object], path: str) -> Mapping[str, object]:
