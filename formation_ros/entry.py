@@ -1,4 +1,4 @@
-"""The console scripts' first code: how a formation_ros process stops (SIGINT, SIGTERM) and exits.
+"""The console scripts' first code: how a formation_ros process stops (SIGINT, SIGTERM, SIGHUP).
 
 A console script runs one of the functions at the end of this module, which installs the stop
 handlers before anything heavy is imported (rclpy, numpy: most of a node's start-up), then imports
@@ -81,7 +81,7 @@ def hold() -> Callable[[], bool]:
 
 
 def stop_asked() -> bool:
-    """Whether a SIGINT or SIGTERM asked this process to stop."""
+    """Whether a SIGINT, SIGTERM or SIGHUP (PARENT_DIED) asked this process to stop."""
     return bool(_asked)
 
 

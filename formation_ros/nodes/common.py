@@ -167,8 +167,9 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
 
     Messages between the nodes are delivered in-process (see intra). Returns 2 when a node
     refuses a parameter (printed with its name); the nodes already made are destroyed then too.
-    A first SIGINT or SIGTERM (see formation_ros.entry) stops the set-up after its current step,
-    or the spin between two callbacks, then the nodes are destroyed: exit code 0. rclpy's own
+    A first SIGINT or SIGTERM, or the orchestrator's death (SIGHUP; see formation_ros.entry),
+    stops the set-up after its current step, or the spin between two callbacks, then the nodes
+    are destroyed: exit code 0. rclpy's own
     handlers (not installed) would shut the context down inside the handler, i.e. in the middle
     of whatever callback runs, whose next publish then fails ('publisher's context is invalid'),
     which EventsExecutor reports as a FATAL exception.
