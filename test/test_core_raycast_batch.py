@@ -15,7 +15,7 @@ from test_core_raycast import boundary_point, random_shape, reference_sense
 
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.obstacles import (
-    body_clearance, body_clearances, robot_circles, robot_shapes, RobotBody, ScanSensor)
+    body_clearance, body_clearances, robot_circles, RobotBody, ScanSensor)
 
 SENSORS = [ScanSensor(range_max=4.0), ScanSensor(beams=90, range_min=0.3, range_max=3.0,
                                                  noise_std=0.05, seed=4),
@@ -71,14 +71,12 @@ def test_a_team_cast_with_robot_bodies_leaves_each_robot_its_own_out(sensor):
         bodies = {name: RobotBody() for name in names}
         by_name = dict(zip(names, states))
         circles = robot_circles(by_name, bodies)
-        own = {name: len(shapes) + k for k, name in enumerate(circles)}
-        team = sensor.sense_team(shapes + list(circles.values()), states, [0.45] * len(states),
-                                 names, seed, [own.get(name) for name in names],
-                                 with_index=False)
+        team = sensor.sense_among(shapes, circles, states, [0.45] * len(states), names, seed,
+                                  with_index=False)
         for (scan, index), state, name in zip(team, states, names):
             assert index is None
-            alone, _ = sensor.sense(shapes + robot_shapes(by_name, bodies, name), state, 0.45,
-                                    name, seed)
+            others = [circle for robot, circle in circles.items() if robot != name]
+            alone, _ = sensor.sense(shapes + others, state, 0.45, name, seed)
             assert scan == alone and scan.values.tobytes() == alone.values.tobytes()
 
 

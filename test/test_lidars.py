@@ -16,7 +16,7 @@ from visualization_msgs.msg import MarkerArray
 
 from formation_ros.conversions import Frames
 from formation_ros.core.geometry import RobotState
-from formation_ros.core.obstacles import (Circle, Polygon, robot_shapes, RobotBody, Scan,
+from formation_ros.core.obstacles import (Circle, Polygon, robot_circles, RobotBody, Scan,
                                           ScanSensor, Segment)
 from formation_ros.nodes import intra, lidars
 from formation_ros.nodes.obstacle_sensor import ObstacleSensorNode
@@ -70,8 +70,8 @@ def alone(robot: str, stamp: int, odometry: dict[str, bytes], obstacles: bytes) 
     else:
         seen = params.get('robots', ())
         bodies = {name: RobotBody(0.45) for name in seen}
-        shapes = decode_obstacles(obstacles)[1] + robot_shapes(
-            {name: states[name] for name in seen}, bodies, robot)
+        shapes = decode_obstacles(obstacles)[1] + list(robot_circles(
+            {name: states[name] for name in seen}, bodies).values())
         scan, _ = sensor.sense(shapes, state, 0.45, robot, stamp)
     return LaserScanEncoder(f'{robot}/front_point').encode(scan, stamp)
 

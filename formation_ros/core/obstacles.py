@@ -733,12 +733,6 @@ def robot_circles(states: Mapping[str, RobotState], bodies: Mapping[str, RobotBo
     return circles
 
 
-def robot_shapes(states: Mapping[str, RobotState], bodies: Mapping[str, RobotBody],
-                 exclude: str) -> list[Circle]:
-    """The other robots than `exclude` as obstacles for a lidar (`robot_circles`)."""
-    return [circle for name, circle in robot_circles(states, bodies).items() if name != exclude]
-
-
 def check_initial_poses(poses: Mapping[str, RobotState], obstacles: Sequence['Obstacle | Shape'],
                         bodies: RobotBody | Mapping[str, RobotBody] = RobotBody(),
                         t: float = 0.0) -> None:
