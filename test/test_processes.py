@@ -10,7 +10,7 @@ import time
 import pytest
 
 from formation_ros.nodes.barrier import Reminder
-from formation_ros.orchestrator.processes import (Child, Grace, isolated_environment,
+from formation_ros.orchestrator.processes import (Child, Grace, isolated_environment, Reaper,
                                                   start_child, stop_children,
                                                   unused_segment_files)
 from run_support import DomainLease, wait_for
@@ -256,3 +256,16 @@ def test_a_node_releases_what_it_holds_when_its_threaded_parent_is_killed(
         parent.communicate()
         if running(child):
             os.kill(child, signal.SIGKILL)
+
+
+def test_a_reaper_that_cannot_start_leaves_no_pipe_open(monkeypatch: pytest.MonkeyPatch) -> None:
+    # a run whose reaper fails to start (the interpreter gone, no process left) must not keep
+    # the write ends of its two pipes for the rest of a sweep's process
+    def no_process(*_args: object, **_kwargs: object) -> None:
+        raise OSError('no process')
+
+    before = set(os.listdir('/proc/self/fd'))
+    monkeypatch.setattr(subprocess, 'Popen', no_process)
+    with pytest.raises(OSError, match='no process'):
+        Reaper(0, time.time(), None)
+    assert set(os.listdir('/proc/self/fd')) == before

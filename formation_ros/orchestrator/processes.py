@@ -473,6 +473,10 @@ class Reaper:
         try:
             self.process = subprocess.Popen(command, stdin=subprocess.DEVNULL,
                                             pass_fds=(read, alive), start_new_session=True)
+        except BaseException:
+            os.close(self._write)
+            os.close(self.liveness)
+            raise
         finally:
             os.close(read)
             os.close(alive)
