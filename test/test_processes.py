@@ -1,5 +1,6 @@
 """Stopping a run's processes: the escalation, waits that grow with their number, kills named."""
 
+from functools import partial
 import os
 from pathlib import Path
 import signal
@@ -10,7 +11,8 @@ import time
 import pytest
 
 from formation_ros.nodes.barrier import Reminder
-from formation_ros.orchestrator.processes import (Child, Grace, isolated_environment, Reaper,
+from formation_ros.orchestrator.processes import (_prepare_child, Child, Grace,
+                                                  isolated_environment, Reaper,
                                                   start_child, stop_children,
                                                   unused_segment_files)
 from run_support import DomainLease, wait_for
@@ -233,6 +235,21 @@ def test_a_repeated_parent_death_signal_does_not_cut_a_stop_short(
             child.send_signal(signum)
             time.sleep(0.2)
         assert child.wait(timeout=START_TIMEOUT) == 0 and released.is_file() == releases
+    finally:
+        child.kill()
+        child.communicate()
+
+
+def test_a_child_whose_parent_died_before_it_asked_for_the_signal_still_stops(
+        tmp_path: Path) -> None:
+    # the orchestrator killed between the fork and the prctl: no parent-death signal would come,
+    # the child would run on without a parent (0: the PID of no parent)
+    child = subprocess.Popen([sys.executable, '-c', RELEASES_IN_1_S.format(
+        released=str(tmp_path / 'released'))], stdout=subprocess.PIPE, text=True,
+        preexec_fn=partial(_prepare_child, 0))
+    try:
+        assert child.wait(timeout=START_TIMEOUT) == 0  # at once: in install(), holding nothing
+        assert child.stdout.read() == ''
     finally:
         child.kill()
         child.communicate()

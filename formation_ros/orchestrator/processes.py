@@ -2,6 +2,7 @@
 
 import ctypes
 from dataclasses import dataclass
+from functools import partial
 import os
 from pathlib import Path
 import shutil
@@ -196,17 +197,20 @@ class Child:
         return '\n'.join(text[-lines:])
 
 
-def _prepare_child() -> None:
+def _prepare_child(parent: int) -> None:
     """In the child before exec: block SIGINT, SIGTERM and SIGHUP; get SIGHUP when we die (Linux).
 
     The blocked signals wait for the node's own handlers, which unblock them (formation_ros.entry):
     a stop sent during the interpreter's start-up is neither lost nor a traceback. The parent's
-    death comes as entry.PARENT_DIED, which may come more than once.
+    death comes as entry.PARENT_DIED, which may come more than once. A `parent` that died
+    between the fork and the prctl sends none: the child then sends it to itself.
     """
     signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM, signal.SIGHUP))
     if sys.platform == 'linux':
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGHUP)
+        if os.getppid() != parent:  # adopted already: no death of a parent is left to signal
+            os.kill(os.getpid(), signal.SIGHUP)  # blocked: pending through exec until handled
 
 
 def start_child(name: str, command: Sequence[str], env: dict[str, str], log_dir: Path,
@@ -223,7 +227,8 @@ def start_child(name: str, command: Sequence[str], env: dict[str, str], log_dir:
     log = open(log_path, 'wb')
     process = subprocess.Popen(
         list(command), env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-        start_new_session=True, preexec_fn=_prepare_child, pass_fds=tuple(keep))
+        start_new_session=True, preexec_fn=partial(_prepare_child, os.getpid()),
+        pass_fds=tuple(keep))
     return Child(name, process, log_path, log)
 
 
