@@ -32,7 +32,11 @@ class SensedScan(NamedTuple):
     value: Scan
 
     def scan(self) -> Scan:
+        """The core Scan, as LaserScanValues.scan makes it from the bytes."""
         return self.value
+
+
+World = tuple[ScanSensor, int, tuple[Shape, ...], tuple[tuple[str, Circle], ...]]
 
 
 @dataclass(frozen=True)
@@ -49,14 +53,14 @@ class CastRequest:
     done: Callable[[int, Scan], None] = field(compare=False)  # (stamp, scan)
 
     @property
-    def world(self) -> tuple:
+    def world(self) -> World:
         """What the requests cast together share: the sensor, the instant, what is there."""
         return self.sensor, self.stamp, self.obstacles, self.bodies
 
 
 def cast(requests: Sequence[CastRequest]) -> list[Scan]:
     """The scan of each request, those of one `world` cast in one call."""
-    groups: dict[tuple, list[int]] = {}
+    groups: dict[World, list[int]] = {}
     for index, request in enumerate(requests):
         groups.setdefault(request.world, []).append(index)
     scans: dict[int, Scan] = {}
@@ -79,6 +83,7 @@ class Lidars:
         self.waiting: list[CastRequest] = []
 
     def request(self, request: CastRequest) -> None:
+        """Cast `request` with the others at the end of the current batch."""
         self.waiting.append(request)
 
     def cast(self) -> None:

@@ -167,7 +167,7 @@ class ObstacleSensorNode(Node):
             sensor = self.sensor
             self.publish_scan(stamp, Scan(sensor.angle_min, sensor.angle_increment,
                                           (math.nan,) * sensor.beams, sensor.range_min,
-                                          sensor.range_max), cast=False)
+                                          sensor.range_max), sensed=False)
             return
         request = lidars.CastRequest(self.sensor, stamp, self.robot, state, self.front_offset,
                                      tuple(obstacles), self.bodies(state, others),
@@ -187,13 +187,14 @@ class ObstacleSensorNode(Node):
         return tuple(robot_circles({**others, self.robot: state},
                                    {**self.others, self.robot: own}).items())
 
-    def publish_scan(self, stamp: int, scan: Scan, cast: bool = True) -> None:
-        """Publish the scan, a cast one with itself for the process's subscribers that take it.
+    def publish_scan(self, stamp: int, scan: Scan, sensed: bool = True) -> None:
+        """Publish the scan; a `sensed` one with itself for the process's subscribers that take it.
 
-        (A cast scan's fields are float32: it is the scan its bytes decode to.)
+        (A sensed scan's fields are float32: it is the scan its bytes decode to.)
         """
         self.sent = self.encoder.encode(scan, stamp)
-        intra.publish(self.scan_pub, self.sent, lidars.SensedScan(stamp, scan) if cast else None)
+        intra.publish(self.scan_pub, self.sent,
+                      lidars.SensedScan(stamp, scan) if sensed else None)
         self.diag.instant(stamp)
 
 
