@@ -77,7 +77,7 @@ def alone(robot: str, stamp: int, odometry: dict[str, bytes], obstacles: bytes) 
 
 
 class Team:
-    """The four sensors in one process (in-process delivery) and a tester feeding them."""
+    """The five sensors of SENSORS in one process (in-process delivery), a tester feeding them."""
 
     def __init__(self, graph, monkeypatch: pytest.MonkeyPatch) -> None:
         self.process = intra.enable(graph.context)
