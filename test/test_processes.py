@@ -11,6 +11,7 @@ import time
 import pytest
 
 from formation_ros.nodes.barrier import Reminder
+from formation_ros.orchestrator import parts, reaper
 from formation_ros.orchestrator.processes import (_prepare_child, Child, Grace,
                                                   isolated_environment, Reaper,
                                                   start_child, stop_children,
@@ -286,3 +287,27 @@ def test_a_reaper_that_cannot_start_leaves_no_pipe_open(monkeypatch: pytest.Monk
     with pytest.raises(OSError, match='no process'):
         Reaper(0, time.time(), None)
     assert set(os.listdir('/proc/self/fd')) == before
+
+
+def test_a_reaper_deletes_the_killed_runs_namespaces_even_when_its_bag_fails(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # a merge of the parts that raises (a part unreadable) must not leave the run's network
+    # namespaces on the machine
+    deleted: list[str] = []
+    monkeypatch.setattr(reaper, 'delete_namespaces', deleted.extend)
+
+    def unreadable(_bag: Path) -> None:
+        raise OSError('a part is unreadable')
+    monkeypatch.setattr(parts, 'merge_left_parts', unreadable)
+    pipe, orchestrator_end = os.pipe()
+    liveness, processes_end = os.pipe()
+    for end in (orchestrator_end, processes_end):  # all gone: killed, nothing written
+        os.close(end)
+    try:
+        with pytest.raises(OSError, match='unreadable'):  # nothing touched since: none removed
+            reaper.main([str(pipe), str(liveness), str(os.getpid()), '0',
+                         repr(time.time() + 3600.0), str(tmp_path / 'bag'), 'ns_a', 'ns_b'])
+    finally:
+        os.close(pipe)
+        os.close(liveness)
+    assert deleted == ['ns_a', 'ns_b']

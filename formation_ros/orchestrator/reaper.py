@@ -86,14 +86,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not wait_until_gone(liveness, GONE_TIMEOUT):
         print(f'formation reaper: processes of the killed run still ran after {GONE_TIMEOUT:g} '
               's; cleaning up what they left so far', file=sys.stderr)
-    ledger.note_touched_since(since)
-    remove_stale_shared_memory(domain, since, ledger)
-    if bag and Path(bag).is_dir():
-        recover(Path(bag))
-    elif bag:
-        from formation_ros.orchestrator.parts import merge_left_parts  # imports rclpy
-        merge_left_parts(Path(bag))
-    delete_namespaces(args[6:])
+    try:
+        ledger.note_touched_since(since)
+        remove_stale_shared_memory(domain, since, ledger)
+        if bag and Path(bag).is_dir():
+            recover(Path(bag))
+        elif bag:
+            from formation_ros.orchestrator.parts import merge_left_parts  # imports rclpy
+            merge_left_parts(Path(bag))
+    finally:  # the namespaces are the machine's: gone even when the bag could not be saved
+        delete_namespaces(args[6:])
     return 0
 
 
