@@ -291,8 +291,9 @@ _DOC_INTRO = (
     '"to exit" is the time from the fault to the exit of `formation run`, "all gone" to the '
     'last process of the run gone; "data kept" is the bag read back with rosbags (after '
     '`formation bag recover` when it had no metadata.yaml); "left behind" counts the processes '
-    'still alive 20 s after the exit (then killed) and the Fast DDS shared-memory files left in '
-    '/dev/shm. Exit codes: 0 completed within tolerance, 1 failed, 2 bad input, 3 out of '
+    'still alive 20 s after the exit (then killed) and the Fast DDS shared-memory files the run '
+    'added to /dev/shm that no live process uses (those of other runs, in use, do not count). '
+    'Exit codes: 0 completed within tolerance, 1 failed, 2 bad input, 3 out of '
     'tolerance, 130 interrupted.')
 
 
