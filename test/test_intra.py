@@ -212,6 +212,36 @@ def test_a_callback_that_publishes_runs_its_subscribers_after_it_returns(graph) 
     assert events == ['odom begins', 'odom ends', 'torques [1.0, 2.0]']
 
 
+def test_a_local_object_reaches_the_local_callbacks_and_the_bytes_everyone_else(
+        graph, other_process) -> None:
+    # what the lidars hand their followers (nodes.lidars.SensedScan), and what waits for the end
+    # of a batch (their casts): after the local deliveries, and after each executor turn
+    process = intra.enable(graph.context)
+    node = graph.add(Node('sensor', context=graph.context))
+    events: list[object] = []
+    process.after_batch.append(lambda: events.append('batch done'))
+    intra.create_subscription(node, Odometry, 'odom', events.append, STATE_QOS,
+                              local_callback=lambda local: events.append(('local', local)))
+    intra.create_subscription(node, Odometry, 'odom', events.append, STATE_QOS)  # bytes only
+    intra.create_subscription(node, Odometry, '/robot2/odom', lambda _data: events.append('dds'),
+                              STATE_QOS, local_callback=events.append)
+    publisher = intra.create_publisher(node, Odometry, 'odom', STATE_QOS)
+    process.connect()
+    intra.publish(publisher, odometry(1), 'its object')
+    publisher.publish(odometry(2))  # no object: the bytes for every callback
+    assert process.deliver_pending() and not process.deliver_pending()
+    assert events == [('local', 'its object'), odometry(1), odometry(2), odometry(2),
+                      'batch done']
+    observer, observer_executor = other_process
+    remote = observer.create_publisher(Odometry, '/robot2/odom', STATE_QOS)
+    spin_until(graph, process, lambda: remote.get_subscription_count() == 1,
+               'the subscription to match', observer_executor)
+    events.clear()
+    remote.publish(odometry(3))
+    spin_until(graph, process, lambda: 'dds' in events, 'the message from the other process')
+    assert events[events.index('dds') + 1] == 'batch done'
+
+
 def test_remapping_is_honoured(graph) -> None:
     process = intra.enable(graph.context)
     plant = graph.add(Node('plant', namespace='/robot9', context=graph.context))
