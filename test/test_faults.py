@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from formation_ros.orchestrator.faults import FAULTS
+from formation_ros.orchestrator.faults import document, FAULTS
 from run_support import DomainLease, REPO
 
 pytestmark = pytest.mark.ros
@@ -40,6 +40,7 @@ def test_the_script_measures_each_fault(tmp_path: Path) -> None:
     assert rows((tmp_path / 'faults.md').read_text()) == found
 
 
-def test_docs_faults_holds_a_row_for_every_fault() -> None:
-    documented = rows((REPO / 'docs' / 'faults.md').read_text())
-    assert list(documented) == [fault.name for fault in FAULTS]
+def test_docs_faults_holds_a_row_for_every_fault_under_the_scripts_own_words() -> None:
+    text = (REPO / 'docs' / 'faults.md').read_text()
+    assert list(rows(text)) == [fault.name for fault in FAULTS]
+    assert text.split('\n\n')[:2] == document('').split('\n\n')[:2]  # title, what it counts
