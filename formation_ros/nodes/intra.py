@@ -140,7 +140,7 @@ class IntraProcess:
     def deliver_pending(self) -> bool:
         """Deliver the messages queued so far, not those their callbacks publish.
 
-        Returns whether there were any.
+        Then, if there were any, the `after_batch` callbacks run. Returns whether there were any.
         """
         count = len(self.queue)
         for _ in range(count):
@@ -160,7 +160,8 @@ class IntraProcess:
         """Deliver what is queued, else wait up to timeout_sec for the executor's next event.
 
         While local messages keep coming, the executor is still given a turn every
-        EXECUTOR_POLL seconds: a spin_once that finds nothing to do costs ~40 µs of CPU.
+        EXECUTOR_POLL seconds: a spin_once that finds nothing to do costs ~40 µs of CPU. Each
+        turn of the executor is a batch of its own: the `after_batch` callbacks run after it.
         """
         if self.deliver_pending():
             now = time.monotonic()
