@@ -1,5 +1,6 @@
 """Stopping a run's processes: the escalation, waits that grow with their number, kills named."""
 
+from functools import partial
 import os
 from pathlib import Path
 import signal
@@ -10,7 +11,9 @@ import time
 import pytest
 
 from formation_ros.nodes.barrier import Reminder
-from formation_ros.orchestrator.processes import (Child, Grace, isolated_environment,
+from formation_ros.orchestrator import parts, reaper
+from formation_ros.orchestrator.processes import (_prepare_child, Child, Grace,
+                                                  isolated_environment, Reaper,
                                                   start_child, stop_children,
                                                   unused_segment_files)
 from run_support import DomainLease, wait_for
@@ -238,6 +241,21 @@ def test_a_repeated_parent_death_signal_does_not_cut_a_stop_short(
         child.communicate()
 
 
+def test_a_child_whose_parent_died_before_it_asked_for_the_signal_still_stops(
+        tmp_path: Path) -> None:
+    # the orchestrator killed between the fork and the prctl: no parent-death signal would come,
+    # the child would run on without a parent (0: the PID of no parent)
+    child = subprocess.Popen([sys.executable, '-c', RELEASES_IN_1_S.format(
+        released=str(tmp_path / 'released'))], stdout=subprocess.PIPE, text=True,
+        preexec_fn=partial(_prepare_child, 0))
+    try:
+        assert child.wait(timeout=START_TIMEOUT) == 0  # at once: in install(), holding nothing
+        assert child.stdout.read() == ''
+    finally:
+        child.kill()
+        child.communicate()
+
+
 @pytest.mark.parametrize('round_', range(3))
 def test_a_node_releases_what_it_holds_when_its_threaded_parent_is_killed(
         tmp_path: Path, round_: int) -> None:
@@ -256,3 +274,40 @@ def test_a_node_releases_what_it_holds_when_its_threaded_parent_is_killed(
         parent.communicate()
         if running(child):
             os.kill(child, signal.SIGKILL)
+
+
+def test_a_reaper_that_cannot_start_leaves_no_pipe_open(monkeypatch: pytest.MonkeyPatch) -> None:
+    # a run whose reaper fails to start (the interpreter gone, no process left) must not keep
+    # the write ends of its two pipes for the rest of a sweep's process
+    def no_process(*_args: object, **_kwargs: object) -> None:
+        raise OSError('no process')
+
+    before = set(os.listdir('/proc/self/fd'))
+    monkeypatch.setattr(subprocess, 'Popen', no_process)
+    with pytest.raises(OSError, match='no process'):
+        Reaper(0, time.time(), None)
+    assert set(os.listdir('/proc/self/fd')) == before
+
+
+def test_a_reaper_deletes_the_killed_runs_namespaces_even_when_its_bag_fails(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # a merge of the parts that raises (a part unreadable) must not leave the run's network
+    # namespaces on the machine
+    deleted: list[str] = []
+    monkeypatch.setattr(reaper, 'delete_namespaces', deleted.extend)
+
+    def unreadable(_bag: Path) -> None:
+        raise OSError('a part is unreadable')
+    monkeypatch.setattr(parts, 'merge_left_parts', unreadable)
+    pipe, orchestrator_end = os.pipe()
+    liveness, processes_end = os.pipe()
+    for end in (orchestrator_end, processes_end):  # all gone: killed, nothing written
+        os.close(end)
+    try:
+        with pytest.raises(OSError, match='unreadable'):  # nothing touched since: none removed
+            reaper.main([str(pipe), str(liveness), str(os.getpid()), '0',
+                         repr(time.time() + 3600.0), str(tmp_path / 'bag'), 'ns_a', 'ns_b'])
+    finally:
+        os.close(pipe)
+        os.close(liveness)
+    assert deleted == ['ns_a', 'ns_b']
