@@ -311,3 +311,20 @@ def test_a_reaper_deletes_the_killed_runs_namespaces_even_when_its_bag_fails(
         os.close(pipe)
         os.close(liveness)
     assert deleted == ['ns_a', 'ns_b']
+
+
+def test_a_run_whose_reaper_was_killed_ends_as_it_would_have() -> None:
+    # a user who kills the reaper mid-run: the run's own clean-up still ends without an error
+    before = set(os.listdir('/proc/self/fd'))
+    keeper = Reaper(0, time.time(), None)
+    keeper.process.kill()
+    keeper.process.wait()
+    keeper.done()
+    assert set(os.listdir('/proc/self/fd')) == before
+
+
+def test_a_child_that_cannot_start_leaves_no_log_file_open(tmp_path: Path) -> None:
+    before = set(os.listdir('/proc/self/fd'))
+    with pytest.raises(OSError):
+        start_child('/robot1/plant', [str(tmp_path / 'no-such-program')], {}, tmp_path)
+    assert set(os.listdir('/proc/self/fd')) == before

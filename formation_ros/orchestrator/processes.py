@@ -225,10 +225,14 @@ def start_child(name: str, command: Sequence[str], env: dict[str, str], log_dir:
     """
     log_path = log_dir / f'{name.strip("/").replace("/", "_")}.log'
     log = open(log_path, 'wb')
-    process = subprocess.Popen(
-        list(command), env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-        start_new_session=True, preexec_fn=partial(_prepare_child, os.getpid()),
-        pass_fds=tuple(keep))
+    try:
+        process = subprocess.Popen(
+            list(command), env=env, stdin=subprocess.DEVNULL, stdout=log,
+            stderr=subprocess.STDOUT, start_new_session=True,
+            preexec_fn=partial(_prepare_child, os.getpid()), pass_fds=tuple(keep))
+    except BaseException:  # not started: nothing will write to it
+        log.close()
+        raise
     return Child(name, process, log_path, log)
 
 
@@ -487,11 +491,16 @@ class Reaper:
             os.close(alive)
 
     def done(self, timeout: float = 5.0) -> None:
-        """This process has cleaned up: the reaper ends without doing anything."""
+        """This process has cleaned up: the reaper ends without doing anything.
+
+        A reaper that is gone already (killed) is told nothing: the run has cleaned up.
+        """
         if self._write is None:
             return
         try:
             os.write(self._write, b'.')
+        except BrokenPipeError:
+            pass
         finally:
             os.close(self._write)
             os.close(self.liveness)
