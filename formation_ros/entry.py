@@ -85,6 +85,16 @@ def stop_asked() -> bool:
     return bool(_asked)
 
 
+def asked_signal() -> int | None:
+    """The first signal that asked this process to stop, None when none did."""
+    return _asked[0] if _asked else None
+
+
+def ask_stop(signum: int) -> None:
+    """Note a stop signal another handler took (results.StopFlag), as if it came here."""
+    _asked.append(signum)
+
+
 def skip_collection_at_exit() -> None:
     """Leave every object out of the cyclic collections the interpreter runs as it exits.
 

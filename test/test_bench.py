@@ -4,6 +4,7 @@ import json
 import math
 from pathlib import Path
 import re
+import signal
 
 import pytest
 
@@ -15,7 +16,7 @@ from formation_ros.orchestrator.cli import main
 from formation_ros.orchestrator.options import BENCH_LAYOUTS
 from formation_ros.orchestrator.processes import process_limit
 from formation_ros.scenario.model import load_scenario, Scenario
-from run_support import CONFIG, Isolated, isolated_environment
+from run_support import BIN, CONFIG, finish, Isolated, isolated_environment, stop, wait_for
 
 pytestmark = pytest.mark.ros
 TICKS_MS = 50  # a few of /proc/stat's 10 ms ticks, shared by the machine's CPUs
@@ -156,3 +157,22 @@ def test_a_team_the_robot_layout_cannot_start_is_refused_before_any_layout_runs(
     assert f'{limit + 1} processes (--layout robot)' in said.err
     assert '--ignore-process-limit' in said.err
     assert said.out == '' and not (tmp_path / 'out').exists()  # not even the core ran
+
+
+def test_a_bench_stopped_by_ctrl_c_prints_and_saves_the_rows_done_and_exits_130(
+        iso: Isolated) -> None:
+    out, log = iso.tmp / 'bench.json', iso.tmp / 'bench.log'
+    process = iso.start_logged([str(BIN / 'formation'), 'bench', str(CONFIG / 'column.yaml'),
+                                '--layouts', 'core', 'composed', 'robot', '--repeats', '1',
+                                '--duration', '60', '--json', str(out)], log)
+    try:  # the composed run has begun: its nodes log into its own run directory
+        wait_for(lambda: 'column core: done' in log.read_text(), 60.0, 'the core row')
+        process.send_signal(signal.SIGINT)
+        code = finish(process, 60.0).returncode
+    finally:
+        stop(process)
+    said = log.read_text()
+    assert code == 130, said[-2000:]
+    assert 'formation: stopped by SIGINT; every node was stopped' in said
+    assert re.search(r'^core +3 +6000 ', said, flags=re.M) and '\ncomposed ' not in said, said
+    assert [row['layout'] for row in json.loads(out.read_text())] == ['core']

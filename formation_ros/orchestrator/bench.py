@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, replace
 import json
 import math
 from pathlib import Path
+import signal
 import statistics
 import sys
 import tempfile
@@ -36,15 +37,18 @@ from typing import Callable, Iterable, Iterator, TypeVar
 import numpy as np
 from rosbags.rosbag2 import Reader
 
+from formation_ros import entry
 from formation_ros.bag.definitions import type_definition
 from formation_ros.bag.writer import BagWriter
 from formation_ros.core.formation import Slot, target_point
 from formation_ros.core.geometry import RobotState
+from formation_ros.core.team import TeamSimulation
 from formation_ros.drawing import Drawing, drawn_topics, RobotView, SceneParams, TfDeriver
 from formation_ros.orchestrator import layouts
 from formation_ros.orchestrator.graph import check_process_limit
 from formation_ros.orchestrator.options import BENCH_LAYOUTS, Timeouts
-from formation_ros.orchestrator.results import RunFailure, RunOptions, RunResult, RunSetupError
+from formation_ros.orchestrator.results import (RunFailure, RunInterrupted, RunOptions, RunResult,
+                                                RunSetupError)
 from formation_ros.report.timing import realtime_timing
 from formation_ros.resources import config_file
 from formation_ros.scenario.model import load_scenario, parse_scenario, Scenario
@@ -53,6 +57,7 @@ from formation_ros.topics import OBSTACLES, TF
 # The benchmark times steady stepping: start-up may take long (40+ processes on 2 cores).
 TIMEOUTS = Timeouts(startup=300.0)
 REFERENCE_DURATION = 5.0  # [s] simulated by the core before each graph run, as a yardstick
+CHECK_STEPS = 100  # core instants between two looks for a stop (check_stop)
 T = TypeVar('T')
 
 
@@ -158,11 +163,25 @@ def with_steal(run: Callable[[], T]) -> tuple[T, float]:
     return result, 100 * (stolen_after - stolen) / elapsed if elapsed > 0 else math.nan
 
 
+def check_stop() -> None:
+    """Raise RunInterrupted once a signal asked the bench to stop (entry.hold)."""
+    signum = entry.asked_signal()
+    if signum is not None:
+        raise RunInterrupted(f'stopped by {signal.Signals(signum).name}')
+
+
+def step_core(simulation: TeamSimulation, steps: int) -> None:
+    """Run `steps` instants of the pure core, looking for a stop every CHECK_STEPS."""
+    for first in range(0, steps, CHECK_STEPS):
+        check_stop()
+        simulation.run(min(CHECK_STEPS, steps - first))
+
+
 def time_core(scenario: Scenario) -> Sample:
     """The floor: the pure core steps the team (obstacles and lidars included) in one loop."""
     simulation = scenario.simulation()
     cpu, start = time.process_time(), time.perf_counter()
-    _, steal = with_steal(lambda: simulation.run(scenario.steps))
+    _, steal = with_steal(lambda: step_core(simulation, scenario.steps))
     return Sample(time.perf_counter() - start, time.process_time() - cpu, scenario.steps,
                   steal_percent=steal)
 
@@ -324,9 +343,8 @@ def table(rows: list[Figures]) -> str:
 
 
 def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path,
-                  choices: GraphChoices = GraphChoices()) -> list[dict]:
-    """One realtime run per layout: its timing figures, CPU share and RSS."""
-    rows = []
+                  choices: GraphChoices = GraphChoices()) -> Iterator[dict]:
+    """One realtime run per layout, one by one: its timing figures, CPU share and RSS."""
     for layout in layouts:
         run_dir = scratch / f'{scenario.name}_{layout}_realtime'
         reference = core_step(scenario)
@@ -335,17 +353,16 @@ def realtime_rows(scenario: Scenario, layouts: list[str], scratch: Path,
                 scenario.with_overrides(clock='realtime'), layout, run_dir,
                 replace(choices, record_at=choices.record_at or 'base')))
         except RunFailure as error:
-            rows.append({'layout': layout, 'robots': len(scenario.robots),
-                         'failure': first_line(error)})
+            yield {'layout': layout, 'robots': len(scenario.robots),
+                   'failure': first_line(error)}
             continue
         timing = realtime_timing(result.bag, scenario.dt, {
             robot.name: robot.plant_model.max_wheel_torque for robot in scenario.robots})
-        rows.append({'layout': layout, **asdict(timing),
-                     'cpu_percent': 100 * result.cpu_time / result.wall_time,
-                     'rss_mb': result.rss_bytes / 2 ** 20, 'steal_percent': steal,
-                     'core_ms_per_step': 1e3 * reference, 'failure': ''})
         show_progress(f'{scenario.name} {layout} realtime: done')
-    return rows
+        yield {'layout': layout, **asdict(timing),
+               'cpu_percent': 100 * result.cpu_time / result.wall_time,
+               'rss_mb': result.rss_bytes / 2 ** 20, 'steal_percent': steal,
+               'core_ms_per_step': 1e3 * reference, 'failure': ''}
 
 
 def realtime_table(rows: list[dict]) -> str:
@@ -363,9 +380,8 @@ def realtime_table(rows: list[dict]) -> str:
 
 
 def lockstep_rows(teams: list[Scenario], layouts: list[str], repeats: int,
-                  scratch: Path, choices: GraphChoices = GraphChoices()) -> list[Figures]:
-    """The figures of every team and layout (medians over the repeats)."""
-    rows = []
+                  scratch: Path, choices: GraphChoices = GraphChoices()) -> Iterator[Figures]:
+    """The figures of every team and layout (medians over the repeats), one by one."""
     for scenario in teams:
         for layout in layouts:
             try:
@@ -373,13 +389,11 @@ def lockstep_rows(teams: list[Scenario], layouts: list[str], repeats: int,
                     scenario, layout, scratch / f'{scenario.name}_{layout}{repeat}', choices)
                     for repeat in range(repeats)]
             except RunFailure as error:
-                rows.append(Figures(layout, len(scenario.robots), scenario.steps,
-                                    *(math.nan,) * 6, messages_per_step(scenario),
-                                    first_line(error)))
+                yield Figures(layout, len(scenario.robots), scenario.steps, *(math.nan,) * 6,
+                              messages_per_step(scenario), first_line(error))
                 continue
-            rows.append(figures(layout, scenario, samples))
             show_progress(f'{scenario.name} {layout}: done')
-    return rows
+            yield figures(layout, scenario, samples)
 
 
 def show_progress(text: str) -> None:
@@ -424,22 +438,36 @@ def bench_command(args: argparse.Namespace) -> int:
                 if layout != 'core':
                     check_process_limit(scenario, layout)
     choices = GraphChoices(args.record_at, args.lockstep_window, args.ignore_process_limit)
+    entry.hold()  # a first signal stops the bench at its next look, the rows so far printed
+    rows: list[dict] = []
     with run_directories(args.out) as scratch:
-        if args.realtime:
-            rows = [row for scenario in teams for row in realtime_rows(
-                scenario, [layout for layout in layouts if layout != 'core'], Path(scratch),
-                choices)]
-            print(f'{base.name}, realtime, dt = {base.dt:g} s, {args.duration:g} s per run, '
-                  'recording on')
-            print(realtime_table(rows))
-        else:
-            rows = [asdict(row) for row in lockstep_rows(teams, layouts, args.repeats,
-                                                         Path(scratch), choices)]
-            print(f'{base.name}, lockstep, dt = {base.dt:g} s, {args.duration:g} s simulated, '
-                  f'recording on, median of {args.repeats}')
-            print(table([Figures(**row) for row in rows]))
+        try:
+            if args.realtime:
+                graph = [layout for layout in layouts if layout != 'core']
+                for scenario in teams:
+                    rows.extend(realtime_rows(scenario, graph, Path(scratch), choices))
+            else:
+                rows.extend(asdict(row) for row in lockstep_rows(
+                    teams, layouts, args.repeats, Path(scratch), choices))
+        finally:
+            print_rows(base, args, rows)
+        if not args.realtime:
+            check_stop()
             for line in drawing_lines(teams, rows, Path(scratch)):
                 print(line)
+    return 0
+
+
+def print_rows(base: Scenario, args: argparse.Namespace, rows: list[dict]) -> None:
+    """The bench's table of `rows` (all of them, or those done when it was stopped), its JSON."""
+    if rows and args.realtime:
+        print(f'{base.name}, realtime, dt = {base.dt:g} s, {args.duration:g} s per run, '
+              'recording on')
+        print(realtime_table(rows))
+    elif rows:
+        print(f'{base.name}, lockstep, dt = {base.dt:g} s, {args.duration:g} s simulated, '
+              f'recording on, median of {args.repeats}')
+        print(table([Figures(**row) for row in rows]))
     if args.json:
         args.json.write_text(json.dumps([without_nan(row) for row in rows], indent=2))
     return 0

@@ -14,6 +14,7 @@ from typing import Mapping
 
 import yaml
 
+from formation_ros import entry
 from formation_ros.core.contact import RobotClearance
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.metrics import (ErrorStats, FollowerMetrics, FormationMetrics,
@@ -201,13 +202,14 @@ class StopFlag:
     """
 
     def __init__(self) -> None:
-        self.signum: int | None = None
+        self.signum: int | None = entry.asked_signal()  # one asked before this run: it stops
         main = threading.current_thread() is threading.main_thread()
         self.previous = {sig: signal.signal(sig, self.handle)
                          for sig in (signal.SIGINT, signal.SIGTERM)} if main else {}
 
     def handle(self, signum: int, _frame: object) -> None:
         self.signum = signum
+        entry.ask_stop(signum)  # so that a program running runs one after another stops too
 
     def check(self) -> None:
         """Raise RunInterrupted once a signal came."""
