@@ -10,8 +10,9 @@ and runs the program. From then on the first SIGINT or SIGTERM
 and a second one ends the process at once, releasing nothing.
 
 SIGHUP (PARENT_DIED) is what the orchestrator's processes get when it dies (processes.
-start_child): it asks for a stop as the first SIGINT or SIGTERM does, but never ends a stop
-under way. The kernel sends a process's parent-death signal each time the process passes from
+start_child), and what a terminal's hang-up sends: it asks for a stop as the first SIGINT or
+SIGTERM does, but never ends a stop under way; a process started ignoring it (nohup) goes on
+ignoring it. The kernel sends a process's parent-death signal each time the process passes from
 a dying thread of its parent to another one: a multi-threaded orchestrator killed at once sends
 it up to once per thread (measured: 1-3 times), and taken as a second signal it ended a robot
 host before it closed its part of the bag.
@@ -55,8 +56,15 @@ def _handle(signum: int, _frame: object) -> None:
     _asked.append(signum)
 
 
+def taken_signals() -> tuple[int, ...]:
+    """The signals that stop this process: SIGINT, SIGTERM, and SIGHUP unless it ignores it."""
+    if signal.getsignal(PARENT_DIED) is signal.SIG_IGN:  # started under nohup
+        return STOP_SIGNALS
+    return (*STOP_SIGNALS, PARENT_DIED)
+
+
 def install(exit_code: int = NODE_EXIT_CODE) -> None:
-    """Handle SIGINT, SIGTERM and SIGHUP as described above, then unblock them.
+    """Handle SIGINT, SIGTERM and SIGHUP (taken_signals) as described above, then unblock them.
 
     `exit_code` is the code of a process ended at once. Python handles signals in the main thread
     only: elsewhere this does nothing.
@@ -64,7 +72,7 @@ def install(exit_code: int = NODE_EXIT_CODE) -> None:
     if threading.current_thread() is not threading.main_thread():
         return
     _state['exit_code'] = exit_code
-    for signum in (*STOP_SIGNALS, PARENT_DIED):
+    for signum in taken_signals():
         signal.signal(signum, _handle)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, (*STOP_SIGNALS, PARENT_DIED))
 

@@ -204,11 +204,14 @@ while not stop():
 time.sleep(1.0)
 Path({released!r}).write_text('released')
 """
-# Its parent, with threads as the orchestrator has (rclpy's, Fast DDS'), killed at once.
+# Its parent, with threads as the orchestrator has (rclpy's, Fast DDS'), killed at once;
+# started under nohup (SIGHUP ignored) or not.
 THREADED_PARENT = """
-import sys, threading, time
+import signal, sys, threading, time
 from pathlib import Path
 from formation_ros.orchestrator.processes import start_child
+if {nohup}:
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
 for _ in range(16):
     threading.Thread(target=time.sleep, args=(60.0,), daemon=True).start()
 child = start_child('child', [sys.executable, '-c', {child!r}], {{}}, Path({folder!r}))
@@ -238,11 +241,40 @@ def test_a_repeated_parent_death_signal_does_not_cut_a_stop_short(
         child.communicate()
 
 
-@pytest.mark.parametrize('round_', range(3))
+# A program started under nohup, which stops on its first signal and says which it took.
+SAYS_WHAT_STOPPED_IT = """
+import time
+from formation_ros import entry
+entry.install()
+stop = entry.hold()
+print('ready', flush=True)
+while not stop():
+    time.sleep(0.01)
+print(entry._asked, flush=True)
+"""
+
+
+def test_a_program_started_under_nohup_goes_on_through_a_hang_up() -> None:
+    child = subprocess.Popen(
+        [sys.executable, '-c', SAYS_WHAT_STOPPED_IT], stdout=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN))
+    try:
+        assert child.stdout.readline() == 'ready\n'
+        child.send_signal(signal.SIGHUP)  # the terminal closed: ignored (discarded at once)
+        child.send_signal(signal.SIGTERM)
+        output, _ = child.communicate(timeout=START_TIMEOUT)
+        assert (child.returncode, output) == (0, f'[{signal.SIGTERM.value}]\n')
+    finally:
+        child.kill()
+        child.communicate()
+
+
+@pytest.mark.parametrize('nohup', [False, False, True], ids=['1', '2', 'parent-under-nohup'])
 def test_a_node_releases_what_it_holds_when_its_threaded_parent_is_killed(
-        tmp_path: Path, round_: int) -> None:
+        tmp_path: Path, nohup: bool) -> None:
+    # an ignored SIGHUP would be inherited across exec: the parent's death would never come
     released = tmp_path / 'released'
-    code = THREADED_PARENT.format(folder=str(tmp_path),
+    code = THREADED_PARENT.format(folder=str(tmp_path), nohup=nohup,
                                   child=RELEASES_IN_1_S.format(released=str(released)))
     parent = subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE, text=True)
     child = int(parent.stdout.readline())

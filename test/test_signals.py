@@ -173,6 +173,28 @@ def test_a_signal_while_the_processes_start_stops_the_spawning_at_once(iso: Isol
     assert elapsed < 30.0
 
 
+def test_a_hang_up_stops_a_run_as_sigterm_does(iso: Isolated):
+    # the terminal of `formation run` closed: its nodes stopped in order, its recorder closed
+    log = iso.tmp / 'formation.log'
+    process = iso.start_logged([str(BIN / 'formation'), 'run', str(CONFIG / 'wedge.yaml'),
+                                '--composed', '--duration', '100', '--run-dir',
+                                str(iso.tmp / 'run')], log)
+    try:
+        recorded = iso.tmp / 'run' / 'bag' / 'bag.mcap'
+        wait_for(lambda: recorded.is_file() and recorded.stat().st_size > 65536, 120.0,
+                 'the first chunk of the bag', period=0.01)
+        process.send_signal(signal.SIGHUP)
+        assert process.wait(60.0) == 130, log.read_text()
+    finally:
+        stop(process)
+    output = log.read_text()
+    assert 'formation: stopped by SIGHUP; every node was stopped' in output, output
+    assert 'reaper' not in output
+    bag = iso.tmp / 'run' / 'bag'
+    assert (bag / 'metadata.yaml').is_file() and not list(bag.glob('*.unfinished'))
+    assert processes_in_domain(iso.domain) == []
+
+
 def inodes(names: set[str]) -> dict[str, int]:
     """The inode of each of these /dev/shm files that exists."""
     found = {}

@@ -199,8 +199,8 @@ def scene_views(scenario: Scenario) -> list[RobotView]:
 def run_core(scenario: Scenario, options: RunOptions = RunOptions(layout='core')) -> RunResult:
     """Step the scenario with the pure core to its end, recording the graph's bag.
 
-    Raises RunSetupError (before anything is written), RunInterrupted on SIGINT/SIGTERM (the bag
-    then ends with the last instant written, closed).
+    Raises RunSetupError (before anything is written), RunInterrupted on SIGINT, SIGTERM or
+    SIGHUP (the bag then ends with the last instant written, closed).
     """
     from formation_ros.orchestrator.graph import published_topics  # no rclpy (see graph)
     called = time.monotonic()

@@ -201,9 +201,11 @@ def _prepare_child() -> None:
 
     The blocked signals wait for the node's own handlers, which unblock them (formation_ros.entry):
     a stop sent during the interpreter's start-up is neither lost nor a traceback. The parent's
-    death comes as entry.PARENT_DIED, which may come more than once.
+    death comes as entry.PARENT_DIED, which may come more than once; an orchestrator started
+    under nohup ignores SIGHUP, which its children would inherit and never get: not ignored here.
     """
     signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM, signal.SIGHUP))
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
     if sys.platform == 'linux':
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGHUP)

@@ -14,6 +14,7 @@ from typing import Mapping
 
 import yaml
 
+from formation_ros import entry
 from formation_ros.core.contact import RobotClearance
 from formation_ros.core.geometry import RobotState
 from formation_ros.core.metrics import (ErrorStats, FollowerMetrics, FormationMetrics,
@@ -32,7 +33,7 @@ class RunFailure(RuntimeError):
 
 
 class RunInterrupted(RuntimeError):
-    """Ctrl-C or SIGTERM ended the run early."""
+    """Ctrl-C, SIGTERM or a hang-up (SIGHUP) ended the run early."""
 
 
 class RunSetupError(ValueError):
@@ -194,7 +195,9 @@ class RunResult:
 
 
 class StopFlag:
-    """Turns SIGINT/SIGTERM into a flag the run loop checks.
+    """Turns SIGINT, SIGTERM and SIGHUP into a flag the run loop checks.
+
+    SIGHUP is a terminal's hang-up; under nohup it stays ignored (entry.taken_signals).
 
     Off the main thread (a Dask worker's task) no handler can be installed: there the flag only
     comes from a signal the main thread's handler passes on (none by default).
@@ -204,7 +207,7 @@ class StopFlag:
         self.signum: int | None = None
         main = threading.current_thread() is threading.main_thread()
         self.previous = {sig: signal.signal(sig, self.handle)
-                         for sig in (signal.SIGINT, signal.SIGTERM)} if main else {}
+                         for sig in entry.taken_signals()} if main else {}
 
     def handle(self, signum: int, _frame: object) -> None:
         self.signum = signum

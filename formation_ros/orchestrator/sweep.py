@@ -26,7 +26,7 @@ nothing that depends on timing, so lockstep sweeps give the same CSV for any --j
 of the metric against the swept key (sweep.png; a heatmap for two keys, the mean over the
 seeds), and runs/<run>/ for each run (its summary.json; its bag with --record).
 
-Ctrl-C (SIGINT) or SIGTERM stops the sweep: no new run starts, the running ones are stopped
+Ctrl-C (SIGINT), SIGTERM or SIGHUP stops the sweep: no new run starts, the running ones are stopped
 (each stops its nodes), the rows done so far are written, and the exit code is 130. Otherwise
 the exit code is 0 when every run completed (in tolerance or not: that is in the rows), 1 when a
 run failed.
