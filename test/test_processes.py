@@ -10,7 +10,7 @@ import time
 import pytest
 
 from formation_ros.nodes.barrier import Reminder
-from formation_ros.orchestrator.processes import (Child, Grace, isolated_environment,
+from formation_ros.orchestrator.processes import (Child, Grace, isolated_environment, Reaper,
                                                   start_child, stop_children,
                                                   unused_segment_files)
 from run_support import DomainLease, wait_for
@@ -170,6 +170,19 @@ def test_the_reaper_of_a_killed_run_waits_for_a_process_started_just_before_the_
                 if running(pid):
                     os.kill(pid, signal.SIGKILL)
         assert closed.is_file(), 'the reaper ended before the last process of the run'
+
+
+def test_a_run_whose_reaper_was_killed_still_ends_cleanly() -> None:
+    # e.g. by a signal to its process group: the run's end has nobody to tell, and no traceback
+    with DomainLease() as lease:
+        reaper = Reaper(lease.domain_id, time.time(), None)
+        try:
+            reaper.process.kill()
+            reaper.process.wait()
+            reaper.done()
+        finally:
+            reaper.process.kill()
+            reaper.process.wait()
 
 
 def test_a_segment_file_another_process_holds_is_not_counted_as_left_behind() -> None:

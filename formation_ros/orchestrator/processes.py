@@ -480,11 +480,16 @@ class Reaper:
             os.close(alive)
 
     def done(self, timeout: float = 5.0) -> None:
-        """This process has cleaned up: the reaper ends without doing anything."""
+        """This process has cleaned up: the reaper ends without doing anything.
+
+        A reaper that is gone already (killed: a signal to its process group) is not told.
+        """
         if self._write is None:
             return
         try:
             os.write(self._write, b'.')
+        except BrokenPipeError:
+            pass
         finally:
             os.close(self._write)
             os.close(self.liveness)
