@@ -7,11 +7,12 @@ from mcap.records import Channel, Message
 import pytest
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
-from test_bag_recovery import closed_bag, messages, read
+from test_bag_recovery import closed_bag, messages, read, Recording, snapshot
 
 from formation_ros.bag.merge import merge_parts, MergeError
 from formation_ros.bag.recovery import complete_records
 from formation_ros.orchestrator import cli
+from formation_ros.orchestrator import run
 from formation_ros.orchestrator.run import run_scenario, RunOptions, RunSetupError
 from formation_ros.scenario.model import load_scenario
 from run_support import CONFIG, Isolated, isolated_environment
@@ -104,6 +105,20 @@ def test_the_parts_merge_in_log_time_order_with_what_is_derived(tmp_path: Path) 
     assert in_file_order(tmp_path / 'bag') == expected
     assert sorted(read(tmp_path / 'bag')) == sorted(expected)  # and rosbags reads it
     assert not any(part.exists() for part in parts)
+
+
+def test_a_bag_its_recorder_did_not_close_is_recovered_and_named(tmp_path: Path) -> None:
+    # what fails a run whose recorder was killed during the shutdown, when nothing else did
+    scenario = load_scenario(CONFIG / 'wedge.yaml')
+    recording = Recording(tmp_path / 'live')
+    for message in messages(1.5):
+        recording.write(*message)
+    killed = snapshot(recording.mcap, tmp_path / 'killed')
+    recording.writer.close()
+    closed = closed_bag(tmp_path / 'closed', messages(0.5))
+    assert run._close_bag(scenario, [], killed, 1.5) == ['the recorder']
+    assert read(killed) and (killed / 'scenario.yaml').is_file()
+    assert run._close_bag(scenario, [], closed, 0.5) == []
 
 
 def test_a_merge_that_fails_keeps_every_part(tmp_path: Path) -> None:

@@ -16,6 +16,7 @@ from typing import Callable
 import yaml
 
 from formation_ros.bag.merge import Derive, merge_parts, MergeError
+from formation_ros.bag.recovery import Recovery
 from formation_ros.drawing import Drawing, RobotView, SceneParams
 from formation_ros.nodes.qos import qos_of
 from formation_ros.nodes.recorder import bag_qos
@@ -81,16 +82,17 @@ def keep_scenario_with_parts(bag: Path, scenario: Scenario) -> None:
 
 
 def merge_run_bag(scenario: Scenario, parts: list[Path], bag: Path, reached: float | None,
-                  who: str = 'formation') -> bool:
-    """Merge the recorder parts of a run into its bag, saying what was recovered; True if done.
+                  who: str = 'formation') -> tuple[Recovery, ...] | None:
+    """Merge the recorder parts of a run into its bag, saying what was recovered; None if not.
 
-    A failed merge is reported on stderr, its parts kept. `reached`: the run's sim time [s].
+    Returns the recoveries of the parts whose recorder did not close them. A failed merge is
+    reported on stderr, its parts kept. `reached`: the run's sim time [s].
     """
     try:
         merged = merge_parts(parts, bag, drawing(scenario))
     except MergeError as error:
         print(f'{who}: the bag was not merged: {error}', file=sys.stderr)
-        return False
+        return None
     folder = parts_directory(bag)
     (folder / SCENARIO_FILE).unlink(missing_ok=True)
     if folder.is_dir() and not any(folder.iterdir()):
@@ -99,7 +101,7 @@ def merge_run_bag(scenario: Scenario, parts: list[Path], bag: Path, reached: flo
     for recovery in merged.recovered:
         print(f'{who}: a recorder did not close its part of the bag; '  # merged, then deleted
               f'{recovery.describe(kept=False)}{at}', file=sys.stderr)
-    return True
+    return merged.recovered
 
 
 def merge_left_parts(bag: Path) -> None:
@@ -110,7 +112,7 @@ def merge_left_parts(bag: Path) -> None:
     scenario = load_scenario(folder / SCENARIO_FILE)
     parts = sorted((part for part in folder.iterdir() if part.is_dir()),
                    key=lambda part: (part.name != f'{TEAM}_recorder', part.name))
-    if merge_run_bag(scenario, parts, bag, None, 'formation reaper'):
+    if merge_run_bag(scenario, parts, bag, None, 'formation reaper') is not None:
         (bag / SCENARIO_FILE).write_text(yaml.safe_dump(scenario.data, sort_keys=False))
         print(f'formation reaper: formation run was killed; its {len(parts)} recorder parts '
               f'were merged into {bag}', file=sys.stderr)

@@ -215,11 +215,11 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
         if team is not None:
             delete_namespaces(team.namespaces, team.base_interface)
         reached = own_nodes[0].sim_time if own_nodes else 0.0
-        if parts:
-            merge_run_bag(scenario, parts, bag, reached)
-        keep_scenario(bag, scenario)
-        _recover_unclosed_bag(bag, reached)
+        unclosed = _close_bag(scenario, parts, bag, reached)
         reaper.done()
+    if unclosed:  # only the shutdown is left: a recorder killed then
+        raise RunFailure(f'{", ".join(unclosed)} did not close its bag after the last instant '
+                         '(killed during the shutdown?): the bag lacks up to its last second')
     if stopped:
         print(f'warning: {", ".join(stopped)} needed SIGKILL to stop', file=sys.stderr)
     final = collector.history[-1][1] if collector.history else dict(driver.latest)
@@ -282,19 +282,34 @@ def _make_namespaces(team: NetnsTeam, run_dir: Path) -> None:
     team.write(run_dir / NETNS_FILE)
 
 
-def _recover_unclosed_bag(bag: Path | None, reached: float) -> None:
-    """Rebuild the bag of a recorder that died before it closed it, and say so."""
+def _close_bag(scenario: Scenario, parts: list[Path], bag: Path | None,
+               reached: float) -> list[str]:
+    """Merge the recorders' parts, keep the scenario, recover an unclosed bag, saying so.
+
+    Returns the recorders that did not close their bag or part (recovered, or not recoverable).
+    """
+    merged = merge_run_bag(scenario, parts, bag, reached) if parts else ()
+    keep_scenario(bag, scenario)
+    unclosed = [f'the recorder of part {recovery.bag.name}' for recovery in merged or ()]
+    if _recover_unclosed_bag(bag, reached):
+        unclosed.append('the recorder')
+    return unclosed
+
+
+def _recover_unclosed_bag(bag: Path | None, reached: float) -> bool:
+    """Rebuild the bag of a recorder that died before it closed it, and say so; True if it had."""
     if bag is None or not needs_recovery(bag):
-        return
+        return False
     try:
         recovery = recover_bag(bag)
     except (RecoveryError, OSError) as error:
         print(f'formation: the recorder did not close its bag, which cannot be recovered: '
               f'{error}', file=sys.stderr)
-        return
+        return True
     if recovery is not None:
         print(f'formation: the recorder did not close its bag; {recovery.describe()} (the run '
               f'had reached t = {reached:.3f} s)', file=sys.stderr)
+    return True
 
 
 def _close_this_process(nodes: list[Node], executor: Executor,
