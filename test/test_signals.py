@@ -6,6 +6,8 @@ with the signals blocked, see processes.start_child), the imports (the stop hand
 console script's first code), rclpy's initialisation, its construction, the barrier, the spin.
 """
 
+import errno
+import io
 import os
 from pathlib import Path
 import signal
@@ -16,10 +18,12 @@ import pytest
 import yaml
 
 from formation_ros.orchestrator.bench import generated_team
+from formation_ros.orchestrator.failures import exit_code, Failure
 from formation_ros.orchestrator.host import host_command, HostedNode, write_host_file
 from formation_ros.orchestrator.processes import (Grace, process_limit,
                                                   remove_stale_shared_memory, SharedMemoryLedger,
                                                   start_child, stop_children)
+from formation_ros.orchestrator.results import RunInterrupted
 from formation_ros.scenario.model import load_scenario
 from run_support import (CONFIG, DomainLease, finish, Isolated, isolated_environment,
                          NodeProcess, processes_in_domain, ros_environment, segment_files,
@@ -193,6 +197,21 @@ def test_a_hang_up_stops_a_run_as_sigterm_does(iso: Isolated):
     bag = iso.tmp / 'run' / 'bag'
     assert (bag / 'metadata.yaml').is_file() and not list(bag.glob('*.unfinished'))
     assert processes_in_domain(iso.domain) == []
+
+
+class HungUpTerminal(io.StringIO):
+    """stderr once its terminal is gone: every write fails (EIO)."""
+
+    def write(self, text: str) -> int:
+        raise OSError(errno.EIO, os.strerror(errno.EIO))
+
+
+def test_the_exit_code_of_a_run_stopped_by_a_hang_up_survives_its_terminal(monkeypatch):
+    # the message has nowhere to go; the 130 of an interrupted run must not become a traceback
+    def hung_up() -> int:
+        raise RunInterrupted('stopped by SIGHUP')
+    monkeypatch.setattr(sys, 'stderr', HungUpTerminal())
+    assert exit_code(hung_up, [Failure(RunInterrupted, '{error}', 130)]) == 130
 
 
 def inodes(names: set[str]) -> dict[str, int]:

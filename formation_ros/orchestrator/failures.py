@@ -20,5 +20,8 @@ def exit_code(verb: Callable[[], int], failures: Sequence[Failure], **names: obj
         return verb()
     except tuple(failure.error for failure in failures) as error:
         failure = next(failure for failure in failures if isinstance(error, failure.error))
-        print('formation: ' + failure.message.format(error=error, **names), file=sys.stderr)
+        try:
+            print('formation: ' + failure.message.format(error=error, **names), file=sys.stderr)
+        except OSError:  # no terminal any more (it hung up: SIGHUP); the exit code still tells
+            pass
         return failure.code
