@@ -79,6 +79,20 @@ def test_the_core_layout_writes_the_bytes_the_graph_records(iso: Isolated) -> No
     assert {'/robot1/cmd_vel', '/robot2/formation/accel', '/robot2/odom'} <= topics
 
 
+@pytest.mark.ros
+def test_the_core_layout_of_robots_with_their_own_odom_frames_writes_the_graphs_bytes(
+        iso: Isolated) -> None:
+    # their controllers read the odometry through its frame, the follower its leader's
+    # formation/state through one more quaternion: the core must not use the world state as is
+    path = pair(iso, 'wedge.yaml', 'origins')
+    data = yaml.safe_load(path.read_text())
+    for robot, origin in zip(data['robots'], ({'x': 2.0, 'y': -1.0, 'yaw_deg': 90.0},
+                                              {'x': -3.0, 'y': 0.5, 'yaw_deg': -30.0})):
+        robot['odom_origin'] = origin
+    path.write_text(yaml.safe_dump(data))
+    assert '/robot2/formation/state' in assert_same_bag(iso, path, 'origins')
+
+
 def test_the_core_layout_never_imports_rclpy(tmp_path: Path) -> None:
     code = (f'import sys\nfrom formation_ros.orchestrator.cli import main\n'
             f'code = main(["run", {str(CONFIG / "wedge_obstacles.yaml")!r}, "--layout", "core", '

@@ -24,7 +24,7 @@ import numpy as np
 
 from formation_ros.core.base import VelocityBase
 from formation_ros.core.follower import FollowerController, FollowerOutput, LeaderCommand
-from formation_ros.core.geometry import RobotState
+from formation_ros.core.geometry import FramePose, odom_from_world, RobotState, world_from_odom
 from formation_ros.core.leader import LeaderController, LeaderOutput
 from formation_ros.core.model import Acceleration, Plant, PlantState, TorqueCommand
 from formation_ros.core.obstacles import (
@@ -47,6 +47,7 @@ class TeamMember:
     leader: str | None = None  # the name of its leader, None for a formation leader
     odometry: OdometrySpec | None = None  # what its odometry gets wrong (core.sensing)
     link: LinkSpec | None = None  # how its leader's samples reach it (core.sensing)
+    odom_origin: FramePose = FramePose()  # the pose of its odometry's frame in world
 
 
 class BodyClearances(Mapping[str, float]):
@@ -176,9 +177,29 @@ class TeamSimulation:
         sensor = self.odometry.get(name)
         return plant.robot if sensor is None else sensor.report(plant, self.step_index)
 
+    @staticmethod
+    def read(member: TeamMember, measured: RobotState) -> RobotState:
+        """The robot's state as its own nodes read it from its odometry message, in world.
+
+        A message of its odometry's frame (odom_origin), decoded, then turned into world.
+        """
+        origin = member.odom_origin
+        return world_from_odom(odom_from_world(measured, origin).observed(), origin)
+
+    @staticmethod
+    def relayed(member: TeamMember, state: RobotState) -> RobotState:
+        """The state as its followers decode it from its formation/state.
+
+        The odometry message itself with no odom_origin, else its world state in a new one.
+        """
+        return state if member.odom_origin.is_identity else state.observed()
+
     def leader_sample(self, member: TeamMember, states: dict[str, RobotState],
                       outputs: dict[str, Output]) -> tuple[RobotState, LeaderCommand]:
-        """The leader's state and command as the member has them now (its link's delay, drops)."""
+        """The leader's state and command as the member has them now (its link's delay, drops).
+
+        `states`: the leaders' formation/state as decoded (relayed).
+        """
         sample = (states[member.leader], self._leader_command(outputs, member))
         link = self.links.get(member.name)
         return sample if link is None else link.deliver(self.step_index, sample)
@@ -228,7 +249,10 @@ class TeamSimulation:
         stamp = self.step_index * self.dt_ns
         t = seconds(stamp)
         measured = {name: self.measured(name, plant) for name, plant in self.plants.items()}
-        states = {name: state.observed() for name, state in measured.items()}
+        states = {member.name: self.read(member, measured[member.name])
+                  for member in self.members}
+        relayed = {member.name: self.relayed(member, states[member.name])
+                   for member in self.members}
         scans, clearances = self._sense(t, stamp, states)
         outputs: dict[str, Output] = {}
         for member in self.members:
@@ -237,7 +261,8 @@ class TeamSimulation:
                 outputs[member.name] = member.controller.update(t, own)
             else:
                 outputs[member.name] = member.controller.update(
-                    own, *self.leader_sample(member, states, outputs), scans.get(member.name), t)
+                    own, *self.leader_sample(member, relayed, outputs), scans.get(member.name),
+                    t)
         return StepRecord(stamp, states, outputs, clearances,
                           scans if self.record_scans else {},
                           measured if self.record_scans else {})

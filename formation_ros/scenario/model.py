@@ -843,7 +843,8 @@ class Scenario:
                 _fail(f'{self._path(robot)}.plant', f'{robot.name} has an {robot.plant} plant, '
                                                     'which cannot be simulated by the core')
         return [TeamMember(robot.name, self.controller(robot), plant(self.plant_config(robot)),
-                           PlantState(robot.pose), robot.leader, robot.odometry, robot.link)
+                           PlantState(robot.pose), robot.leader, robot.odometry, robot.link,
+                           robot.odom_origin)
                 for robot in self.robots]
 
     def with_overrides(self, duration: float | None = None,
