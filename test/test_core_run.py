@@ -93,6 +93,13 @@ def test_the_core_layout_of_robots_with_their_own_odom_frames_writes_the_graphs_
     assert '/robot2/formation/state' in assert_same_bag(iso, path, 'origins')
 
 
+@pytest.mark.ros
+def test_the_core_layout_of_a_kinematic_pair_writes_the_graphs_bytes(iso: Isolated) -> None:
+    # its plant follows the wheel rates of wheel_torques, not the controller's (v, ω) as is
+    assert '/robot2/wheel_torques' in assert_same_bag(
+        iso, pair(iso, 'wedge_kinematic.yaml', 'kinematic'), 'kinematic')
+
+
 def test_the_core_layout_never_imports_rclpy(tmp_path: Path) -> None:
     code = (f'import sys\nfrom formation_ros.orchestrator.cli import main\n'
             f'code = main(["run", {str(CONFIG / "wedge_obstacles.yaml")!r}, "--layout", "core", '

@@ -26,7 +26,8 @@ from formation_ros.core.base import VelocityBase
 from formation_ros.core.follower import FollowerController, FollowerOutput, LeaderCommand
 from formation_ros.core.geometry import FramePose, odom_from_world, RobotState, world_from_odom
 from formation_ros.core.leader import LeaderController, LeaderOutput
-from formation_ros.core.model import Acceleration, Plant, PlantState, TorqueCommand
+from formation_ros.core.model import (Acceleration, Command, Plant, PlantState, TorqueCommand,
+                                      VelocityCommand)
 from formation_ros.core.obstacles import (
     body_clearances, Obstacle, ObstacleField, robot_circles, RobotBody, Scan, ScanSensor, Shape)
 from formation_ros.core.sensing import LeaderLink, LinkSpec, OdometrySensor, OdometrySpec
@@ -273,8 +274,21 @@ class TeamSimulation:
         dt = seconds(self.dt_ns)
         for member in self.members:
             self.plants[member.name] = member.plant.step(
-                self.plants[member.name], record.outputs[member.name].command, t, dt)
+                self.plants[member.name], self.received(member, record.outputs[member.name]
+                                                        .command), t, dt)
         self.step_index += 1
+
+    @staticmethod
+    def received(member: TeamMember, command: Command) -> Command:
+        """The command as the member's plant reads it from the controller's message.
+
+        A torque plant takes a kinematic command's (v, ω) as wheel_torques' wheel rates (of
+        the controller's model), turned back into (v, ω) with its own model; else as sent.
+        """
+        if isinstance(command, VelocityCommand) and isinstance(member.plant, Plant):
+            rates = member.controller.model.wheel_rates(command.v, command.w)
+            return VelocityCommand(*member.plant.model.body_rates(*rates))
+        return command
 
     def run(self, steps: int) -> list[StepRecord]:
         """Run `steps` sampling instants; returns what was published at each."""
