@@ -175,6 +175,21 @@ def test_the_reaper_of_a_killed_run_waits_for_a_process_started_just_before_the_
         assert closed.is_file(), 'the reaper ended before the last process of the run'
 
 
+def test_a_run_whose_reaper_was_killed_still_ends_cleanly() -> None:
+    # e.g. by a signal to its process group: the run's end has nobody to tell, and no traceback
+    before = set(os.listdir('/proc/self/fd'))
+    with DomainLease() as lease:
+        reaper = Reaper(lease.domain_id, time.time(), None)
+        try:
+            reaper.process.kill()
+            reaper.process.wait()
+            reaper.done()
+        finally:
+            reaper.process.kill()
+            reaper.process.wait()
+    assert set(os.listdir('/proc/self/fd')) == before  # both pipes' ends closed
+
+
 def test_a_segment_file_another_process_holds_is_not_counted_as_left_behind() -> None:
     # what docs/faults.md counts as left in /dev/shm: not another run's, which are in use
     held, free = (Path('/dev/shm') / f'fastrtps_formation_test_{os.getpid()}_{name}'
@@ -207,11 +222,14 @@ while not stop():
 time.sleep(1.0)
 Path({released!r}).write_text('released')
 """
-# Its parent, with threads as the orchestrator has (rclpy's, Fast DDS'), killed at once.
+# Its parent, with threads as the orchestrator has (rclpy's, Fast DDS'), killed at once;
+# started under nohup (SIGHUP ignored) or not.
 THREADED_PARENT = """
-import sys, threading, time
+import signal, sys, threading, time
 from pathlib import Path
 from formation_ros.orchestrator.processes import start_child
+if {nohup}:
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
 for _ in range(16):
     threading.Thread(target=time.sleep, args=(60.0,), daemon=True).start()
 child = start_child('child', [sys.executable, '-c', {child!r}], {{}}, Path({folder!r}))
@@ -256,11 +274,40 @@ def test_a_child_whose_parent_died_before_it_asked_for_the_signal_still_stops(
         child.communicate()
 
 
-@pytest.mark.parametrize('round_', range(3))
+# A program started under nohup, which stops on its first signal and says which it took.
+SAYS_WHAT_STOPPED_IT = """
+import time
+from formation_ros import entry
+entry.install()
+stop = entry.hold()
+print('ready', flush=True)
+while not stop():
+    time.sleep(0.01)
+print(entry._asked, flush=True)
+"""
+
+
+def test_a_program_started_under_nohup_goes_on_through_a_hang_up() -> None:
+    child = subprocess.Popen(
+        [sys.executable, '-c', SAYS_WHAT_STOPPED_IT], stdout=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN))
+    try:
+        assert child.stdout.readline() == 'ready\n'
+        child.send_signal(signal.SIGHUP)  # the terminal closed: ignored (discarded at once)
+        child.send_signal(signal.SIGTERM)
+        output, _ = child.communicate(timeout=START_TIMEOUT)
+        assert (child.returncode, output) == (0, f'[{signal.SIGTERM.value}]\n')
+    finally:
+        child.kill()
+        child.communicate()
+
+
+@pytest.mark.parametrize('nohup', [False, False, True], ids=['1', '2', 'parent-under-nohup'])
 def test_a_node_releases_what_it_holds_when_its_threaded_parent_is_killed(
-        tmp_path: Path, round_: int) -> None:
+        tmp_path: Path, nohup: bool) -> None:
+    # an ignored SIGHUP would be inherited across exec: the parent's death would never come
     released = tmp_path / 'released'
-    code = THREADED_PARENT.format(folder=str(tmp_path),
+    code = THREADED_PARENT.format(folder=str(tmp_path), nohup=nohup,
                                   child=RELEASES_IN_1_S.format(released=str(released)))
     parent = subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE, text=True)
     child = int(parent.stdout.readline())
@@ -311,16 +358,6 @@ def test_a_reaper_deletes_the_killed_runs_namespaces_even_when_its_bag_fails(
         os.close(pipe)
         os.close(liveness)
     assert deleted == ['ns_a', 'ns_b']
-
-
-def test_a_run_whose_reaper_was_killed_ends_as_it_would_have() -> None:
-    # a user who kills the reaper mid-run: the run's own clean-up still ends without an error
-    before = set(os.listdir('/proc/self/fd'))
-    keeper = Reaper(0, time.time(), None)
-    keeper.process.kill()
-    keeper.process.wait()
-    keeper.done()
-    assert set(os.listdir('/proc/self/fd')) == before
 
 
 def test_a_child_that_cannot_start_leaves_no_log_file_open(tmp_path: Path) -> None:

@@ -203,9 +203,12 @@ def _prepare_child(parent: int) -> None:
     The blocked signals wait for the node's own handlers, which unblock them (formation_ros.entry):
     a stop sent during the interpreter's start-up is neither lost nor a traceback. The parent's
     death comes as entry.PARENT_DIED, which may come more than once. A `parent` that died
-    between the fork and the prctl sends none: the child then sends it to itself.
+    between the fork and the prctl sends none: the child then sends it to itself. An
+    orchestrator started under nohup ignores SIGHUP, which its children would inherit and never
+    get: not ignored here.
     """
     signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM, signal.SIGHUP))
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
     if sys.platform == 'linux':
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGHUP)
@@ -493,7 +496,7 @@ class Reaper:
     def done(self, timeout: float = 5.0) -> None:
         """This process has cleaned up: the reaper ends without doing anything.
 
-        A reaper that is gone already (killed) is told nothing: the run has cleaned up.
+        A reaper that is gone already (killed: a signal to its process group) is not told.
         """
         if self._write is None:
             return
