@@ -6,27 +6,15 @@ import subprocess
 import sys
 
 import pytest
-from rosbags.rosbag2 import Reader
 import yaml
 
+from core_support import assert_core_bag_is_the_graphs
 from formation_ros.orchestrator.bench import generated_team
 from formation_ros.orchestrator.cli import main
-from formation_ros.orchestrator.core_run import NOT_RECORDED, run_core
+from formation_ros.orchestrator.core_run import run_core
 from formation_ros.orchestrator.results import RunOptions
 from formation_ros.scenario.model import load_scenario
 from run_support import CONFIG, Isolated, isolated_environment, summary
-
-
-def bag_contents(bag: Path) -> tuple[dict, dict]:
-    """(topic, stamp) -> the CDR bytes of each message, and topic -> its type and definition."""
-    messages, connections = {}, {}
-    with Reader(bag) as reader:
-        for connection in reader.connections:
-            connections[connection.topic] = (connection.msgtype, connection.msgdef,
-                                             connection.digest)
-        for connection, stamp, data in reader.messages():
-            messages.setdefault((connection.topic, stamp), []).append(bytes(data))
-    return messages, connections
 
 
 @pytest.fixture
@@ -50,33 +38,11 @@ def assert_same_bag(iso: Isolated, scenario: Path, name: str) -> set[str]:
     assert result.returncode == 0, result.stderr
     assert main(['run', str(scenario), '--layout', 'core', '--run-dir', str(core),
                  '--quiet']) == 0
-    graph_messages, graph_connections = bag_contents(graph / 'bag')
-    core_messages, core_connections = bag_contents(core / 'bag')
-    # /diagnostics (each node's report on itself) has no node to come from in the core layout
-    assert {topic: kind for topic, kind in graph_connections.items()
-            if topic not in NOT_RECORDED} == core_connections
-    graph_messages = {key: data for key, data in graph_messages.items()
-                      if key[0] not in NOT_RECORDED}
-    assert sorted(core_messages) == sorted(graph_messages)
-    differing = sorted({topic for (topic, stamp), data in graph_messages.items()
-                        if core_messages[(topic, stamp)] != data})
-    assert not differing, f'CDR bytes differ on {differing}'
+    topics = assert_core_bag_is_the_graphs(graph / 'bag', core / 'bag')
     graph_summary, core_summary = summary(graph), summary(core)
     assert core_summary['metrics'] == graph_summary['metrics']
     assert core_summary['final_states'] == graph_summary['final_states']
-    return {topic for topic, _ in graph_messages}
-
-
-@pytest.mark.ros
-def test_the_core_layout_writes_the_bytes_the_graph_records(iso: Isolated) -> None:
-    # NN controllers, lidars and obstacles: nn_weights, scan, /formation/obstacles and what the
-    # recorder draws; then a velocity-actuated pair: cmd_vel and formation/accel
-    topics = assert_same_bag(iso, pair(iso, 'wedge_nn_obstacles.yaml', 'nn'), 'nn')
-    assert {'/clock', '/formation/obstacles', '/robot2/scan', '/robot2/formation/nn_weights',
-            '/robot1/formation/target', '/robot2/joint_states', '/tf', '/tf_static',
-            '/formation/scene', '/robot2/path'} <= topics
-    topics = assert_same_bag(iso, pair(iso, 'wedge_velocity.yaml', 'velocity'), 'velocity')
-    assert {'/robot1/cmd_vel', '/robot2/formation/accel', '/robot2/odom'} <= topics
+    return topics
 
 
 @pytest.mark.ros
@@ -91,13 +57,6 @@ def test_the_core_layout_of_robots_with_their_own_odom_frames_writes_the_graphs_
         robot['odom_origin'] = origin
     path.write_text(yaml.safe_dump(data))
     assert '/robot2/formation/state' in assert_same_bag(iso, path, 'origins')
-
-
-@pytest.mark.ros
-def test_the_core_layout_of_a_kinematic_pair_writes_the_graphs_bytes(iso: Isolated) -> None:
-    # its plant follows the wheel rates of wheel_torques, not the controller's (v, ω) as is
-    assert '/robot2/wheel_torques' in assert_same_bag(
-        iso, pair(iso, 'wedge_kinematic.yaml', 'kinematic'), 'kinematic')
 
 
 def test_the_core_layout_never_imports_rclpy(tmp_path: Path) -> None:

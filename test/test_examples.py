@@ -8,8 +8,7 @@ A config states what it promises in one comment line (docs/running.md, "Scenario
 The test runs `formation run CONFIG --duration 6` and holds that run's summary.json to it: the
 metrics' transient must be the line's t, and the followers' maximum errors after it must keep
 (or, for a controller shown failing, break) the bounds. The node graph must also end where the
-pure core ends, bit for bit (to rounding in mode kinematic, whose commands travel as wheel
-rates).
+pure core ends, bit for bit, and the core layout of a lockstep config record the graph's bag.
 """
 
 from dataclasses import dataclass
@@ -21,7 +20,9 @@ import pytest
 from rosbags.rosbag2 import Reader
 import yaml
 
+from core_support import assert_core_bag_is_the_graphs
 from doc_blocks import block_after
+from formation_ros.orchestrator.cli import main
 from formation_ros.orchestrator.graph import graph_nodes
 from formation_ros.scenario import model as scenario_format
 from formation_ros.scenario.model import load_scenario
@@ -99,13 +100,7 @@ def run_config(iso: Isolated, path: Path, layout: str) -> dict:
     assert 'Traceback' not in result.stderr, result.stderr
     data = summary(run_dir)
     assert data['steps'] == round(promised.duration / load_scenario(path).dt)
-    if any(robot.mode == 'kinematic' for robot in load_scenario(path).robots):
-        # the graph sends (v, ω) as wheel rates (wheel_torques' velocity): the round trip through
-        # RobotModel.wheel_rates and body_rates moves the last bits, which the core does not do
-        for name, state in core.items():
-            assert data['final_states'][name] == pytest.approx(state, rel=1e-12, abs=1e-12)
-    else:
-        assert data['final_states'] == core, 'the node graph differs from the pure core'
+    assert data['final_states'] == core, 'the node graph differs from the pure core'
     return data
 
 
@@ -140,6 +135,15 @@ def test_every_config_runs_composed_and_keeps_its_promise(iso: Isolated, path: P
         assert counts[f'/{robot.name}/odom'] == data['steps'], robot.name
         if robot.mode == 'nn':
             assert counts[f'/{robot.name}/formation/nn_weights'] == data['steps'], robot.name
+    if load_scenario(path).clock == 'lockstep':  # the core layout writes the same bag
+        core = iso.tmp / 'core'
+        assert main(['run', str(path), '--layout', 'core', '--duration',
+                     f'{promise(path).duration:g}', '--run-dir', str(core), '--quiet']) == 0
+        topics = assert_core_bag_is_the_graphs(iso.tmp / 'run' / 'bag', core / 'bag')
+        scenario = load_scenario(path)
+        lidars = [robot.name for robot in scenario.lidar_robots()] if scenario.obstacles else []
+        assert {'/clock', '/tf', '/formation/scene', *(f'/{robot.name}/odom' for robot in
+                scenario.robots), *(f'/{name}/scan' for name in lidars)} <= topics
 
 
 def test_a_config_runs_with_one_process_per_node_and_keeps_its_promise(iso: Isolated) -> None:
