@@ -209,8 +209,8 @@ def test_a_segment_file_another_process_holds_is_not_counted_as_left_behind() ->
             path.unlink()
 
 
-# A formation_ros program that holds something: once asked to stop it takes 1 s to release it.
-RELEASES_IN_1_S = """
+# A formation_ros program that holds something until it is asked to stop (then what follows).
+HOLDS_UNTIL_ASKED = """
 import sys, time
 from pathlib import Path
 from formation_ros import entry
@@ -219,7 +219,9 @@ stop = entry.hold()
 print('ready', flush=True)
 while not stop():
     time.sleep(0.01)
-time.sleep(1.0)
+"""
+# One that takes 1 s to release what it holds.
+RELEASES_IN_1_S = HOLDS_UNTIL_ASKED + """time.sleep(1.0)
 Path({released!r}).write_text('released')
 """
 # Its parent, with threads as the orchestrator has (rclpy's, Fast DDS'), killed at once;
@@ -275,15 +277,7 @@ def test_a_child_whose_parent_died_before_it_asked_for_the_signal_still_stops(
 
 
 # A program started under nohup, which stops on its first signal and says which it took.
-SAYS_WHAT_STOPPED_IT = """
-import time
-from formation_ros import entry
-entry.install()
-stop = entry.hold()
-print('ready', flush=True)
-while not stop():
-    time.sleep(0.01)
-print(entry._asked, flush=True)
+SAYS_WHAT_STOPPED_IT = HOLDS_UNTIL_ASKED + """print(entry._asked, flush=True)
 """
 
 

@@ -11,6 +11,7 @@ import io
 import os
 from pathlib import Path
 import signal
+import subprocess
 import sys
 import time
 
@@ -177,12 +178,17 @@ def test_a_signal_while_the_processes_start_stops_the_spawning_at_once(iso: Isol
     assert elapsed < 30.0
 
 
+def long_wedge_run(iso: Isolated, *options: str) -> tuple[subprocess.Popen, Path]:
+    """`formation run config/wedge.yaml --duration 100 OPTIONS` started; its output's file."""
+    log = iso.tmp / 'formation.log'
+    return iso.start_logged([str(BIN / 'formation'), 'run', str(CONFIG / 'wedge.yaml'),
+                             '--duration', '100', *options, '--run-dir', str(iso.tmp / 'run')],
+                            log), log
+
+
 def test_a_hang_up_stops_a_run_as_sigterm_does(iso: Isolated):
     # the terminal of `formation run` closed: its nodes stopped in order, its recorder closed
-    log = iso.tmp / 'formation.log'
-    process = iso.start_logged([str(BIN / 'formation'), 'run', str(CONFIG / 'wedge.yaml'),
-                                '--composed', '--duration', '100', '--run-dir',
-                                str(iso.tmp / 'run')], log)
+    process, log = long_wedge_run(iso, '--composed')
     try:
         recorded = iso.tmp / 'run' / 'bag' / 'bag.mcap'
         wait_for(lambda: recorded.is_file() and recorded.stat().st_size > 65536, 120.0,
@@ -228,10 +234,7 @@ def inodes(names: set[str]) -> dict[str, int]:
 def test_a_run_removes_the_shared_memory_of_its_killed_processes(iso: Isolated):
     # robot3's processes are SIGKILLed: they cannot unlink their segments, among them port
     # segments (fastrtps_port70xx) that follow no domain
-    log = iso.tmp / 'formation.log'
-    process = iso.start_logged([str(BIN / 'formation'), 'run', str(CONFIG / 'wedge.yaml'),
-                                '--duration', '100', '--no-record', '--run-dir',
-                                str(iso.tmp / 'run')], log)
+    process, log = long_wedge_run(iso, '--no-record')
     try:
         wait_for(lambda: 'running:' in log.read_text(), 120.0, 'every node ready')
         pids = processes_in_domain(iso.domain)
