@@ -28,7 +28,7 @@ from formation_ros.orchestrator.results import RunInterrupted
 from formation_ros.scenario.model import load_scenario
 from run_support import (CONFIG, DomainLease, finish, Isolated, isolated_environment,
                          NodeProcess, processes_in_domain, ros_environment, segment_files,
-                         shared_memory_in_use, shm_leftovers, stop, wait_for)
+                         shared_memory_in_use, shm_leftovers, stop, summary, wait_for)
 
 pytestmark = pytest.mark.ros
 
@@ -229,6 +229,36 @@ def inodes(names: set[str]) -> dict[str, int]:
         except OSError:
             continue
     return found
+
+
+# `formation run ARGS` whose bag takes 0.5 s to close, Ctrl-C coming meanwhile.
+INTERRUPTED_WHILE_THE_BAG_CLOSES = """
+import os, signal, sys, time
+from formation_ros import entry
+entry.install(entry.INTERRUPTED_EXIT_CODE)
+from formation_ros.orchestrator import cli, run
+close_bag = run._close_bag
+def slowly(*args):
+    os.kill(os.getpid(), signal.SIGINT)
+    time.sleep(0.5)
+    return close_bag(*args)
+run._close_bag = slowly
+sys.argv = ['formation', *sys.argv[1:]]
+cli.console_main()
+"""
+
+
+def test_a_signal_while_the_run_closes_its_bag_lets_it_finish(iso: Isolated):
+    # every instant was run: the bag is closed, the summary written, not left to the reaper
+    run_dir = iso.tmp / 'run'
+    result = subprocess.run(
+        [sys.executable, '-c', INTERRUPTED_WHILE_THE_BAG_CLOSES, 'run',
+         str(CONFIG / 'column.yaml'), '--composed', '--duration', '0.5', '--run-dir',
+         str(run_dir), '--quiet'],
+        env=iso.env, cwd=iso.tmp, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 3, result.stderr[-2000:]  # 0.5 s: short of the transient
+    assert 'formation: run completed' in result.stderr and 'reaper' not in result.stderr
+    assert summary(run_dir)['steps'] == 50
 
 
 def test_a_run_removes_the_shared_memory_of_its_killed_processes(iso: Isolated):

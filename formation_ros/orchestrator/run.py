@@ -211,13 +211,13 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
             stopped = stop_children(children, before_kill=lambda alive: ledger.note(
                 [child.process.pid for child in alive]))
         all_stopped = time.monotonic()
-        stop.restore()
         remove_stale_shared_memory(int(env['ROS_DOMAIN_ID']), started, ledger)
         if team is not None:
             delete_namespaces(team.namespaces, team.base_interface)
         reached = own_nodes[0].sim_time if own_nodes else 0.0
         unclosed = _close_bag(scenario, parts, bag, reached)
         reaper.done()
+        stop.restore()  # a signal until here is noted: the clean-up and the bag are finished
     if unclosed:  # only the shutdown is left: a recorder killed then
         raise RunFailure(f'{", ".join(unclosed)} did not close its bag after the last instant '
                          '(killed during the shutdown?): the bag lacks up to its last second')
