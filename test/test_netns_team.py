@@ -138,3 +138,14 @@ def test_netns_realtime_host_killed_fails_naming_it_its_follower_brakes_bag_inta
     # robot3 lost its leader and braked before the run stopped it; the leader drove on
     assert 'leader /robot2 silent' in (bag.parent / 'logs' / 'robot3.log').read_text()
     assert last_wheel_torques(bag, 'robot1') != [0.0, 0.0]
+
+
+def test_netns_barrier_waits_for_a_host_started_with_its_link_down(netns_iso: Isolated) -> None:
+    # Fast DDS binds only interfaces running when its participant is made: the host must wait
+    # for its link, else it stays deaf once the link is up (links.wait_for_links)
+    fault = NetFault('link down at start', 'lockstep', 1.0, (('down-at-start', 1.0),),
+                     options=('--startup-timeout', '30'))
+    outcome = faulted(netns_iso, fault)
+    assert outcome.exit_code == 0, outcome.row()
+    log = (run_dir_of(fault, netns_iso.tmp) / 'logs' / 'robot2.log').read_text()
+    assert 'waiting for the network link of 198.19.' in log, log[-2000:]

@@ -25,7 +25,7 @@ from rclpy.time import Time
 
 from formation_ros import entry
 from formation_ros.conversions import Frames, WheelJoints
-from formation_ros.nodes import intra
+from formation_ros.nodes import intra, links
 from formation_ros.nodes.usage import help_requested, print_help
 from formation_ros.params import declare_bool, declare_string, ParameterError
 
@@ -175,6 +175,7 @@ def run_nodes(factories: Sequence[tuple[str, Callable[[], Node]]],
     which EventsExecutor reports as a FATAL exception.
     """
     stop = entry.hold()
+    links.wait_for_links(stop, ', '.join(name for name, _ in factories))
     import_type_support_without_generator()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
