@@ -133,3 +133,24 @@ def test_netns_hosts_elsewhere_a_host_never_started_fails_the_run_naming_it(
     failure = said.split('start-up: ')[1].splitlines()[0]  # the nodes not ready, named
     assert '/robot2/follower' in failure and '/robot2/plant' in failure, said[-2000:]
     assert 'not ready after 3 s' in failure
+
+
+def test_netns_hosts_elsewhere_a_host_started_twice_fails_the_run_naming_its_nodes(
+        iso: Isolated) -> None:
+    scenario = iso.scenario('column.yaml', duration=3.0)
+    run_dir = iso.tmp / 'remote'
+    base, output = base_station(iso, scenario, run_dir, '--startup-timeout', '60')
+    hosts: list[subprocess.Popen] = []
+    try:
+        hosts = start_hosts(iso, output, [*ROBOTS, 'robot2'], {})
+        assert finish(base, 90.0).returncode == 1, output.read_text()[-2000:]
+    finally:
+        stop(base)
+        for host in hosts:
+            stop(host)
+    said = output.read_text()
+    assert 'formation: run failed: ' in said, said[-2000:]
+    failure = said.split('formation: run failed: ')[1].splitlines()[0]
+    # robot2's nodes, as the graph has discovered them twice so far (its plant, its follower)
+    assert failure.startswith('/robot2/') and ' run twice ' in failure, said[-2000:]
+    assert 'robot1' not in failure and 'robot3' not in failure, failure

@@ -11,6 +11,7 @@ run lasts `duration` seconds of wall time. Each controller reports the stale odo
 dropped on formation/dropped, and each gap in its inputs that it braked for on formation/stale.
 """
 
+from collections import Counter
 from functools import partial
 import time
 from typing import Protocol
@@ -36,6 +37,9 @@ from formation_ros.wire import decode_clock, decode_odometry, decode_pose_stampe
 # How many instants the recorder may lag behind the clock: half of what the topics' queues
 # keep, so that lockstep never loses a sample.
 RECORDER_WINDOW = STATE.depth // 2
+# [s] between the driver's reads of the ROS graph for a node of the run that exists twice (a
+# robot's host started twice by hand: it silently doubled every message of its topics)
+TWINS_PERIOD = 1.0
 
 
 class Reports(Protocol):
@@ -66,6 +70,7 @@ class Driver(Node):
         self.timeouts = timeouts
         self.ready: set[str] = set()
         self.created = time.monotonic()
+        self.looked_for_twins = self.created  # when the graph was last read for nodes run twice
         self.started: float | None = None
         self.index = 0  # lockstep: the oldest instant not answered by every controller
         self.window = window  # lockstep: instants in flight at once (see advance)
@@ -195,6 +200,11 @@ class Driver(Node):
     def poll(self) -> None:
         """Start once the barrier is complete; enforce the timeouts. Raises RunFailure."""
         now = time.monotonic()
+        if now - self.looked_for_twins >= TWINS_PERIOD:
+            self.looked_for_twins = now
+            if twice := self.nodes_run_twice():
+                raise RunFailure(f'{", ".join(twice)} run twice (a robot host or node started '
+                                 'twice?): their topics would carry both', tuple(twice))
         if self.started is None:
             if self.barrier_complete():
                 self.started = now
@@ -234,6 +244,12 @@ class Driver(Node):
             self.get_logger().warning(f'instant {self.sim_time:.3f} s unanswered after '
                                       f'{waited:.1f} s: re-sending it')
             self.publish_clock(self.index)
+
+    def nodes_run_twice(self) -> list[str]:
+        """The run's nodes that the ROS graph holds more than once."""
+        names = Counter(f'{namespace.rstrip("/")}/{name}'
+                        for name, namespace in self.get_node_names_and_namespaces())
+        return sorted(node for node in self.expected if names[node] > 1)
 
     def clock_reach(self) -> str:
         """lockstep: how many of the /clock subscribers the clock reaches."""
