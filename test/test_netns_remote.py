@@ -154,3 +154,23 @@ def test_netns_hosts_elsewhere_a_host_started_twice_fails_the_run_naming_its_nod
     # robot2's nodes, as the graph has discovered them twice so far (its plant, its follower)
     assert failure.startswith('/robot2/') and ' run twice ' in failure, said[-2000:]
     assert 'robot1' not in failure and 'robot3' not in failure, failure
+
+
+def test_netns_hosts_elsewhere_a_host_lost_mid_run_in_realtime_fails_naming_its_robot(
+        iso: Isolated) -> None:
+    scenario = iso.scenario('column.yaml', duration=4.0, clock='realtime')
+    run_dir = iso.tmp / 'remote'
+    base, output = base_station(iso, scenario, run_dir)
+    hosts: list[subprocess.Popen] = []
+    try:
+        hosts = start_hosts(iso, output, ROBOTS, {})
+        robot3_log = output.with_name('robot3.host.log')
+        wait_for(lambda: 'the run has started' in robot3_log.read_text(), 60.0, 'the start')
+        hosts[2].kill()  # robot3's computer gone: not a process of the run, nobody sees it exit
+        assert finish(base, 60.0).returncode == 1, output.read_text()[-2000:]
+    finally:
+        stop(base)
+        for host in hosts:
+            stop(host)
+    said = output.read_text()
+    assert 'realtime: no formation/state at the end of the run from robot3 for ' in said, said

@@ -40,6 +40,10 @@ RECORDER_WINDOW = STATE.depth // 2
 # [s] between the driver's reads of the ROS graph for a node of the run that exists twice (a
 # robot's host started twice by hand: it silently doubled every message of its topics)
 TWINS_PERIOD = 1.0
+# [s] realtime: a controller whose formation/state has not come for this long when the run ends
+# fails it (its host, node or odometry stopped; with hosts elsewhere or an external plant the run
+# has no process whose exit would say so)
+SILENT_AT_END = 1.0
 
 
 class Reports(Protocol):
@@ -78,6 +82,7 @@ class Driver(Node):
         self.answers: dict[int, dict[str, RobotState]] = {}  # instant -> robot -> its state
         self.answered_at: list[float] = []  # lockstep: monotonic time each instant completed
         self.latest: dict[str, RobotState] = {}  # realtime
+        self.heard: dict[str, float] = {}  # realtime: monotonic time of each one's latest state
         self.last_progress = time.monotonic()
         self.resent = False
         self.recorder = recorder
@@ -135,6 +140,7 @@ class Driver(Node):
         if not self.lockstep:
             if self.started is not None:
                 self.latest[robot] = state
+                self.heard[robot] = time.monotonic()
                 self.reports.on_states(stamp, self.latest, [robot])
             return
         instant, offset = divmod(stamp, self.dt_ns)
@@ -244,6 +250,19 @@ class Driver(Node):
             self.get_logger().warning(f'instant {self.sim_time:.3f} s unanswered after '
                                       f'{waited:.1f} s: re-sending it')
             self.publish_clock(self.index)
+
+    def check_heard_at_end(self) -> None:
+        """realtime: raise RunFailure naming the controllers silent for SILENT_AT_END s."""
+        if self.lockstep or self.started is None:
+            return
+        now = time.monotonic()
+        silent = {robot: now - self.heard.get(robot, self.started) for robot in self.controllers
+                  if now - self.heard.get(robot, self.started) > SILENT_AT_END}
+        if silent:
+            gaps = ', '.join(f'{robot} for {gap:.1f} s' for robot, gap in silent.items())
+            raise RunFailure(f'realtime: no formation/state at the end of the run from {gaps} '
+                             '(its host, controller or odometry stopped)',
+                             tuple(f'/{robot}' for robot in silent))
 
     def nodes_run_twice(self) -> list[str]:
         """The run's nodes that the ROS graph holds more than once."""

@@ -195,6 +195,7 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                                     lambda: cpu_seconds(pids), lambda: ledger.note(pids),
                                     lambda: keep_scenario(bag, scenario),
                                     meter.start if meter is not None else lambda: None)
+        driver.check_heard_at_end()
         ended = time.monotonic()
         links = meter.stop(driver.index if driver.lockstep else 0) if meter is not None else {}
         rss = resident_bytes(pids)
