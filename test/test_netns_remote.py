@@ -137,7 +137,7 @@ def test_netns_hosts_elsewhere_a_host_never_started_fails_the_run_naming_it(
 
 def test_netns_hosts_elsewhere_a_host_started_twice_fails_the_run_naming_its_nodes(
         iso: Isolated) -> None:
-    scenario = iso.scenario('column.yaml', duration=3.0)
+    scenario = iso.scenario('column.yaml', duration=2.0)
     run_dir = iso.tmp / 'remote'
     base, output = base_station(iso, scenario, run_dir, '--startup-timeout', '60')
     hosts: list[subprocess.Popen] = []
@@ -158,7 +158,7 @@ def test_netns_hosts_elsewhere_a_host_started_twice_fails_the_run_naming_its_nod
 
 def test_netns_hosts_elsewhere_a_host_lost_mid_run_in_realtime_fails_naming_its_robot(
         iso: Isolated) -> None:
-    scenario = iso.scenario('column.yaml', duration=4.0, clock='realtime')
+    scenario = iso.scenario('column.yaml', duration=2.5, clock='realtime')
     run_dir = iso.tmp / 'remote'
     base, output = base_station(iso, scenario, run_dir)
     hosts: list[subprocess.Popen] = []
