@@ -19,6 +19,7 @@ from formation_ros.nodes.recorder import RecorderNode
 from formation_ros.orchestrator.driver import Driver
 from formation_ros.orchestrator.options import Timeouts
 from formation_ros.topics import READY, RECORDED
+from formation_ros.wire import OdometryEncoder
 
 pytestmark = pytest.mark.ros
 DT = 10_000_000  # [ns]
@@ -74,3 +75,31 @@ def test_recorder_progress_waits_for_every_topic_with_publishers(graph, tmp_path
     graph.spin_until(lambda: [m.clock.nanosec for m in progress] == [0], TIMEOUT,
                      'progress through t0')
     recorder.close()
+
+
+class Reported:
+    def __init__(self) -> None:
+        self.calls: list[tuple[int, set[str], list[str]]] = []
+
+    def on_states(self, stamp, states, reported) -> None:
+        self.calls.append((stamp, set(states), list(reported)))
+
+    def on_target(self, robot, stamp, target) -> None:
+        pass
+
+
+def test_a_realtime_driver_pairs_only_states_of_about_one_instant(graph) -> None:
+    # after a gap in what reached the base station, a robot's latest state may be 1.5 s older
+    # than another's newest: paired, they made slot errors that were not there
+    reports = Reported()
+    driver = graph.add(Driver([], ['robot1', 'robot2'], [], 0, DT, 500, False, reports,
+                              context=graph.context))
+    driver.started = 0.0
+    encoder = OdometryEncoder(FRAMES)
+    for robot, stamp in (('robot1', 100 * DT), ('robot2', 100 * DT + DT // 2),
+                         ('robot2', 250 * DT), ('robot1', 251 * DT)):
+        driver.on_state(robot, encoder.encode(RobotState(0.0, 0.0, 0.0), stamp))
+    assert reports.calls == [(100 * DT, {'robot1'}, ['robot1']),
+                             (100 * DT + DT // 2, {'robot1', 'robot2'}, ['robot2']),
+                             (250 * DT, {'robot2'}, ['robot2']),  # robot1's is of 1.5 s before
+                             (251 * DT, {'robot1', 'robot2'}, ['robot1'])]

@@ -44,6 +44,9 @@ TWINS_PERIOD = 1.0
 # fails it (its host, node or odometry stopped; with hosts elsewhere or an external plant the run
 # has no process whose exit would say so)
 SILENT_AT_END = 1.0
+# realtime: states of two robots count as of one instant when their stamps are this many
+# sampling periods apart at most (each robot's host samples on its own timer)
+PAIRING_PERIODS = 1.5
 
 
 class Reports(Protocol):
@@ -81,7 +84,7 @@ class Driver(Node):
         self.published = -1  # lockstep: the latest instant published on /clock
         self.answers: dict[int, dict[str, RobotState]] = {}  # instant -> robot -> its state
         self.answered_at: list[float] = []  # lockstep: monotonic time each instant completed
-        self.latest: dict[str, RobotState] = {}  # realtime
+        self.latest: dict[str, tuple[int, RobotState]] = {}  # realtime: stamp and state
         self.heard: dict[str, float] = {}  # realtime: monotonic time of each one's latest state
         self.last_progress = time.monotonic()
         self.resent = False
@@ -139,9 +142,9 @@ class Driver(Node):
         stamp, state = decode_odometry(data)
         if not self.lockstep:
             if self.started is not None:
-                self.latest[robot] = state
+                self.latest[robot] = (stamp, state)
                 self.heard[robot] = time.monotonic()
-                self.reports.on_states(stamp, self.latest, [robot])
+                self.reports.on_states(stamp, self.states_near(stamp), [robot])
             return
         instant, offset = divmod(stamp, self.dt_ns)
         if self.started is None or offset or not self.index <= instant <= self.published:
@@ -250,6 +253,17 @@ class Driver(Node):
             self.get_logger().warning(f'instant {self.sim_time:.3f} s unanswered after '
                                       f'{waited:.1f} s: re-sending it')
             self.publish_clock(self.index)
+
+    def states_near(self, stamp: int) -> dict[str, RobotState]:
+        """realtime: the latest state of each robot stamped within PAIRING_PERIODS dt of `stamp`.
+
+        A robot's latest state may be much older than another's newest: after a gap in what
+        reached this node (its link down, a burst of repairs), paired with it, it made errors
+        that were not there (0.5 m after a 1.5 s cut of the base station's link).
+        """
+        window = PAIRING_PERIODS * self.dt_ns
+        return {robot: state for robot, (at, state) in self.latest.items()
+                if abs(at - stamp) <= window}
 
     def check_heard_at_end(self) -> None:
         """realtime: raise RunFailure naming the controllers silent for SILENT_AT_END s."""

@@ -224,7 +224,8 @@ def run_scenario(scenario: Scenario, options: RunOptions = RunOptions()) -> RunR
                          '(killed during the shutdown?): the bag lacks up to its last second')
     if stopped:
         print(f'warning: {", ".join(stopped)} needed SIGKILL to stop', file=sys.stderr)
-    final = collector.history[-1][1] if collector.history else dict(driver.latest)
+    final = collector.history[-1][1] if collector.history else {
+        robot: state for robot, (_, state) in driver.latest.items()}
     steps = driver.index if driver.lockstep else round(wall_time / scenario.dt)
     times = driver.answered_at
     result = RunResult(scenario, collector.finish(), collector.history, final, steps, wall_time,
