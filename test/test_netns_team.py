@@ -74,7 +74,7 @@ def test_netns_lockstep_waits_out_a_cut_link_and_ends_bit_identical_to_composed(
 def test_netns_lockstep_link_down_past_the_step_timeout_fails_naming_the_robot(
         netns_iso: Isolated) -> None:
     outcome = faulted(netns_iso, replace(FAULT[('link down 3 s, --step-timeout 1', 'lockstep')],
-                                         duration=10.0))
+                                         duration=30.0))  # the cut lands mid-run
     assert outcome.exit_code == 1, outcome.row()
     assert 'lockstep: no formation/state from robot2' in outcome.said, outcome.said
     assert 'within 1 s' in outcome.said
