@@ -11,6 +11,7 @@ run lasts `duration` seconds of wall time. Each controller reports the stale odo
 dropped on formation/dropped, and each gap in its inputs that it braked for on formation/stale.
 """
 
+from collections import Counter
 from functools import partial
 import time
 from typing import Protocol
@@ -36,6 +37,16 @@ from formation_ros.wire import decode_clock, decode_odometry, decode_pose_stampe
 # How many instants the recorder may lag behind the clock: half of what the topics' queues
 # keep, so that lockstep never loses a sample.
 RECORDER_WINDOW = STATE.depth // 2
+# [s] between the driver's reads of the ROS graph for a node of the run that exists twice (a
+# robot's host started twice by hand: it silently doubled every message of its topics)
+TWINS_PERIOD = 1.0
+# [s] realtime: a controller whose formation/state has not come for this long when the run ends
+# fails it (its host, node or odometry stopped; with hosts elsewhere or an external plant the run
+# has no process whose exit would say so)
+SILENT_AT_END = 1.0
+# realtime: states of two robots count as of one instant when their stamps are this many
+# sampling periods apart at most (each robot's host samples on its own timer)
+PAIRING_PERIODS = 1.5
 
 
 class Reports(Protocol):
@@ -66,13 +77,15 @@ class Driver(Node):
         self.timeouts = timeouts
         self.ready: set[str] = set()
         self.created = time.monotonic()
+        self.looked_for_twins = self.created  # when the graph was last read for nodes run twice
         self.started: float | None = None
         self.index = 0  # lockstep: the oldest instant not answered by every controller
         self.window = window  # lockstep: instants in flight at once (see advance)
         self.published = -1  # lockstep: the latest instant published on /clock
         self.answers: dict[int, dict[str, RobotState]] = {}  # instant -> robot -> its state
         self.answered_at: list[float] = []  # lockstep: monotonic time each instant completed
-        self.latest: dict[str, RobotState] = {}  # realtime
+        self.latest: dict[str, tuple[int, RobotState]] = {}  # realtime: stamp and state
+        self.heard: dict[str, float] = {}  # realtime: monotonic time of each one's latest state
         self.last_progress = time.monotonic()
         self.resent = False
         self.recorder = recorder
@@ -129,8 +142,9 @@ class Driver(Node):
         stamp, state = decode_odometry(data)
         if not self.lockstep:
             if self.started is not None:
-                self.latest[robot] = state
-                self.reports.on_states(stamp, self.latest, [robot])
+                self.latest[robot] = (stamp, state)
+                self.heard[robot] = time.monotonic()
+                self.reports.on_states(stamp, self.states_near(stamp), [robot])
             return
         instant, offset = divmod(stamp, self.dt_ns)
         if self.started is None or offset or not self.index <= instant <= self.published:
@@ -195,6 +209,11 @@ class Driver(Node):
     def poll(self) -> None:
         """Start once the barrier is complete; enforce the timeouts. Raises RunFailure."""
         now = time.monotonic()
+        if now - self.looked_for_twins >= TWINS_PERIOD:
+            self.looked_for_twins = now
+            if twice := self.nodes_run_twice():
+                raise RunFailure(f'{", ".join(twice)} run twice (a robot host or node started '
+                                 'twice?): their topics would carry both', tuple(twice))
         if self.started is None:
             if self.barrier_complete():
                 self.started = now
@@ -234,6 +253,36 @@ class Driver(Node):
             self.get_logger().warning(f'instant {self.sim_time:.3f} s unanswered after '
                                       f'{waited:.1f} s: re-sending it')
             self.publish_clock(self.index)
+
+    def states_near(self, stamp: int) -> dict[str, RobotState]:
+        """realtime: the latest state of each robot stamped within PAIRING_PERIODS dt of `stamp`.
+
+        A robot's latest state may be much older than another's newest: after a gap in what
+        reached this node (its link down, a burst of repairs), paired with it, it made errors
+        that were not there (0.5 m after a 1.5 s cut of the base station's link).
+        """
+        window = PAIRING_PERIODS * self.dt_ns
+        return {robot: state for robot, (at, state) in self.latest.items()
+                if abs(at - stamp) <= window}
+
+    def check_heard_at_end(self) -> None:
+        """realtime: raise RunFailure naming the controllers silent for SILENT_AT_END s."""
+        if self.lockstep or self.started is None:
+            return
+        now = time.monotonic()
+        silent = {robot: now - self.heard.get(robot, self.started) for robot in self.controllers
+                  if now - self.heard.get(robot, self.started) > SILENT_AT_END}
+        if silent:
+            gaps = ', '.join(f'{robot} for {gap:.1f} s' for robot, gap in silent.items())
+            raise RunFailure(f'realtime: no formation/state at the end of the run from {gaps} '
+                             '(its host, controller or odometry stopped)',
+                             tuple(f'/{robot}' for robot in silent))
+
+    def nodes_run_twice(self) -> list[str]:
+        """The run's nodes that the ROS graph holds more than once."""
+        names = Counter(f'{namespace.rstrip("/")}/{name}'
+                        for name, namespace in self.get_node_names_and_namespaces())
+        return sorted(node for node in self.expected if names[node] > 1)
 
     def clock_reach(self) -> str:
         """lockstep: how many of the /clock subscribers the clock reaches."""
