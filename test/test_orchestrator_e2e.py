@@ -391,6 +391,24 @@ HOSTILE = {  # name: (file content or a function writing the file, fragments of 
     'a directory': (Path.mkdir, ('bad.yaml: not a regular file',)),
     'a FIFO': (_fifo, ('bad.yaml: not a regular file',)),
     'a missing file': (lambda path: None, ('bad.yaml: cannot read the scenario: No such file',)),
+    # integers no float holds: an OverflowError traceback (exit 1), or 2.14748e+09 shown as out
+    'dt 10**400': (wedge_with(_set('dt', 10 ** 400)),
+                   ('dt: must be finite, got 10000', '0000 (beyond every float)')),
+    'mass -10**400': (wedge_with(_set('defaults.model.mass', -10 ** 400)),
+                      ('defaults.model.mass: must be finite, got -1000',)),
+    'substeps 10**400': (wedge_with(_set('physics_substeps', 10 ** 400)),
+                         ('physics_substeps: must be in [1, 10000], got 10000',)),
+    'friction seed -10**400': (wedge_with(_set('friction_seed', -10 ** 400)),
+                               ('friction_seed: must be >= 0, got -1000',)),
+    'odom_origin 10**400': (wedge_with(_set('robots.1.odom_origin', {'x': 10 ** 400})),
+                            ('robots[1].odom_origin.x: must be a finite number, got 1000',)),
+    'an integer of 5000 digits': ('dt: ' + '1' * 5000 + '\n', (
+        'bad.yaml: not valid YAML: line 1, column 5: an integer of 5000 characters',)),
+    'nn seed 2**31': (wedge_with(_set('defaults.nn.seed', 2 ** 31)),
+                      ('defaults.nn.seed: must be in [0, 2147483647], got 2147483648',)),
+    '1.0e308, a string in YAML 1.1': ('dt: 1.0e308\nduration: 1.0\nrobots: []\n', (
+        "dt: must be a number, got str '1.0e308' (YAML 1.1 reads an exponent without a dot or "
+        'a sign as a string: write 1.0e+308)',)),
 }
 
 

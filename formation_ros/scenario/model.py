@@ -85,11 +85,11 @@ warning on stderr: errors grow with the rank in a chain (docs/theory.md, string 
 
 Every error is a ScenarioError whose message starts with the path of the field at fault, e.g.
 `robots[2].leader: unknown robot 'robot9' (known: robot1, robot2)`. Write exponents with a dot
-(`1.0e-3`): YAML 1.1 reads `1e-3` as a string. A number that becomes a node parameter must be in
-that parameter's range (formation_ros.scenario.ranges, the table the nodes declare from);
-positions, velocities, friction and disturbance amplitudes within ±1e6, yaw_deg within ±360; robot
-names at most NAME_MAX characters; robots' bodies must not touch at t = 0. A file is read as UTF-8
-text and a key given twice in a mapping is refused.
+and a sign (`1.0e-3`, `1.0e+6`): YAML 1.1 reads `1e-3` and `1.0e6` as strings. A number that
+becomes a node parameter must be in that parameter's range (formation_ros.scenario.ranges, the
+table the nodes declare from); positions, velocities, friction and disturbance amplitudes within
+±1e6, yaw_deg within ±360; robot names at most NAME_MAX characters; robots' bodies must not touch
+at t = 0. A file is read as UTF-8 text and a key given twice in a mapping is refused.
 """
 
 from copy import deepcopy
@@ -169,7 +169,8 @@ _NAME = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
 # (255) limits.
 NAME_MAX = 64
 MAX_FILE_BYTES = 16 * 2 ** 20  # far more than any scenario; a larger file is not one
-_BARE_EXPONENT = re.compile(r'[-+]?\d+(\.\d*)?[eE][-+]?\d+')
+# What YAML 1.1 reads as a string, not a float: an exponent without a dot or without a sign
+_BARE_EXPONENT = re.compile(r'([-+]?\d+)(\.\d*)?[eE]([-+]?)(\d+)')
 _CORE_PREFIXES = {'gains.': '', 'nn.': '', 'disturbance_': '', 'limits.': '',
                   'waypoints': 'points'}  # core name -> key
 RANDOM = 'random'  # plant_model.friction drawn from friction_seed
@@ -201,7 +202,7 @@ class _Range:
         """Return value, or fail when it is outside the range."""
         above = value > self.low if self.open_low else value >= self.low
         if not (above and value <= self.high):
-            _fail(path, f'must be {self}, got {value:g}')
+            _fail(path, f'must be {self}, got {_shown(value)}')
         return value
 
     def __str__(self) -> str:
@@ -209,6 +210,11 @@ class _Range:
         if math.isinf(self.high):
             return f'{">" if self.open_low else ">="} {low}'
         return f'in {"(" if self.open_low else "["}{low}, {high}]'
+
+
+def _shown(value: float) -> str:
+    """A number for a message: a float as %g, an integer (of any size) as its shortened digits."""
+    return reprlib.repr(value) if isinstance(value, int) else f'{value:g}'
 
 
 _ANY = _Range()
@@ -246,8 +252,11 @@ def _describe(value: object) -> str:
     if value is None:
         return 'null'
     text = f'{type(value).__name__} {reprlib.repr(value)}'
-    if isinstance(value, str) and _BARE_EXPONENT.fullmatch(value):
-        text += ' (YAML 1.1 reads 1e-3 as a string: write 1.0e-3)'
+    exponent = _BARE_EXPONENT.fullmatch(value) if isinstance(value, str) else None
+    if exponent:
+        mantissa, point, sign, digits = exponent.groups()
+        text += (f' (YAML 1.1 reads an exponent without a dot or a sign as a string: write '
+                 f'{mantissa}{point or ".0"}e{sign or "+"}{digits})')
     return text
 
 
@@ -281,8 +290,9 @@ def _list(value: object, path: str) -> list | tuple:
 def _number(value: object, path: str, bounds: _Range = _ANY) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         _fail(path, f'must be a number, got {_describe(value)}')
-    if not math.isfinite(value):
-        _fail(path, f'must be finite, got {value}')
+    if not abs(value) <= sys.float_info.max:  # nan, ±inf or an integer beyond every float
+        beyond = ' (beyond every float)' if isinstance(value, int) else ''
+        _fail(path, f'must be finite, got {_shown(value)}{beyond}')
     return bounds.check(float(value), path)
 
 
@@ -1053,6 +1063,18 @@ class _UniqueKeyLoader(yaml.SafeLoader):
                 raise _DuplicateKey(f'line {key_node.start_mark.line + 1}: {key}: key given '
                                     f'twice (first on line {first.start_mark.line + 1})')
         return super().construct_mapping(node, deep)
+
+    def construct_yaml_int(self, node: yaml.ScalarNode) -> int:
+        """An integer; a YAML error where it has more digits than Python converts."""
+        try:
+            return super().construct_yaml_int(node)
+        except ValueError:  # sys.get_int_max_str_digits(): no number of a scenario is one
+            raise yaml.constructor.ConstructorError(
+                None, None, f'an integer of {len(node.value)} characters, more than any number '
+                f'of a scenario', node.start_mark) from None
+
+
+_UniqueKeyLoader.add_constructor('tag:yaml.org,2002:int', _UniqueKeyLoader.construct_yaml_int)
 
 
 class _DuplicateKey(yaml.YAMLError):

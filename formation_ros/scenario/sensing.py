@@ -19,6 +19,8 @@ plants only (an external plant's odometry is its own).
 """
 
 import math
+import reprlib
+import sys
 from typing import Mapping, NoReturn
 
 from formation_ros.core.geometry import FramePose
@@ -49,8 +51,9 @@ def _mapping(value: object, path: str, allowed: tuple[str, ...]) -> dict:
 
 
 def _number(value: object, path: str, low: float, high: float, open_high: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        _fail(path, f'must be a finite number, got {value!r}')
+    if (isinstance(value, bool) or not isinstance(value, (int, float))
+            or not abs(value) <= sys.float_info.max):  # nan, ±inf or an integer no float holds
+        _fail(path, f'must be a finite number, got {reprlib.repr(value)}')
     if not (low <= value and (value < high if open_high else value <= high)):
         _fail(path, f'must be in [{low:g}, {high:g}{")" if open_high else "]"}, got {value:g}')
     return float(value)
