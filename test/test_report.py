@@ -29,7 +29,8 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from core_support import core_records
-from formation_ros.conversions import fill_obstacles, Frames, odometry_message, time_from_ns
+from formation_ros.conversions import (fill_obstacles, Frames, odometry_message, target_message,
+                                       time_from_ns)
 from formation_ros.core.geometry import RobotState, yaw_from_quaternion
 from formation_ros.core.obstacles import Circle, Segment
 from formation_ros.orchestrator.cli import main
@@ -400,6 +401,44 @@ CLEARANCE_CASES = {  # scans (range_min 0.1 m, range_max 20 m) -> nearest return
                           '0.100 m (/ at t = 0.01 s; 2 scans)'),
     'no return': (([math.inf], [math.nan, 25.0]), None, 0.0, 'no return in any of 2 scans'),
 }
+
+
+def test_a_bag_of_one_instant_gets_its_report(tmp_path: Path) -> None:
+    # its snapshot period was 0 ns: range() of step 0, a traceback
+    bag = write_bag(tmp_path / 'bag', [('/odom', odometry_message(
+        RobotState(0.0, 0.0, 0.0), 0, Frames('world', 'base_link')))])
+    code, stdout, stderr = report(str(bag))
+    assert code == 0, stderr
+    assert (tmp_path / 'report' / 'trajectories.png').is_file()
+
+
+def test_a_non_finite_odometry_sample_exits_2_naming_the_topic_and_its_time(
+        tmp_path: Path) -> None:
+    # the NaN sample made the sep rms nan, its max skipped it, and the verdict "within tolerance"
+    frames = Frames('world', 'base_link')
+    bag = write_bag(tmp_path / 'bag', [('/odom', odometry_message(
+        RobotState(math.nan if k == 2 else 0.01 * k, 0.0, 0.0), k * 10_000_000, frames))
+        for k in range(4)])
+    code, stdout, stderr = report(str(bag))
+    assert code == 2 and not (tmp_path / 'report').exists(), stderr
+    assert '/odom: the message of t = 0.02 s holds a non-finite value (nan, 0.0, 0.0)' in stderr
+
+
+def test_followers_in_nested_namespaces_get_their_figures(tmp_path: Path) -> None:
+    # desired_team/b.png: the report failed, "cannot write the report: No such file or directory"
+    messages = []
+    for k in range(5):
+        stamp = k * 10_000_000
+        for name, x in (('team/a', 0.01 * k), ('team/b', 0.01 * k - 2.45)):
+            messages.append((f'/{name}/odom', odometry_message(
+                RobotState(x, 0.0, 0.0), stamp, Frames('world', f'{name}/base_link'))))
+        messages.append(('/team/b/formation/target', target_message(
+            (0.01 * k - 2.45, 0.0, 0.0), stamp, 'world')))
+    bag = write_bag(tmp_path / 'bag', messages)
+    code, stdout, stderr = report(str(bag), '--leader', 'team/b=team/a')
+    assert code == 0, stderr
+    assert (tmp_path / 'report' / 'desired_team_b.png').is_file()
+    assert 'desired_team_b.png' in (tmp_path / 'report' / 'index.html').read_text()
 
 
 # The `formation` console script, which writes the names of the modules it imported at its exit.

@@ -14,6 +14,7 @@ markers, i.e. no obstacles, at its log time).
 
 from dataclasses import dataclass, replace
 from functools import lru_cache
+import math
 from pathlib import Path
 import re
 from typing import Callable, Iterable
@@ -220,6 +221,14 @@ def jazzy_typestore() -> Typestore:
     return get_typestore(Stores.ROS2_JAZZY)
 
 
+def _check_finite(topic: str, stamp: int, row: tuple[float, ...]) -> None:
+    """Raise ReportError unless every value of a row is finite (a scan row may be inf)."""
+    if not all(map(math.isfinite, row)) and not topic.endswith(f'/{SCAN.name}'):
+        msg = (f'{topic}: the message of t = {seconds(stamp):g} s holds a non-finite value '
+               f'{row}: no metric is measured from it')
+        raise ReportError(msg)
+
+
 def _rows(reader: Reader, wanted: dict[int, tuple[str, str]]) -> dict[tuple[str, str], list]:
     """(robot, suffix) -> [(stamp, row), ...]; checks that every listed message was read."""
     rows: dict[tuple[str, str], list] = {key: [] for key in wanted.values()}
@@ -236,7 +245,9 @@ def _rows(reader: Reader, wanted: dict[int, tuple[str, str]]) -> dict[tuple[str,
             continue
         row = _ROWS[wanted[connection.id][1]](msg)
         if row is not None:
-            rows[wanted[connection.id]].append((ns_from_time(msg.header.stamp), row))
+            stamp = ns_from_time(msg.header.stamp)
+            _check_finite(connection.topic, stamp, row)
+            rows[wanted[connection.id]].append((stamp, row))
     for connection in connections:
         if counts[connection.id] != connection.msgcount:
             msg = (f'{connection.topic}: read {counts[connection.id]} of the '

@@ -53,7 +53,7 @@ def _role(analysis: Analysis, name: str) -> str:
 
 def _snapshot_period(duration: float) -> float:
     """A round period [s] giving about SNAPSHOTS outlines over the run."""
-    raw = max(duration, 1e-9) / SNAPSHOTS
+    raw = max(duration, 1e-6) / SNAPSHOTS  # a bag of one instant: outlines >= 1 ns apart
     scale = 10.0 ** math.floor(math.log10(raw))
     return scale * next(step for step in (1.0, 2.0, 2.5, 5.0, 10.0) if step * scale >= raw)
 
@@ -344,6 +344,11 @@ def desired_figure(analysis: Analysis, follower: str, path: Path) -> Path:
     return _save(figure, path)
 
 
+def desired_file(follower: str) -> str:
+    """desired_<follower>.png, a '/' of a nested namespace (team/robot2) read as '_'."""
+    return f'desired_{follower.replace("/", "_")}.png'
+
+
 def write_figures(analysis: Analysis, follower: str | None, out: Path) -> list[Path]:
     """The figures of one bag in `out`; desired_<follower>.png when there is a follower."""
     paths = [trajectory_figure([analysis], out / 'trajectories.png')]
@@ -351,7 +356,7 @@ def write_figures(analysis: Analysis, follower: str | None, out: Path) -> list[P
         paths += [error_figure([analysis], quantity, out / f'{quantity}_errors.png')
                   for quantity in ('separation', 'bearing')]
     if follower is not None:
-        paths.append(desired_figure(analysis, follower, out / f'desired_{follower}.png'))
+        paths.append(desired_figure(analysis, follower, out / desired_file(follower)))
     return paths
 
 
