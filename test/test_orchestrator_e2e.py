@@ -406,6 +406,12 @@ HOSTILE = {  # name: (file content or a function writing the file, fragments of 
         'bad.yaml: not valid YAML: line 1, column 5: an integer of 5000 characters',)),
     'nn seed 2**31': (wedge_with(_set('defaults.nn.seed', 2 ** 31)),
                       ('defaults.nn.seed: must be in [0, 2147483647], got 2147483648',)),
+    # 'must be in (0, 180], got 180'; a traceback (exit 1) where the radians underflow to 0
+    'tolerance 180.0000001 deg': (
+        wedge_with(_set('tolerance', {'bearing_deg': 180.0000001})),
+        ('tolerance.bearing_deg: must be in (0, 180], got 180.0000001',)),
+    'tolerance 5e-324 deg': (wedge_with(_set('tolerance', {'bearing_deg': 5e-324})),
+                             ('tolerance.bearing_deg: must be in (0, 180], got 5e-324: 0 in',)),
     '1.0e308, a string in YAML 1.1': ('dt: 1.0e308\nduration: 1.0\nrobots: []\n', (
         "dt: must be a number, got str '1.0e308' (YAML 1.1 reads an exponent without a dot or "
         'a sign as a string: write 1.0e+308)',)),

@@ -213,8 +213,11 @@ class _Range:
 
 
 def _shown(value: float) -> str:
-    """A number for a message: a float as %g, an integer (of any size) as its shortened digits."""
-    return reprlib.repr(value) if isinstance(value, int) else f'{value:g}'
+    """A number for a message: %g unless it rounds (180.0000001), an integer's shortened digits."""
+    if isinstance(value, int):
+        return reprlib.repr(value)
+    short = f'{value:g}'
+    return short if math.isnan(value) or float(short) == value else repr(value)
 
 
 _ANY = _Range()
@@ -968,6 +971,8 @@ def _tolerance(value: object) -> Tolerance:
                          _POSITIVE)
     bearing = _number(data.get('bearing_deg', math.degrees(d.bearing)), 'tolerance.bearing_deg',
                       _Range(0.0, 180.0, open_low=True))
+    if math.radians(bearing) == 0.0:  # 5e-324 deg: the core's bearing must be > 0 [rad]
+        _fail('tolerance.bearing_deg', f'must be in (0, 180], got {bearing!r}: 0 in radians')
     return Tolerance(separation, math.radians(bearing))
 
 
