@@ -96,6 +96,23 @@ def test_a_sweep_it_cannot_run_exits_2_before_any_run(
     assert not (tmp_path / 'out').exists()
 
 
+def test_out_on_an_existing_file_exits_2_and_leaves_it(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture) -> None:
+    file = tmp_path / 'notes.txt'  # was a NotADirectoryError traceback
+    file.write_text('mine')
+    assert main(['sweep', WEDGE, '--set', 'dt=0.01', '--out', str(file), '--quiet']) == 2
+    assert f'{file}: exists and is not a directory' in capsys.readouterr().err
+    assert file.read_text() == 'mine'
+
+
+def test_a_value_of_more_digits_than_python_reads_is_named(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit) as stopped:  # argparse's usage error, exit 2
+        main(['sweep', WEDGE, '--set', 'dt=' + '1' * 5000, '--out', str(tmp_path / 'out')])
+    assert stopped.value.code == 2
+    assert '--set dt: a value is not a number Python reads' in capsys.readouterr().err
+
+
 def test_a_team_the_layout_cannot_start_is_refused_before_any_run(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     limit, _ = process_limit()

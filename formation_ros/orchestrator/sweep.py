@@ -437,6 +437,8 @@ def sweep(base: Scenario, settings: Sequence[Setting], seeds: int = 1, jobs: int
     if metric not in METRICS:
         raise SweepError(f'--metric: unknown {metric!r}; expected one of {sorted(METRICS)}')
     out = Path(out or default_out(base))
+    if out.exists() and not out.is_dir():
+        raise SweepError(f'{out}: exists and is not a directory (--out)')
     if out.exists() and any(out.iterdir()):
         raise SweepError(f'{out}: not empty; a sweep directory is never reused (--out)')
     if domain_id is None and os.environ.get('ROS_DOMAIN_ID') and layout != 'core':

@@ -57,6 +57,8 @@ def parse_setting(text: str) -> Setting:
         parsed = tuple(_value(part) for part in parts)
     except yaml.YAMLError as error:
         raise SweepError(f'--set {key}: a value is not YAML: {error}') from None
+    except ValueError as error:  # an integer of more digits than sys.get_int_max_str_digits()
+        raise SweepError(f'--set {key}: a value is not a number Python reads: {error}') from None
     if any(value is None for value in parsed):
         raise SweepError(f'--set {key}: empty value in {values!r}')
     given = [repr(value) for value in parsed]
