@@ -238,6 +238,34 @@ def test_a_sigkilled_sweep_leaves_no_worker_and_no_run_running(tmp_path: Path,
             pass
 
 
+def test_a_killed_worker_fails_the_runs_left_and_the_sweep_ends(tmp_path: Path) -> None:
+    # the sweep hung for good: multiprocessing.Event.set() waited for the dead worker to wake
+    out = tmp_path / 'out'
+    process = subprocess.Popen(
+        [str(BIN / 'formation'), 'sweep', WEDGE, '--set', 'defaults.follower_gains.k4=20,30,40,50',
+         '--jobs', '2', '--duration', '60', '--out', str(out), '--quiet'],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True)
+    try:
+        workers = wait_for(lambda: len(_children(process.pid)) >= 2 and _children(process.pid),
+                           60, 'two sweep workers')
+        wait_for(lambda: (out / 'runs' / '0001').is_dir(), 60, 'the second run')
+        os.kill(min(workers), signal.SIGKILL)
+        result = finish(process, 60)
+        assert result.returncode == 1, result.stderr[-2000:]
+        done = rows(out)
+        assert [int(row['run']) for row in done] == [0, 1, 2, 3]
+        failed = [row for row in done if row['status'] == 'failed']
+        assert failed and {row['error'] for row in failed} == {
+            'a worker process of the sweep died (killed?)'}, done
+        wait_for(lambda: not any(_alive(pid) for pid in workers), 30, 'the workers to exit')
+    finally:
+        try:
+            os.killpg(process.pid, signal.SIGKILL)  # whatever is left of the group
+        except ProcessLookupError:
+            pass
+
+
 def _running_in(directory: Path) -> list[str]:
     """The command lines of the processes that name `directory`."""
     found = []

@@ -34,7 +34,9 @@ run failed.
 
 import argparse
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 import csv
+import ctypes
 from dataclasses import dataclass, field
 import datetime
 import importlib.util
@@ -203,24 +205,27 @@ def _remove_bag(bag: Path | None) -> None:
         bag.rmdir()
 
 
-def _init_worker(stop: 'multiprocessing.synchronize.Event', domains: 'multiprocessing.Queue',
-                 quiet: bool, sweep: int) -> None:
+def _init_worker(stop: ctypes.c_bool, domains: 'multiprocessing.Queue', quiet: bool,
+                 sweep: int) -> None:
     """A worker process: the sweep's process `sweep` coordinates the stop; this one takes a domain.
 
     SIGINT is ignored outside a run (a terminal's Ctrl-C reaches every process of the group; a
-    run's own handler stops it), SIGTERM then only marks the stop; when the sweep sets `stop`,
-    the worker sends itself SIGTERM, which stops the run under way as `formation run` stops.
-    When the sweep's process dies without setting it (SIGKILL), the worker stops its run the
-    same way and exits once the run has stopped: nothing is left running.
+    run's own handler stops it), SIGTERM then only marks the stop; when the sweep sets `stop` (a
+    shared value without a lock: a multiprocessing.Event's set() waits for every waiter to wake,
+    forever for a worker that was killed), the worker sends itself SIGTERM, which stops the run
+    under way as `formation run` stops. When the sweep's process dies without setting it
+    (SIGKILL), the worker stops its run the same way and exits once the run has stopped: nothing
+    is left running.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, lambda _signum, _frame: _stopping.set())
     _worker_domain[0] = domains.get()
 
     def watch() -> None:
-        while not stop.wait(_POLL):
+        while not stop.value:
             if os.getppid() != sweep:  # the sweep's process is gone
                 break
+            time.sleep(_POLL)
         _stopping.set()
         os.kill(os.getpid(), signal.SIGTERM)
         if os.getppid() != sweep:
@@ -270,6 +275,18 @@ class Progress:
               flush=True)
 
 
+def _pool_row(future: Future, job: Job) -> dict:
+    """The row of a job run in the pool; failed when a worker process died (killed, OOM).
+
+    The pool is broken then: every job not done yet fails the same way.
+    """
+    try:
+        return future.result()
+    except BrokenProcessPool:
+        return {'run': job.index, **job.values, 'seed': job.seed, 'status': 'failed',
+                'error': 'a worker process of the sweep died (killed?)', 'wall_s': 0.0}
+
+
 def run_local(jobs: list[Job], workers: int, base_domain: int | None,
               on_row: Callable[[dict], None], stop: StopFlag) -> None:
     """Run the jobs here (one worker) or in `workers` processes; on_row(row) as each ends.
@@ -286,20 +303,21 @@ def run_local(jobs: list[Job], workers: int, base_domain: int | None,
         return
     # fork: this process has imported the core and holds no thread, so a worker starts at once
     context = multiprocessing.get_context('fork')
-    halt, domains = context.Event(), context.Queue()
+    halt, domains = context.RawValue(ctypes.c_bool, False), context.Queue()
     for k in range(workers):
         domains.put(None if base_domain is None else base_domain + k)
     with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
                              initargs=(halt, domains, True, os.getpid())) as pool:
-        pending: set[Future] = {pool.submit(_run_in_worker, job) for job in jobs}
+        submitted = {pool.submit(_run_in_worker, job): job for job in jobs}
+        pending: set[Future] = set(submitted)
         try:
             while pending:
                 done, pending = wait(pending, timeout=_POLL, return_when=FIRST_COMPLETED)
                 for future in done:
-                    on_row(future.result())
+                    on_row(_pool_row(future, submitted[future]))
                 stop.check()
         except BaseException:
-            halt.set()
+            halt.value = True
             for future in pending:
                 future.cancel()
             for future in pending:  # the runs under way stop, as `formation run` stops
