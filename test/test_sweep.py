@@ -96,6 +96,23 @@ def test_a_sweep_it_cannot_run_exits_2_before_any_run(
     assert not (tmp_path / 'out').exists()
 
 
+def test_out_on_an_existing_file_exits_2_and_leaves_it(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture) -> None:
+    file = tmp_path / 'notes.txt'  # was a NotADirectoryError traceback
+    file.write_text('mine')
+    assert main(['sweep', WEDGE, '--set', 'dt=0.01', '--out', str(file), '--quiet']) == 2
+    assert f'{file}: exists and is not a directory' in capsys.readouterr().err
+    assert file.read_text() == 'mine'
+
+
+def test_a_value_of_more_digits_than_python_reads_is_named(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit) as stopped:  # argparse's usage error, exit 2
+        main(['sweep', WEDGE, '--set', 'dt=' + '1' * 5000, '--out', str(tmp_path / 'out')])
+    assert stopped.value.code == 2
+    assert '--set dt: a value is not a number Python reads' in capsys.readouterr().err
+
+
 def test_a_team_the_layout_cannot_start_is_refused_before_any_run(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     limit, _ = process_limit()
@@ -214,6 +231,34 @@ def test_a_sigkilled_sweep_leaves_no_worker_and_no_run_running(tmp_path: Path,
             assert done and {row['status'] for row in done} == {'ok'}, done
             assert len(json.loads((out / 'sweep.json').read_text())['rows']) == len(done)
         wait_for(lambda: not _running_in(out), 30, "the runs' processes to exit")
+    finally:
+        try:
+            os.killpg(process.pid, signal.SIGKILL)  # whatever is left of the group
+        except ProcessLookupError:
+            pass
+
+
+def test_a_killed_worker_fails_the_runs_left_and_the_sweep_ends(tmp_path: Path) -> None:
+    # the sweep hung for good: multiprocessing.Event.set() waited for the dead worker to wake
+    out = tmp_path / 'out'
+    process = subprocess.Popen(
+        [str(BIN / 'formation'), 'sweep', WEDGE, '--set', 'defaults.follower_gains.k4=20,30,40,50',
+         '--jobs', '2', '--duration', '60', '--out', str(out), '--quiet'],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True)
+    try:
+        workers = wait_for(lambda: len(_children(process.pid)) >= 2 and _children(process.pid),
+                           60, 'two sweep workers')
+        wait_for(lambda: (out / 'runs' / '0001').is_dir(), 60, 'the second run')
+        os.kill(min(workers), signal.SIGKILL)
+        result = finish(process, 60)
+        assert result.returncode == 1, result.stderr[-2000:]
+        done = rows(out)
+        assert [int(row['run']) for row in done] == [0, 1, 2, 3]
+        failed = [row for row in done if row['status'] == 'failed']
+        assert failed and {row['error'] for row in failed} == {
+            'a worker process of the sweep died (killed?)'}, done
+        wait_for(lambda: not any(_alive(pid) for pid in workers), 30, 'the workers to exit')
     finally:
         try:
             os.killpg(process.pid, signal.SIGKILL)  # whatever is left of the group
