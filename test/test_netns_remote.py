@@ -5,11 +5,13 @@ With --netns the test is each robot's computer: it starts the robot's printed co
 robot's namespace (root; skipped otherwise). A host never started is checked on loopback.
 """
 
+from contextlib import contextmanager
 import json
 from pathlib import Path
 import shlex
 import signal
 import subprocess
+from typing import Iterator
 
 import pytest
 import yaml
@@ -53,6 +55,26 @@ def start_hosts(iso: Isolated, output: Path, robots: list[str],
                              output.with_name(f'{robot}.host.log')) for robot in robots]
 
 
+@contextmanager
+def remote_run(iso: Isolated, scenario: Path, robots: list[str], *args: str,
+               prefix: dict[str, list[str]] | None = None
+               ) -> Iterator[tuple[subprocess.Popen, Path, list[subprocess.Popen]]]:
+    """(base station, its output, hosts): a run with the hosts of `robots` started, then stopped.
+
+    `base_station` in iso.tmp/remote, then the printed host command of each of `robots`; all of
+    them are stopped after, whatever happened.
+    """
+    base, output = base_station(iso, scenario, iso.tmp / 'remote', *args)
+    hosts: list[subprocess.Popen] = []
+    try:
+        hosts.extend(start_hosts(iso, output, robots, prefix or {}))
+        yield base, output, hosts
+    finally:
+        stop(base)
+        for host in hosts:
+            stop(host)
+
+
 def test_netns_hosts_elsewhere_is_refused_for_other_layouts(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     code = main(['run', str(CONFIG / 'column.yaml'), '--composed', '--hosts-elsewhere',
@@ -94,18 +116,11 @@ def test_netns_hosts_elsewhere_in_realtime_forms_and_each_host_stops_on_ctrl_c(
         iso: Isolated) -> None:
     scenario = iso.scenario('column.yaml', duration=3.0, clock='realtime')
     run_dir = iso.tmp / 'remote'
-    base, output = base_station(iso, scenario, run_dir)
-    hosts: list[subprocess.Popen] = []
-    try:
-        hosts = start_hosts(iso, output, ROBOTS, {})
+    with remote_run(iso, scenario, ROBOTS) as (base, output, hosts):
         assert finish(base, 90.0).returncode == 0, output.read_text()[-2000:]
         for host in hosts:  # not the base station's processes: each stopped as a user would
             host.send_signal(signal.SIGINT)
         codes = [finish(host, 30.0).returncode for host in hosts]
-    finally:
-        stop(base)
-        for host in hosts:
-            stop(host)
     assert codes == [0] * len(ROBOTS), [path.read_text()[-1500:]
                                         for path in sorted(iso.tmp.glob('*.host.log'))]
     result = summary(run_dir)
@@ -119,16 +134,9 @@ def test_netns_hosts_elsewhere_in_realtime_forms_and_each_host_stops_on_ctrl_c(
 def test_netns_hosts_elsewhere_a_host_never_started_fails_the_run_naming_it(
         iso: Isolated) -> None:
     scenario = iso.scenario('column.yaml', duration=2.0)
-    run_dir = iso.tmp / 'remote'
-    base, output = base_station(iso, scenario, run_dir, '--startup-timeout', '3')
-    hosts: list[subprocess.Popen] = []
-    try:
-        hosts = start_hosts(iso, output, ['robot1', 'robot3'], {})
+    with remote_run(iso, scenario, ['robot1', 'robot3'], '--startup-timeout', '3') as (
+            base, output, _):
         assert finish(base, 60.0).returncode == 1, output.read_text()[-2000:]
-    finally:
-        stop(base)
-        for host in hosts:
-            stop(host)
     said = output.read_text()
     failure = said.split('start-up: ')[1].splitlines()[0]  # the nodes not ready, named
     assert '/robot2/follower' in failure and '/robot2/plant' in failure, said[-2000:]
@@ -138,16 +146,9 @@ def test_netns_hosts_elsewhere_a_host_never_started_fails_the_run_naming_it(
 def test_netns_hosts_elsewhere_a_host_started_twice_fails_the_run_naming_its_nodes(
         iso: Isolated) -> None:
     scenario = iso.scenario('column.yaml', duration=2.0)
-    run_dir = iso.tmp / 'remote'
-    base, output = base_station(iso, scenario, run_dir, '--startup-timeout', '60')
-    hosts: list[subprocess.Popen] = []
-    try:
-        hosts = start_hosts(iso, output, [*ROBOTS, 'robot2'], {})
+    with remote_run(iso, scenario, [*ROBOTS, 'robot2'], '--startup-timeout', '60') as (
+            base, output, _):
         assert finish(base, 90.0).returncode == 1, output.read_text()[-2000:]
-    finally:
-        stop(base)
-        for host in hosts:
-            stop(host)
     said = output.read_text()
     assert 'formation: run failed: ' in said, said[-2000:]
     failure = said.split('formation: run failed: ')[1].splitlines()[0]
@@ -159,18 +160,10 @@ def test_netns_hosts_elsewhere_a_host_started_twice_fails_the_run_naming_its_nod
 def test_netns_hosts_elsewhere_a_host_lost_mid_run_in_realtime_fails_naming_its_robot(
         iso: Isolated) -> None:
     scenario = iso.scenario('column.yaml', duration=2.5, clock='realtime')
-    run_dir = iso.tmp / 'remote'
-    base, output = base_station(iso, scenario, run_dir)
-    hosts: list[subprocess.Popen] = []
-    try:
-        hosts = start_hosts(iso, output, ROBOTS, {})
+    with remote_run(iso, scenario, ROBOTS) as (base, output, hosts):
         robot3_log = output.with_name('robot3.host.log')
         wait_for(lambda: 'the run has started' in robot3_log.read_text(), 60.0, 'the start')
         hosts[2].kill()  # robot3's computer gone: not a process of the run, nobody sees it exit
         assert finish(base, 60.0).returncode == 1, output.read_text()[-2000:]
-    finally:
-        stop(base)
-        for host in hosts:
-            stop(host)
     said = output.read_text()
     assert 'realtime: no formation/state at the end of the run from robot3 for ' in said, said
