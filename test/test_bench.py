@@ -5,6 +5,8 @@ import math
 from pathlib import Path
 import re
 import signal
+import subprocess
+import sys
 
 import pytest
 
@@ -176,3 +178,29 @@ def test_a_bench_stopped_by_ctrl_c_prints_and_saves_the_rows_done_and_exits_130(
     assert 'formation: stopped by SIGINT; every node was stopped' in said
     assert re.search(r'^core +3 +6000 ', said, flags=re.M) and '\ncomposed ' not in said, said
     assert [row['layout'] for row in json.loads(out.read_text())] == ['core']
+
+
+# `formation bench ARGS` with Ctrl-C coming while it times the recorder's drawing (its last step).
+INTERRUPTED_WHILE_IT_DRAWS = """
+import os, signal, sys
+from formation_ros import entry
+entry.install(entry.INTERRUPTED_EXIT_CODE)
+from formation_ros.orchestrator import bench, cli
+drawing_costs = bench.drawing_costs
+def interrupted(*args):
+    os.kill(os.getpid(), signal.SIGINT)
+    return drawing_costs(*args)
+bench.drawing_costs = interrupted
+sys.argv = ['formation', *sys.argv[1:]]
+cli.console_main()
+"""
+
+
+def test_a_bench_stopped_while_it_draws_exits_130_with_its_table(iso: Isolated) -> None:
+    result = subprocess.run(
+        [sys.executable, '-c', INTERRUPTED_WHILE_IT_DRAWS, 'bench', str(CONFIG / 'column.yaml'),
+         '--layouts', 'core', 'composed', '--repeats', '1', '--duration', '0.3'],
+        env=iso.env, cwd=iso.tmp, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 130, result.stderr[-2000:]
+    assert re.search(r'^composed +3 +30 ', result.stdout, flags=re.M), result.stdout
+    assert 'formation: stopped by SIGINT' in result.stderr

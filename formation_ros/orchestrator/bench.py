@@ -302,10 +302,10 @@ def replay_drawing(draw: Callable[[str, int, bytes], list], messages: list,
     return cpu
 
 
-def drawing_lines(teams: list[Scenario], rows: list[dict], runs: Path) -> list[str]:
+def drawing_lines(teams: list[Scenario], rows: list[dict], runs: Path) -> Iterator[str]:
     """Per team, the drawing's CPU per step against the composed layout's (bags in `runs`)."""
-    lines = []
     for scenario in teams:
+        check_stop()
         composed = [row for row in rows if row['layout'] == 'composed'
                     and row['robots'] == len(scenario.robots) and not row['failure']]
         bag = runs / f'{scenario.name}_composed0' / 'bag'
@@ -314,10 +314,9 @@ def drawing_lines(teams: list[Scenario], rows: list[dict], runs: Path) -> list[s
         step = 1e-3 * composed[0]['cpu_ms_per_step']
         with tempfile.TemporaryDirectory(prefix='formation-drawing-') as scratch:
             tf, scene = drawing_costs(scenario, bag, Path(scratch) / 'bags')
-        lines.append(f'{len(scenario.robots)} robots, what the recorder draws per step: TF '
-                     f'{1e6 * tf:.1f} us of CPU ({100 * tf / step:.1f} % of a composed step), '
-                     f'the scene and paths {1e6 * scene:.1f} us ({100 * scene / step:.1f} %)')
-    return lines
+        yield (f'{len(scenario.robots)} robots, what the recorder draws per step: TF '
+               f'{1e6 * tf:.1f} us of CPU ({100 * tf / step:.1f} % of a composed step), '
+               f'the scene and paths {1e6 * scene:.1f} us ({100 * scene / step:.1f} %)')
 
 
 def median_measured(values: Iterable[float]) -> float:
@@ -452,9 +451,9 @@ def bench_command(args: argparse.Namespace) -> int:
         finally:
             print_rows(base, args, rows)
         if not args.realtime:
-            check_stop()
             for line in drawing_lines(teams, rows, Path(scratch)):
                 print(line)
+    check_stop()  # one that came while the last figures were made
     return 0
 
 
