@@ -366,7 +366,13 @@ class Isolated:
 
 
 def isolated_environment(tmp_path: Path) -> Iterator[Isolated]:
-    """Fixture body: yield an Isolated; at teardown kill and report anything left running."""
+    """Fixture body: yield an Isolated; at teardown kill and report anything left running.
+
+    Then the shared-memory files that appeared meanwhile and no live process uses are removed:
+    those of the processes a test killed itself (a robot host started by hand, as on a robot's
+    computer), which no run cleans up after.
+    """
+    before = shm_segments()
     with DomainLease() as lease:
         domain = lease.domain_id
         try:
@@ -375,6 +381,8 @@ def isolated_environment(tmp_path: Path) -> Iterator[Isolated]:
             assert not left, f'processes left running in ROS domain {domain}: {left}'
         finally:
             kill_domain(domain)
+            for name in shm_leftovers(shm_segments() - before):
+                (Path('/dev/shm') / name).unlink(missing_ok=True)
 
 
 def summary(run_dir: Path) -> dict:
