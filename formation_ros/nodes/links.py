@@ -68,6 +68,8 @@ def wait_for_links(stop: Callable[[], bool], name: str) -> None:
     """
     profile = next((os.environ[key] for key in PROFILE_VARIABLES if os.environ.get(key)), None)
     addresses = whitelisted_addresses(profile) if profile else []
+    if not addresses:  # nothing to wait for: no interface is read
+        return
     reported = -REPORT_PERIOD
     start = time.monotonic()
     while not stop() and (down := links_down(addresses)):
